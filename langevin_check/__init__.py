@@ -1,0 +1,1 @@
+"""Compact Langevin Monte Carlo that cross-checks the Fokker--Planck solvers of :mod:`fpe`."""

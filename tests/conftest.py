@@ -1,0 +1,20 @@
+"""Test hygiene: floating-point errors raise, matplotlib draws off-screen, RNGs are explicit."""
+
+import os
+
+os.environ.setdefault("MPLBACKEND", "Agg")
+
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+
+@pytest.fixture(autouse=True)
+def _raise_on_floating_point_errors():
+    old = np.seterr(all="raise")
+    yield
+    np.seterr(**old)
+
+
+@pytest.fixture
+def rng():
+    return np.random.default_rng(20261213)
