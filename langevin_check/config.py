@@ -1,0 +1,238 @@
+"""Validated run configuration of a Monte Carlo first-passage simulation.
+
+Every public entry point funnels its keyword arguments through
+:func:`make_config`, so bad input is refused with a
+:class:`~fpe.errors.ParameterError` naming the argument before any particle moves.
+The frozen :class:`SimulationConfig` is also what a checkpoint is tied to:
+:meth:`SimulationConfig.fingerprint` hashes it, and a chunk file carrying a
+different hash is refused instead of being mixed into the result.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+from dataclasses import asdict, dataclass
+from typing import Any
+
+from fpe import __version__ as fpe_version
+from fpe.errors import ParameterError
+from fpe.models.parameters import (
+    FreeABPParameters,
+    OpticalTrapParameters,
+    PhotonNudgingParameters,
+)
+from fpe.validation import (
+    require_choice,
+    require_positive,
+    require_positive_int,
+    require_real,
+)
+
+__all__ = [
+    "CLIP_POLICIES",
+    "DYNAMICS",
+    "NUDGING_ORIENTATIONS",
+    "SimulationConfig",
+    "make_config",
+    "steps_per_delay",
+]
+
+#: Dynamics names accepted by :func:`langevin_check.simulate_first_passage`.
+DYNAMICS = ("delayed", "small-delay", "self-consistent", "coarse-grained", "nudging")
+#: Intensity-positivity policies: clip 1 + beta*Dx at zero, or raise.
+CLIP_POLICIES = ("zero", "raise")
+#: Orientation used by the photon-nudging controller.
+NUDGING_ORIENTATIONS = ("estimated", "true")
+#: Closure law of :mod:`fpe.models.closures` behind each Markov dynamics name.
+CLOSURE_OF_DYNAMICS = {"small-delay": "linear", "self-consistent": "self-consistent"}
+
+# Relative tolerance on delay/dt being an integer: generous enough for decimal
+# step sizes such as 0.01 (1/0.01 = 100.00000000000001), far below one step.
+_INTEGRAL_TOLERANCE = 1e-9
+
+
+def steps_per_delay(delay: float, dt: float) -> int:
+    """Number of time steps m = delay/dt of the exact history buffer.
+
+    Parameters
+    ----------
+    delay : float
+        Feedback delay delta (units of delta).
+    dt : float
+        Time step (units of delta), > 0.
+
+    Returns
+    -------
+    int
+        m >= 1 such that m * dt equals the delay within round-off.
+
+    Raises
+    ------
+    ParameterError
+        Naming ``dt`` when delay/dt is not an integer (the delayed position
+        x(t - delta) would have to be interpolated, which the Euler--Maruyama
+        scheme with an exact history buffer does not do).
+    """
+    dt = require_positive("dt", dt, hint="the time step, in delta")
+    ratio = delay / dt
+    m = round(ratio)
+    if m < 1 or abs(ratio - m) > _INTEGRAL_TOLERANCE * max(1.0, ratio):
+        raise ParameterError(
+            "dt", dt, f"a divisor of the delay {delay:g} (delay/dt = {ratio:.6g} must be an integer)",
+            f"use dt = {delay / max(1, math.ceil(ratio)):.6g}",
+        )
+    return int(m)
+
+
+@dataclass(frozen=True, kw_only=True)
+class SimulationConfig:
+    """Everything that determines the numbers of a run (and nothing that does not).
+
+    Attributes
+    ----------
+    params : OpticalTrapParameters or PhotonNudgingParameters
+        Physical parameters (units: sigma, delta).
+    dynamics : str
+        One of :data:`DYNAMICS`.
+    orientation : str or None
+        ``"estimated"`` or ``"true"`` for nudging, ``None`` otherwise.
+    clip : str
+        Intensity policy, one of :data:`CLIP_POLICIES`.
+    n : int
+        Number of particles.
+    dt : float
+        Time step (delta).
+    seed : int
+        Root seed of all random streams.
+    t_max : float or None
+        Censoring time (delta); ``None`` runs until every particle arrived.
+    x_min : float or None
+        Reflecting wall position (sigma) for the trap dynamics; ``None`` = no wall.
+    chunk_size : int
+        Particles per independent chunk (fixes the random streams).
+    phi0 : float or None
+        Initial in-plane orientation angle (rad); ``None`` = uniform.
+    record : int
+        Number of particles (of chunk 0) whose trajectories are recorded.
+    stride : int
+        Recording stride in time steps.
+    """
+
+    params: OpticalTrapParameters | PhotonNudgingParameters
+    dynamics: str
+    orientation: str | None
+    clip: str
+    n: int
+    dt: float
+    seed: int
+    t_max: float | None
+    x_min: float | None
+    chunk_size: int
+    phi0: float | None
+    record: int
+    stride: int
+
+    @property
+    def n_chunks(self) -> int:
+        """Number of chunks, fixed by n and chunk_size (never by the worker count)."""
+        return -(-self.n // self.chunk_size)
+
+    def chunk_bounds(self, index: int) -> tuple[int, int]:
+        """First particle index and particle count of chunk ``index``."""
+        start = index * self.chunk_size
+        return start, min(self.chunk_size, self.n - start)
+
+    @property
+    def history_steps(self) -> int | None:
+        """Steps m = delay/dt of the history buffer, or None for Markov dynamics."""
+        if self.dynamics == "delayed" or (
+            self.dynamics == "nudging" and self.orientation == "estimated"
+        ):
+            return steps_per_delay(self.params.delay, self.dt)
+        return None
+
+    def as_record(self) -> dict[str, Any]:
+        """JSON-ready description (provenance and checkpoint fingerprint)."""
+        record = asdict(self)
+        record["params"] = self.params.to_dict()
+        record["version"] = fpe_version
+        return record
+
+    def fingerprint(self) -> str:
+        """SHA-256 of :meth:`as_record`; identifies the run a chunk file belongs to."""
+        text = json.dumps(self.as_record(), sort_keys=True, default=str)
+        return hashlib.sha256(text.encode()).hexdigest()
+
+
+def _require_seed(seed: Any) -> int:
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ParameterError("seed", seed, "an integer >= 0", "give e.g. seed=12345")
+    return seed
+
+
+def make_config(
+    params: Any,
+    *,
+    dynamics: str,
+    orientation: str | None = None,
+    clip: str = "zero",
+    n: int,
+    dt: float,
+    seed: int,
+    t_max: float | None = None,
+    x_min: float | None = None,
+    chunk_size: int = 4096,
+    phi0: float | None = None,
+    record: int = 0,
+    stride: int = 1,
+) -> SimulationConfig:
+    """Validate the keyword configuration of a first-passage run (see ``simulate_first_passage``)."""
+    require_choice("dynamics", dynamics, DYNAMICS)
+    if dynamics == "nudging":
+        if not isinstance(params, PhotonNudgingParameters):
+            raise ParameterError("params", type(params).__name__, "PhotonNudgingParameters",
+                                 "dynamics='nudging' needs the photon-nudging parameters")
+        orientation = "estimated" if orientation is None else orientation
+        require_choice("orientation", orientation, NUDGING_ORIENTATIONS)
+        if x_min is not None:
+            raise ParameterError("x_min", x_min, "None for nudging",
+                                 "the nudging plane has no wall; the target is a disk")
+    else:
+        if isinstance(params, FreeABPParameters):
+            raise ParameterError("params", "FreeABPParameters", "OpticalTrapParameters",
+                                 "the free ABP has no target: use simulate_free_abp")
+        if not isinstance(params, OpticalTrapParameters):
+            raise ParameterError("params", type(params).__name__, "OpticalTrapParameters")
+        if orientation is not None:
+            raise ParameterError("orientation", orientation, "None for the optical trap",
+                                 "the trap models use the true orientation; rotation is "
+                                 "set by params.rotation")
+    require_choice("clip", clip, CLIP_POLICIES)
+    n = require_positive_int("n", n)
+    dt = require_positive("dt", dt, hint="the time step, in delta")
+    seed = _require_seed(seed)
+    if t_max is not None:
+        t_max = require_positive("t_max", t_max, hint="censoring time in delta, or None")
+    if x_min is not None:
+        x_min = require_real("x_min", x_min)
+        if x_min >= 0.0:
+            raise ParameterError("x_min", x_min, "< 0 or None",
+                                 "the start x = 0 must lie inside the wall")
+    chunk_size = require_positive_int("chunk_size", chunk_size)
+    if phi0 is not None:
+        phi0 = require_real("phi0", phi0)
+    record = require_positive_int("record", record, minimum=0)
+    if record > min(n, chunk_size):
+        raise ParameterError("record", record, f"<= min(n, chunk_size) = {min(n, chunk_size)}",
+                             "trajectories are recorded from the first chunk only")
+    stride = require_positive_int("stride", stride)
+    config = SimulationConfig(
+        params=params, dynamics=dynamics, orientation=orientation, clip=clip, n=n, dt=dt,
+        seed=seed, t_max=t_max, x_min=x_min, chunk_size=chunk_size, phi0=phi0,
+        record=record, stride=stride,
+    )
+    # Evaluated now so that a non-integral delay/dt fails before any work is scheduled.
+    _ = config.history_steps
+    return config

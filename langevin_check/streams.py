@@ -1,0 +1,67 @@
+"""Independent random streams per chunk, and block-wise Gaussian noise.
+
+Reproducibility does not depend on how chunks are distributed over workers:
+chunk ``i`` always draws from ``SeedSequence(entropy=seed, spawn_key=(i,))``,
+which is exactly the i-th child of ``SeedSequence(seed).spawn``.  Normals are
+generated in blocks with ``Generator.standard_normal(out=...)`` so the time
+loop does not allocate.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["NormalBlocks", "chunk_generator"]
+
+
+def chunk_generator(seed: int, chunk_index: int) -> np.random.Generator:
+    """The random generator of chunk ``chunk_index`` under root seed ``seed``.
+
+    Parameters
+    ----------
+    seed : int
+        Root seed of the run.
+    chunk_index : int
+        Index of the chunk (0-based); each index gets a statistically
+        independent stream.
+    """
+    sequence = np.random.SeedSequence(entropy=seed, spawn_key=(chunk_index,))
+    return np.random.Generator(np.random.PCG64(sequence))
+
+
+class NormalBlocks:
+    """Pre-generated standard normals of shape (rows, n) per time step.
+
+    Parameters
+    ----------
+    rng : numpy.random.Generator
+        Stream to draw from.
+    rows : int
+        Independent normals per particle and step (e.g. 1 rotational + 2 translational).
+    n : int
+        Number of particles in the working set.
+    block : int
+        Steps per refill; larger blocks amortise the call overhead.
+    """
+
+    def __init__(self, rng: np.random.Generator, rows: int, n: int, block: int = 32) -> None:
+        self.rng = rng
+        self.rows = rows
+        self.block = block
+        self._buffer = np.empty((block, rows, n))
+        self._next = block
+
+    def resize(self, n: int) -> None:
+        """Adapt to a compacted working set of ``n`` particles (unused normals are discarded)."""
+        self._buffer = np.empty((self.block, self.rows, n))
+        self._next = self.block
+
+    def draw(self) -> np.ndarray:
+        """Normals of the next step, a view of shape (rows, n) valid until the next call."""
+        if self._next == self.block:
+            if self.rows and self._buffer.shape[2]:
+                self.rng.standard_normal(out=self._buffer)
+            self._next = 0
+        view = self._buffer[self._next]
+        self._next += 1
+        return view
