@@ -28,23 +28,67 @@ class DiskOrientation:
         Rotational diffusion constant D_R (1/delta).
     dt : float
         Time step (delta).
+
+    Notes
+    -----
+    phi is advanced exactly.  Instead of evaluating cos and sin of phi every
+    step (the costliest part of a trap step), e is rotated by the increment
+    a = sqrt(2 D_R dt) xi with cos a ~ 1 - a^2/2 + a^4/24 and sin a ~ a - a^3/6.
+    The rotation angle then errs by O(a^5/120) per step (~1e-11 for the
+    paper's D_R dt = 1.5e-4) and |e| drifts by O(a^6), so e is recomputed
+    from phi every 256 steps.  For kick sizes sqrt(2 D_R dt) > 0.05 the exact
+    cos/sin are used every step.
     """
 
     noise_rows = 1
+    _RESYNC_EVERY = 256
+    _FAST_KICK_LIMIT = 0.05
 
     def __init__(self, phi: np.ndarray, d_rot: float, dt: float) -> None:
         self.phi = np.array(phi, dtype=float)
-        self.kick = np.sqrt(2.0 * d_rot * dt)
-        self.ex = np.cos(self.phi)
-        self.ey = np.sin(self.phi)
-        self._tmp = np.empty_like(self.phi)
+        self.kick = float(np.sqrt(2.0 * d_rot * dt))
+        self.fast = self.kick <= self._FAST_KICK_LIMIT
+        self._steps = 0
+        self._allocate(self.phi.size)
+        self._resync()
+
+    def _allocate(self, n: int) -> None:
+        self.ex = np.empty(n)
+        self.ey = np.empty(n)
+        self._a = np.empty(n)
+        self._a2 = np.empty(n)
+        self._cos = np.empty(n)
+        self._sin = np.empty(n)
+        self._tmp = np.empty(n)
+
+    def _resync(self) -> None:
+        np.cos(self.phi, out=self.ex)
+        np.sin(self.phi, out=self.ey)
 
     def advance(self, normals: np.ndarray) -> None:
         """Advance by one step with ``normals`` of shape (1, n)."""
-        np.multiply(normals[0], self.kick, out=self._tmp)
-        self.phi += self._tmp
-        np.cos(self.phi, out=self.ex)
-        np.sin(self.phi, out=self.ey)
+        a, a2, c, s, tmp = self._a, self._a2, self._cos, self._sin, self._tmp
+        np.multiply(normals[0], self.kick, out=a)
+        self.phi += a
+        self._steps += 1
+        if not self.fast or self._steps % self._RESYNC_EVERY == 0:
+            self._resync()
+            return
+        np.multiply(a, a, out=a2)
+        np.multiply(a2, 1.0 / 24.0, out=c)
+        c -= 0.5
+        c *= a2
+        c += 1.0
+        np.multiply(a2, -1.0 / 6.0, out=s)
+        s += 1.0
+        s *= a
+        ex, ey = self.ex, self.ey
+        np.multiply(ey, s, out=tmp)
+        ey *= c
+        np.multiply(ex, s, out=a2)
+        ey += a2
+        ex *= c
+        ex -= tmp
 
     def angle(self, rows: np.ndarray) -> np.ndarray:
         """In-plane orientation angle (rad, unwrapped) of the given rows."""
@@ -53,9 +97,9 @@ class DiskOrientation:
     def compact(self, keep: np.ndarray) -> None:
         """Keep only the rows ``keep`` (working-set compaction)."""
         self.phi = self.phi[keep]
-        self.ex = self.ex[keep]
-        self.ey = self.ey[keep]
-        self._tmp = np.empty_like(self.phi)
+        ex, ey = self.ex[keep], self.ey[keep]
+        self._allocate(keep.size)
+        self.ex[:], self.ey[:] = ex, ey
 
 
 class SphereOrientation:

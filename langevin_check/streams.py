@@ -2,7 +2,8 @@
 
 Reproducibility does not depend on how chunks are distributed over workers:
 chunk ``i`` always draws from ``SeedSequence(entropy=seed, spawn_key=(i,))``,
-which is exactly the i-th child of ``SeedSequence(seed).spawn``.  Normals are
+which is exactly the i-th child of ``SeedSequence(seed).spawn``, feeding an
+SFC64 bit generator.  Normals are
 generated in blocks with ``Generator.standard_normal(out=...)`` so the time
 loop does not allocate.
 """
@@ -26,7 +27,9 @@ def chunk_generator(seed: int, chunk_index: int) -> np.random.Generator:
         independent stream.
     """
     sequence = np.random.SeedSequence(entropy=seed, spawn_key=(chunk_index,))
-    return np.random.Generator(np.random.PCG64(sequence))
+    # SFC64 passes the usual statistical batteries and draws normals ~20 % faster
+    # than PCG64, which matters because normals dominate the cost of a step.
+    return np.random.Generator(np.random.SFC64(sequence))
 
 
 class NormalBlocks:

@@ -1,0 +1,172 @@
+r"""Backward (adjoint) solvers: MFPT field, higher moments, splitting probabilities.
+
+With the generator Q (columns sum to minus the sink rates), the backward
+Kolmogorov operator on functions of the start cell is Q^T, and
+
+.. math::
+
+    Q^T T_1 = -\mathbf 1,\qquad Q^T T_n = -n\,T_{n-1},\qquad Q^T \pi_k = -s_k,
+
+give the raw moments <tau^n | start c> and the probability pi_k of ending in
+sink k.  All of them reuse one factorisation of Q.  For a start distribution
+P0 the mean is P0 . T_1 = 1^T (-Q)^{-1} P0 = integral of S(t) dt, which is the
+forward solver's survival integral (the duality tested in the suite).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .assembly import Generator
+from .boundary import Reflecting
+from .errors import ParameterError
+from .linalg import make_solver
+from .results import MFPTResult, make_provenance
+from .validation import require_positive_int
+
+__all__ = [
+    "mean_first_passage_time",
+    "first_passage_moments",
+    "splitting_probabilities",
+    "occupation_density",
+    "resolve_initial",
+]
+
+FloatArray = NDArray[np.float64]
+
+
+def resolve_initial(generator: Generator, initial: Any) -> FloatArray:
+    """Start probabilities from an array or a coordinate mapping such as ``{"x": 0.0}``."""
+    if initial is None:
+        raise ParameterError("initial", None, "cell probabilities or a coordinate mapping",
+                             "e.g. initial={'x': 0.0} for x = 0 with the other axes uniform")
+    if isinstance(initial, Mapping):
+        return generator.initial_distribution(dict(initial))
+    return generator.as_initial(initial)
+
+
+def _reflecting_layer_cells(generator: Generator) -> dict[str, NDArray[np.bool_]]:
+    """Active-cell masks of the first cell layer along each reflecting side of a bounded axis."""
+    grid = generator.grid
+    layers: dict[str, NDArray[np.bool_]] = {}
+    for k, (axis, sides) in enumerate(zip(grid.axes, generator.boundaries, strict=True)):
+        if axis.periodic:
+            continue
+        for side, cond in zip(("lower", "upper"), sides, strict=True):
+            if isinstance(cond, Reflecting):
+                mask = np.zeros(grid.shape, dtype=bool)
+                index = [slice(None)] * grid.ndim
+                index[k] = 0 if side == "lower" else axis.n - 1
+                mask[tuple(index)] = True
+                layers[f"{axis.name}.{side}"] = mask.ravel()[generator.active]
+    return layers
+
+
+def mean_first_passage_time(
+    generator: Generator,
+    initial: Any,
+    *,
+    moments: int = 3,
+    method: str = "auto",
+    rtol: float = 1e-10,
+    wall_diagnostics: bool = True,
+    **solver_options: Any,
+) -> MFPTResult:
+    """MFPT, raw moments and splitting probabilities from one factorisation of Q.
+
+    Parameters
+    ----------
+    generator : Generator
+        Assembled generator with at least one sink.
+    initial : array_like or mapping
+        Start cell probabilities (active cells or full grid) or coordinates,
+        e.g. ``{"x": 0.0}`` (axes not given are uniform).
+    moments : int
+        Number of raw moments <tau^n>, n = 1..moments (>= 1).
+    method : {"auto", "direct", "iterative", "gmres", "bicgstab"}
+        Linear solver; ``"auto"`` is SuperLU up to 4e5 cells, ILU-GMRES above.
+    rtol : float
+        Required relative residual of every solve (checked; ConvergenceError otherwise).
+    wall_diagnostics : bool
+        Also solve Q G = -P0 for the occupation density and report the expected
+        time spent in the first cell layer of each reflecting wall.
+    **solver_options
+        Passed to :class:`~fpe.linalg.IterativeSolver` (drop_tol, fill_factor, maxiter, restart).
+
+    Returns
+    -------
+    MFPTResult
+    """
+    start = time.perf_counter()
+    moments = require_positive_int("moments", moments)
+    if not generator.sinks:
+        raise ParameterError("generator", "no sinks", "a generator with an absorbing boundary or region",
+                             "the mean first-passage time is infinite without a sink")
+    p0 = resolve_initial(generator, initial)
+    solver = make_solver(generator.matrix, method=method, rtol=rtol, **solver_options)
+    n = generator.size
+    fields_: list[FloatArray] = []
+    previous = np.ones(n)
+    for order in range(1, moments + 1):
+        t_n = solver.solve(-order * previous, transpose=True)
+        fields_.append(t_n)
+        previous = t_n
+    values = tuple(float(p0 @ f) for f in fields_)
+    split_fields = {label: solver.solve(-rates, transpose=True) for label, rates in generator.sinks.items()}
+    splitting = {label: float(p0 @ f) for label, f in split_fields.items()}
+    diagnostics: dict[str, Any] = dict(solver.info())
+    if wall_diagnostics:
+        occupation = solver.solve(-p0, transpose=False)
+        layers = _reflecting_layer_cells(generator)
+        diagnostics["wall_layer_time"] = {name: float(occupation[m].sum()) for name, m in layers.items()}
+        diagnostics["wall_layer_fraction"] = {
+            name: float(occupation[m].sum() / values[0]) if values[0] > 0 else float("nan")
+            for name, m in layers.items()}
+        diagnostics["occupation_total"] = float(occupation.sum())
+    diagnostics["wall_seconds"] = time.perf_counter() - start
+    diagnostics["assembly_seconds"] = generator.assembly_seconds
+    mean = values[0]
+    variance = values[1] - mean**2 if moments >= 2 else float("nan")
+    total_split = sum(splitting.values())
+    status, message = 0, "converged"
+    if abs(total_split - 1.0) > 1e-6:
+        status, message = 1, f"splitting probabilities sum to {total_split:.8f}, not 1"
+    provenance = make_provenance(generator, {"backward": solver.kind, "rtol": rtol, "moments": moments})
+    return MFPTResult(
+        value=mean,
+        field=generator.expand(fields_[0]),
+        moments=values,
+        moment_fields=np.stack([generator.expand(f) for f in fields_]),
+        variance=float(variance),
+        std=float(np.sqrt(variance)) if variance >= 0 else float("nan"),
+        splitting=splitting,
+        splitting_fields={k: generator.expand(v) for k, v in split_fields.items()},
+        residual=solver.max_residual,
+        solver=solver.kind,
+        status=status,
+        message=message,
+        diagnostics=diagnostics,
+        provenance=provenance,
+    )
+
+
+def first_passage_moments(generator: Generator, initial: Any, *, order: int = 3, **options: Any) -> tuple[float, ...]:
+    """Raw moments <tau^n>, n = 1..order, from the start distribution (see :func:`mean_first_passage_time`)."""
+    return mean_first_passage_time(generator, initial, moments=order, wall_diagnostics=False, **options).moments
+
+
+def splitting_probabilities(generator: Generator, initial: Any, **options: Any) -> dict[str, float]:
+    """Probability of ending in each sink from the start distribution."""
+    return mean_first_passage_time(generator, initial, moments=1, wall_diagnostics=False, **options).splitting
+
+
+def occupation_density(generator: Generator, initial: Any, *, method: str = "auto", rtol: float = 1e-10) -> FloatArray:
+    """Expected time spent in each cell before absorption, G = -Q^{-1} P0 (grid shape; NaN in absorbing regions)."""
+    p0 = resolve_initial(generator, initial)
+    solver = make_solver(generator.matrix, method=method, rtol=rtol)
+    return generator.expand(solver.solve(-p0))

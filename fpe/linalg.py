@@ -1,0 +1,161 @@
+"""Sparse linear solves shared by the forward and backward solvers.
+
+:class:`DirectSolver` factorises a matrix once with SuperLU and solves with it
+or with its transpose, which is how the adjoint reuses the forward
+factorisation.  :class:`IterativeSolver` is the path for large 3-axis grids:
+GMRES (or BiCGSTAB) preconditioned by an incomplete LU factorisation, with the
+true residual checked after every solve and :class:`~fpe.errors.ConvergenceError`
+raised when it is not met.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+from numpy.typing import NDArray
+
+from .errors import ConvergenceError, NonFiniteError
+from .validation import require_choice
+
+__all__ = ["DirectSolver", "IterativeSolver", "make_solver"]
+
+FloatArray = NDArray[np.float64]
+
+
+def _relative_residual(matrix: sp.spmatrix, x: FloatArray, b: FloatArray) -> float:
+    r = matrix @ x - b
+    return float(np.linalg.norm(r) / max(np.linalg.norm(b), 1e-300))
+
+
+class DirectSolver:
+    """SuperLU factorisation of ``matrix`` (CSC), usable for A x = b and A^T x = b.
+
+    Parameters
+    ----------
+    matrix : sparse matrix, shape (n, n)
+        The matrix to factorise.
+    """
+
+    kind = "direct"
+
+    def __init__(self, matrix: sp.spmatrix) -> None:
+        start = time.perf_counter()
+        self.matrix = sp.csc_matrix(matrix)
+        self._transpose = None
+        try:
+            self._lu = spla.splu(self.matrix)
+        except RuntimeError as exc:
+            raise ConvergenceError(f"sparse LU factorisation failed: {exc} (is the generator singular? "
+                                   "every cell must be able to reach a sink)") from exc
+        self.factor_seconds = time.perf_counter() - start
+        self.solves = 0
+        self.max_residual = 0.0
+
+    def solve(self, b: Any, *, transpose: bool = False) -> FloatArray:
+        """Solve A x = b (or A^T x = b) and record the relative residual."""
+        b = np.asarray(b, dtype=float)
+        x = self._lu.solve(b, trans="T" if transpose else "N")
+        self.solves += 1
+        if not np.all(np.isfinite(x)):
+            raise NonFiniteError("the direct solve returned NaN/inf (singular generator?)")
+        a = self.matrix.T if transpose else self.matrix
+        self.max_residual = max(self.max_residual, _relative_residual(a, x, b))
+        return x
+
+    def info(self) -> dict[str, Any]:
+        """Diagnostics of the factorisation."""
+        return {"solver": "direct (SuperLU)", "factor_seconds": self.factor_seconds,
+                "solves": self.solves, "max_relative_residual": self.max_residual,
+                "fill_nnz": int(self._lu.L.nnz + self._lu.U.nnz)}
+
+
+class IterativeSolver:
+    """Preconditioned Krylov solves with a checked residual.
+
+    Parameters
+    ----------
+    matrix : sparse matrix, shape (n, n)
+        The matrix A.
+    method : {"gmres", "bicgstab"}
+        Krylov method.
+    rtol : float
+        Required relative residual ||A x - b|| / ||b||.
+    drop_tol, fill_factor : float
+        Incomplete-LU settings (scipy.sparse.linalg.spilu).
+    maxiter : int
+        Iteration limit (restart cycles for GMRES).
+    """
+
+    kind = "iterative"
+
+    def __init__(self, matrix: sp.spmatrix, *, method: str = "gmres", rtol: float = 1e-10,
+                 drop_tol: float = 1e-5, fill_factor: float = 20.0, maxiter: int = 2000,
+                 restart: int = 50) -> None:
+        require_choice("iterative method", method, ("gmres", "bicgstab"))
+        start = time.perf_counter()
+        self.matrix = sp.csc_matrix(matrix)
+        self.method, self.rtol, self.maxiter, self.restart = method, rtol, maxiter, restart
+        try:
+            self._ilu = spla.spilu(self.matrix, drop_tol=drop_tol, fill_factor=fill_factor)
+        except RuntimeError as exc:
+            raise ConvergenceError(f"incomplete LU preconditioner failed: {exc}") from exc
+        self.factor_seconds = time.perf_counter() - start
+        self.solves = 0
+        self.iterations: list[int] = []
+        self.max_residual = 0.0
+
+    def solve(self, b: Any, *, transpose: bool = False, x0: Any = None) -> FloatArray:
+        """Solve A x = b (or A^T x = b); raise ConvergenceError if the residual is not met."""
+        b = np.asarray(b, dtype=float)
+        a = self.matrix.T.tocsr() if transpose else self.matrix.tocsr()
+        trans = "T" if transpose else "N"
+        n = a.shape[0]
+        precond = spla.LinearOperator((n, n), matvec=lambda v: self._ilu.solve(v, trans=trans))
+        count = [0]
+
+        def callback(_: Any) -> None:
+            count[0] += 1
+
+        # The Krylov tolerance is set a bit below the target because GMRES
+        # monitors the preconditioned residual, not the true one checked below.
+        if self.method == "gmres":
+            x, info = spla.gmres(a, b, x0=x0, M=precond, rtol=0.1 * self.rtol, atol=0.0,
+                                 restart=self.restart, maxiter=self.maxiter, callback=callback,
+                                 callback_type="pr_norm")
+        else:
+            x, info = spla.bicgstab(a, b, x0=x0, M=precond, rtol=0.1 * self.rtol, atol=0.0,
+                                    maxiter=self.maxiter, callback=callback)
+        self.solves += 1
+        self.iterations.append(count[0])
+        if not np.all(np.isfinite(x)):
+            raise NonFiniteError(f"{self.method} returned NaN/inf")
+        residual = _relative_residual(a, x, b)
+        self.max_residual = max(self.max_residual, residual)
+        if residual > self.rtol:
+            raise ConvergenceError(
+                f"{self.method} did not converge: relative residual {residual:.2e} > rtol {self.rtol:.1e} "
+                f"after {count[0]} iterations (info={info}); try method='direct', a smaller drop_tol "
+                "or a coarser grid")
+        return x
+
+    def info(self) -> dict[str, Any]:
+        """Diagnostics of the preconditioner and the solves."""
+        return {"solver": f"iterative ({self.method} + ILU)", "factor_seconds": self.factor_seconds,
+                "solves": self.solves, "iterations": self.iterations,
+                "max_relative_residual": self.max_residual, "ilu_nnz": int(self._ilu.L.nnz + self._ilu.U.nnz)}
+
+
+def make_solver(matrix: sp.spmatrix, *, method: str = "auto", rtol: float = 1e-10,
+                **options: Any) -> DirectSolver | IterativeSolver:
+    """A direct solver for moderate sizes, an iterative one above ~4e5 unknowns (``method="auto"``)."""
+    require_choice("method", method, ("auto", "direct", "iterative", "gmres", "bicgstab"))
+    if method == "auto":
+        method = "direct" if matrix.shape[0] <= 400_000 else "iterative"
+    if method == "direct":
+        return DirectSolver(matrix)
+    krylov = "gmres" if method in ("iterative", "gmres") else "bicgstab"
+    return IterativeSolver(matrix, method=krylov, rtol=rtol, **options)
