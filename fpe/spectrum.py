@@ -1,0 +1,73 @@
+"""Spectral quantities of the generator: slowest relaxation rate and stationary distributions."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+from numpy.typing import NDArray
+
+from .assembly import Generator
+from .errors import ConvergenceError, NegativeProbabilityError, ParameterError
+from .linalg import DirectSolver
+from .validation import require_positive_int
+
+__all__ = ["slowest_relaxation_rate", "stationary_distribution"]
+
+FloatArray = NDArray[np.float64]
+
+
+def slowest_relaxation_rate(generator: Generator, *, k: int = 1, tol: float = 1e-10) -> FloatArray | float:
+    """The k slowest decay rates -Re(mu) of Q (1/time), by shift-invert Arnoldi about 0.
+
+    For an absorbing problem the smallest rate lambda_1 > 0 sets the tail of the
+    arrival-time density, f(t) ~ exp(-lambda_1 t), which is how densities are
+    continued past t_max.  Returns a float for ``k == 1``, else an array sorted ascending.
+    """
+    k = require_positive_int("k", k)
+    n = generator.size
+    if n < 3:
+        rates = np.sort(-np.linalg.eigvals(generator.matrix.toarray()).real)
+        return float(rates[0]) if k == 1 else rates[:k]
+    if k >= n - 1:
+        raise ParameterError("k", k, f"< {n - 1} (number of active cells - 1)")
+    try:
+        mu = spla.eigs(generator.matrix.tocsc(), k=k, sigma=0.0, which="LM", tol=tol,
+                       return_eigenvectors=False)
+    except (spla.ArpackNoConvergence, RuntimeError) as exc:
+        raise ConvergenceError(f"shift-invert eigs did not converge: {exc}") from exc
+    rates = np.sort(-mu.real)
+    return float(rates[0]) if k == 1 else rates
+
+
+def stationary_distribution(generator: Generator, **_: Any) -> FloatArray:
+    """Stationary cell probabilities of a closed generator (no sinks): Q p = 0, sum p = 1.
+
+    Solved directly as a bordered system: one balance equation (redundant,
+    because the columns of Q sum to zero) is replaced by the normalisation.
+    Returns the grid-shaped probabilities.
+
+    Raises
+    ------
+    ParameterError
+        If the generator has sinks (its only stationary state is empty).
+    NegativeProbabilityError
+        If the solution has significantly negative entries (non-M-matrix discretisations).
+    """
+    if generator.sinks and any(np.any(r > 0) for r in generator.sinks.values()):
+        raise ParameterError("generator", "has sinks", "a closed generator (reflecting/periodic only)",
+                             "use mean_first_passage_time or propagate for absorbing problems")
+    q = generator.matrix.tolil(copy=True)
+    row = int(np.argmax(np.abs(generator.matrix.diagonal())))
+    q[row, :] = np.ones(generator.size)
+    b = np.zeros(generator.size)
+    b[row] = 1.0
+    p = DirectSolver(sp.csc_matrix(q)).solve(b)
+    residual = float(np.abs(generator.matrix @ p).max() / max(np.abs(generator.matrix.diagonal()).max(), 1e-300))
+    if residual > 1e-8:
+        raise ConvergenceError(f"stationary solve residual {residual:.2e} (is the chain reducible?)")
+    if p.min() < -1e-10 * p.max():
+        raise NegativeProbabilityError(f"stationary distribution has negative entries (min {p.min():.3e})")
+    return generator.expand(np.maximum(p, 0.0) / np.maximum(p, 0.0).sum(), fill=0.0)
