@@ -170,7 +170,9 @@ def coarse_grained_mean_arrival_time(params: OpticalTrapParameters, *, wall: boo
 # channel width <y^2>
 # ----------------------------------------------------------------------------
 def paper_channel_width_y2(params: OpticalTrapParameters, t: ArrayLike) -> NDArray:
-    r"""Paper eq. ``y2`` as printed: <y^2(t)> = (D'/eta0)(1 - e^{-2 eta0 t}), D' = 2 D_T + tau_r v0^2.
+    r"""Paper eq. ``y2`` as printed: <y^2(t)> = (D'/eta0)(1 - e^{-2 eta0 t}).
+
+    D' = 2 D_T + tau_r v0^2.
 
     **This is twice the correct value of the model it is derived from**; see
     :func:`coarse_grained_channel_width_y2`.  D' is the squared noise
