@@ -1,0 +1,251 @@
+r"""The optical-trap model as Fokker--Planck problems on its exact reductions.
+
+Coordinates (``coords``) and what they resolve:
+
+``x,phi`` (2d) / ``x,u`` (3d)
+    Arrival at x = L.  The x-equation of every closure involves only x and the
+    orientation (e_x = cos phi, or u = e_x on the sphere), never y, so the
+    first-passage problem is *exactly* two-dimensional.  For spherical
+    rotation u = e_x performs Jacobi diffusion with backward generator
+    D_R[(1 - u^2) d_u^2 - 2u d_u] (Ito drift -2 D_R u, D_uu = D_R (1 - u^2)),
+    whose stationary density is uniform on [-1, 1].
+``x,y,phi``
+    The full state space of ``fl`` (2d only); reproduces both reductions.
+``y,phi``
+    Channel statistics: the y-equation involves only y and phi (2d).
+``x`` / ``x,y``
+    The coarse-grained model ``backf``/``flf`` (closure ``coarse-grained``).
+
+The x-domain is [x_min, L] with a reflecting wall at x_min (a parameter:
+:attr:`OpticalTrapParameters.x_min`) and absorption into sink ``"target"`` at
+x = L.  The y-domain is [-Y, Y] with reflecting walls, Y from
+:func:`channel_half_width`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ..assembly import Generator, assemble_generator
+from ..boundary import Absorbing, Reflecting
+from ..errors import ParameterError
+from ..grid import Grid, uniform_axis
+from ..model import DriftDiffusionModel
+from ..validation import require_choice
+from .closures import CLOSURES, closure_law, coarse_grained_diffusion, coarse_grained_drift
+from .parameters import OpticalTrapParameters
+
+__all__ = [
+    "RESOLUTIONS",
+    "COORDINATES",
+    "Resolution",
+    "channel_half_width",
+    "optical_trap_model",
+    "optical_trap_grid",
+    "optical_trap_generator",
+]
+
+TWO_PI = 2.0 * np.pi
+
+
+@dataclass(frozen=True)
+class Resolution:
+    """Grid spacing preset.
+
+    Attributes
+    ----------
+    dx : float
+        Cell width along x and y (sigma).
+    n_angle : int
+        Cells along phi (periodic) or u.
+    max_x_cells : int
+        Cap on x cells (dx grows for very long domains).
+    """
+
+    dx: float
+    n_angle: int
+    max_x_cells: int
+
+
+RESOLUTIONS: dict[str, Resolution] = {
+    "coarse": Resolution(dx=1.0, n_angle=32, max_x_cells=2000),
+    "default": Resolution(dx=0.5, n_angle=48, max_x_cells=4000),
+    "fine": Resolution(dx=0.25, n_angle=96, max_x_cells=8000),
+}
+
+COORDINATES = {
+    ("2d", "linear"): ("x,phi", "x,y,phi", "y,phi"),
+    ("2d", "self-consistent"): ("x,phi", "x,y,phi", "y,phi"),
+    ("2d", "coarse-grained"): ("x", "x,y"),
+    ("3d", "linear"): ("x,u",),
+    ("3d", "self-consistent"): ("x,u",),
+    ("3d", "coarse-grained"): ("x",),
+}
+
+
+def default_coordinates(rotation: str, closure: str) -> str:
+    """The fast exact reduction for arrival times: ``x,phi``, ``x,u`` or ``x``."""
+    return COORDINATES[(rotation, closure)][0]
+
+
+def channel_half_width(params: OpticalTrapParameters) -> float:
+    """Half-width Y of the y-domain: 8 standard deviations of the beta = 0 channel, at least 20 sigma.
+
+    The stationary <y^2> at beta = 0 is v0^2 tau_r / (2 eta0 (1 + eta0 tau_r)) + D_T/eta0
+    (see :mod:`fpe.formulas`); with eta0 = 0 there is no channel and Y = 40 sigma.
+    """
+    if params.eta0 <= 0:
+        return 40.0
+    var = params.v0**2 * params.tau_r / (2 * params.eta0 * (1 + params.eta0 * params.tau_r))
+    var += params.d_trans / params.eta0
+    return float(max(20.0, 8.0 * np.sqrt(var), 2.0 * params.v0 / params.eta0))
+
+
+def _x_axis(params: OpticalTrapParameters, res: Resolution, *, upper: float | None = None) -> Any:
+    lower, upper = params.x_min, params.L if upper is None else upper
+    n = int(np.ceil((upper - lower) / res.dx))
+    n = max(8, min(n, res.max_x_cells))
+    return uniform_axis("x", lower, upper, n)
+
+
+def optical_trap_model(params: OpticalTrapParameters, *, closure: str, coords: str) -> DriftDiffusionModel:
+    """The Ito drift--diffusion model of ``closure`` on ``coords`` (see module docstring)."""
+    require_choice("closure", closure, CLOSURES)
+    allowed = COORDINATES[(params.rotation, closure)]
+    require_choice(f"coords (rotation={params.rotation}, closure={closure})", coords, allowed)
+    described = {**params.to_dict(), "closure": closure, "coords": coords}
+    d_t = params.d_trans
+    if closure == "coarse-grained":
+        v, dif = coarse_grained_drift(params), coarse_grained_diffusion(params)
+        if coords == "x":
+            return DriftDiffusionModel(("x",), lambda x: (v,), lambda x: {(0, 0): dif},
+                                       name=f"optical-trap/{closure}", parameters=described)
+        eta0 = params.eta0
+        return DriftDiffusionModel(("x", "y"), lambda x, y: (v, -eta0 * y),
+                                   lambda x, y: {(0, 0): dif, (1, 1): dif},
+                                   name=f"optical-trap/{closure}", parameters=described)
+    law = closure_law(closure, params)
+    v0, eta0, d_r = params.v0, params.eta0, params.d_rot
+
+    if coords == "x,phi":
+        def drift(x: Any, phi: Any) -> tuple[Any, Any]:
+            return law.x_velocity(np.cos(phi)), 0.0
+
+        def diffusion(x: Any, phi: Any) -> dict[tuple[int, int], Any]:
+            out: dict[tuple[int, int], Any] = {(1, 1): d_r}
+            if d_t > 0:
+                out[(0, 0)] = 0.5 * law.x_noise(np.cos(phi)) ** 2
+            return out
+
+        return DriftDiffusionModel(("x", "phi"), drift, diffusion, name=f"optical-trap/{closure}",
+                                   parameters=described)
+    if coords == "x,u":
+        def drift_u(x: Any, u: Any) -> tuple[Any, Any]:
+            return law.x_velocity(u), -2.0 * d_r * u
+
+        def diffusion_u(x: Any, u: Any) -> dict[tuple[int, int], Any]:
+            out: dict[tuple[int, int], Any] = {(1, 1): d_r * (1.0 - u * u)}
+            if d_t > 0:
+                out[(0, 0)] = 0.5 * law.x_noise(u) ** 2
+            return out
+
+        return DriftDiffusionModel(("x", "u"), drift_u, diffusion_u, name=f"optical-trap/{closure}",
+                                   parameters=described)
+
+    def y_terms(y: Any, phi: Any) -> tuple[Any, Any, Any]:
+        e_x = np.cos(phi)
+        push = v0 * np.sin(phi) - eta0 * y
+        return e_x, push, law.intensity(e_x) * push
+
+    if coords == "y,phi":
+        def drift_y(y: Any, phi: Any) -> tuple[Any, Any]:
+            return y_terms(y, phi)[2], 0.0
+
+        def diffusion_y(y: Any, phi: Any) -> dict[tuple[int, int], Any]:
+            out: dict[tuple[int, int], Any] = {(1, 1): d_r}
+            if d_t > 0:
+                e_x, push, _ = y_terms(y, phi)
+                out[(0, 0)] = 0.5 * ((law.y_intensity_noise(e_x) * push) ** 2 + 2 * d_t)
+            return out
+
+        return DriftDiffusionModel(("y", "phi"), drift_y, diffusion_y, name=f"optical-trap/{closure}",
+                                   parameters=described)
+
+    def drift_xyz(x: Any, y: Any, phi: Any) -> tuple[Any, Any, Any]:
+        return law.x_velocity(np.cos(phi)), y_terms(y, phi)[2], 0.0
+
+    def diffusion_xyz(x: Any, y: Any, phi: Any) -> dict[tuple[int, int], Any]:
+        out: dict[tuple[int, int], Any] = {(2, 2): d_r}
+        if d_t > 0:
+            e_x, push, _ = y_terms(y, phi)
+            n_x = law.x_noise(e_x)
+            c_y = law.y_intensity_noise(e_x) * push
+            out[(0, 0)] = 0.5 * n_x**2
+            out[(0, 1)] = 0.5 * n_x * c_y
+            out[(1, 1)] = 0.5 * (c_y**2 + 2 * d_t)
+        return out
+
+    return DriftDiffusionModel(("x", "y", "phi"), drift_xyz, diffusion_xyz, name=f"optical-trap/{closure}",
+                               parameters=described)
+
+
+def optical_trap_grid(params: OpticalTrapParameters, *, coords: str, resolution: str | Resolution = "default",
+                      y_half_width: float | None = None, closed: bool = False) -> Grid:
+    """The grid of ``coords`` at a resolution preset (``"coarse"``, ``"default"``, ``"fine"``) or a Resolution."""
+    res = RESOLUTIONS[require_choice("resolution", resolution, tuple(RESOLUTIONS))] \
+        if isinstance(resolution, str) else resolution
+    half = channel_half_width(params) if y_half_width is None else float(y_half_width)
+    axes = []
+    for name in coords.split(","):
+        if name == "x":
+            axes.append(_x_axis(params, res))
+        elif name == "y":
+            axes.append(uniform_axis("y", -half, half, max(8, int(np.ceil(2 * half / res.dx)))))
+        elif name == "phi":
+            axes.append(uniform_axis("phi", 0.0, TWO_PI, res.n_angle, periodic=True))
+        elif name == "u":
+            axes.append(uniform_axis("u", -1.0, 1.0, res.n_angle))
+        else:
+            raise ParameterError("coords", coords, "axes among x, y, phi, u")
+    return Grid(tuple(axes))
+
+
+def optical_trap_generator(
+    params: OpticalTrapParameters,
+    *,
+    closure: str = "linear",
+    coords: str | None = None,
+    resolution: str | Resolution = "default",
+    scheme: str = "sg",
+    closed: bool = False,
+    y_half_width: float | None = None,
+) -> Generator:
+    """Assemble the optical-trap generator.
+
+    Parameters
+    ----------
+    params : OpticalTrapParameters
+        Physical parameters (units sigma, delta).
+    closure : {"linear", "self-consistent", "coarse-grained"}
+        Markov closure of the delayed model.
+    coords : str, optional
+        Reduction; default the fastest exact one for arrival times.
+    resolution : {"coarse", "default", "fine"} or Resolution
+        Grid preset.
+    scheme : str
+        Face-flux scheme.
+    closed : bool
+        Reflect at x = L as well (no sink), e.g. for channel statistics in (x, y, phi).
+    y_half_width : float, optional
+        Half-width of the y-domain; default :func:`channel_half_width`.
+    """
+    coords = coords or default_coordinates(params.rotation, closure)
+    model = optical_trap_model(params, closure=closure, coords=coords)
+    grid = optical_trap_grid(params, coords=coords, resolution=resolution, y_half_width=y_half_width)
+    boundaries: dict[str, Any] = {}
+    if "x" in grid.names:
+        boundaries["x"] = (Reflecting(), Reflecting() if closed else Absorbing("target"))
+    return assemble_generator(grid, model, boundaries, scheme=scheme)
