@@ -80,7 +80,8 @@ def steps_per_delay(delay: float, dt: float) -> int:
     m = round(ratio)
     if m < 1 or abs(ratio - m) > _INTEGRAL_TOLERANCE * max(1.0, ratio):
         raise ParameterError(
-            "dt", dt, f"a divisor of the delay {delay:g} (delay/dt = {ratio:.6g} must be an integer)",
+            "dt", dt,
+            f"a divisor of the delay {delay:g} (delay/dt = {ratio:.6g} must be an integer)",
             f"use dt = {delay / max(1, math.ceil(ratio)):.6g}",
         )
     return int(m)
@@ -188,7 +189,7 @@ def make_config(
     record: int = 0,
     stride: int = 1,
 ) -> SimulationConfig:
-    """Validate the keyword configuration of a first-passage run (see ``simulate_first_passage``)."""
+    """Validate the keyword configuration of a run (see ``simulate_first_passage``)."""
     require_choice("dynamics", dynamics, DYNAMICS)
     if dynamics == "nudging":
         if not isinstance(params, PhotonNudgingParameters):

@@ -1,4 +1,6 @@
-r"""Photon nudging towards the target B = (L, 0) (paper eqs. ``vectors``, ``alpa``, ``hvectors``, ``velot``, ``1p``).
+r"""Photon nudging towards the target B = (L, 0).
+
+Paper eqs. ``vectors``, ``alpa``, ``hvectors``, ``velot``, ``1p``:
 
 .. math::
 

@@ -3,7 +3,8 @@ r"""Rotational diffusion of the orientation vector e, in 2d (disk) and 3d (spher
 Disk-like rotation (eq. ``1``): :math:`\dot\phi = \sqrt{2 D_R}\,\xi_R`, whose
 Euler--Maruyama step is exact (additive noise); e = (cos phi, sin phi).
 
-Spherical rotation (eqs. ``eq:3D``, ``bio1``): :math:`\dot{\bf e} = \sqrt{2D_R}\,{\bf e}\times\xi_r`.
+Spherical rotation (eqs. ``eq:3D``, ``bio1``):
+:math:`\dot{\bf e} = \sqrt{2D_R}\,{\bf e}\times\xi_r`.
 Each step rotates e by the random rotation vector
 :math:`\omega = \sqrt{2 D_R\,dt}\,(\xi_1,\xi_2,\xi_3)` with Rodrigues' formula, which
 keeps |e| = 1 to round-off and reproduces <e(t).e(0)> = exp(-2 D_R t) = exp(-t/tau_r).

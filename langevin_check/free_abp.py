@@ -1,0 +1,134 @@
+r"""Free active Brownian particle (paper eqs. ``1``, ``mean``): mean position and MSD.
+
+.. math:: \dot{\bf r} = v_0\,\hat{\bf e} + \sqrt{2 D_T}\,\xi_T, \qquad
+          \dot\phi = \sqrt{2 D_R}\,\xi_R \ \text{(2d)}, \quad
+          \dot{\bf e} = \sqrt{2D_R}\,{\bf e}\times\xi_r \ \text{(3d)}.
+
+No target: the run records <x(t)>, <y(t)> and the MSD <|r(t)|^2> (with standard
+errors) every ``stride`` steps, for checking eq. ``mean``:
+<x(t)> = v0 tau_r (1 - exp(-t/tau_r)) from phi(0) = 0 (both 2d and 3d, since
+<e(t).e(0)> = exp(-t/tau_r) by the definition of tau_r).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from fpe.errors import ParameterError
+from fpe.models.parameters import FreeABPParameters
+from fpe.validation import require_positive, require_positive_int, require_real
+
+from .orientation import make_orientation
+from .streams import NormalBlocks, chunk_generator
+
+__all__ = ["FreeABPMoments", "simulate_free_abp"]
+
+
+@dataclass(frozen=True)
+class FreeABPMoments:
+    """Ensemble moments of the free ABP.
+
+    Attributes
+    ----------
+    t : ndarray, shape (k,)
+        Times (delta), from 0 every ``stride`` steps.
+    mean_x, mean_y : ndarray
+        <x(t)>, <y(t)> (sigma).
+    sem_x, sem_y : ndarray
+        Their standard errors (sigma).
+    msd, sem_msd : ndarray
+        <x^2 + y^2> (sigma^2) and its standard error.
+    n : int
+        Number of particles.
+    """
+
+    t: np.ndarray
+    mean_x: np.ndarray
+    mean_y: np.ndarray
+    sem_x: np.ndarray
+    sem_y: np.ndarray
+    msd: np.ndarray
+    sem_msd: np.ndarray
+    n: int
+
+
+def _chunk_sums(params: FreeABPParameters, size: int, dt: float, steps: int, stride: int,
+                rng: np.random.Generator, phi0: float | None) -> np.ndarray:
+    orientation = make_orientation(rng, size, params.rotation, params.d_rot, dt, phi0)
+    noisy = params.d_trans > 0.0
+    rows = orientation.noise_rows
+    noise = NormalBlocks(rng, rows + (2 if noisy else 0), size)
+    amplitude = np.sqrt(2.0 * params.d_trans * dt)
+    x, y = np.zeros(size), np.zeros(size)
+    sums = np.zeros((steps // stride + 1, 6))  # sum x, x^2, y, y^2, r^2, r^4
+
+    def accumulate(level: int) -> None:
+        r2 = x * x + y * y
+        sums[level] = (x.sum(), (x * x).sum(), y.sum(), (y * y).sum(), r2.sum(), (r2 * r2).sum())
+
+    accumulate(0)
+    for step in range(1, steps + 1):
+        z = noise.draw()
+        x += params.v0 * dt * orientation.ex
+        y += params.v0 * dt * orientation.ey
+        if noisy:
+            x += amplitude * z[rows]
+            y += amplitude * z[rows + 1]
+        orientation.advance(z[:rows])
+        if step % stride == 0:
+            accumulate(step // stride)
+    return sums
+
+
+def simulate_free_abp(params: FreeABPParameters, *, n: int, dt: float, t_max: float, seed: int,
+                      stride: int = 1, phi0: float | None = 0.0,
+                      chunk_size: int = 4096) -> FreeABPMoments:
+    """Mean position and MSD of free ABPs started at the origin.
+
+    Parameters
+    ----------
+    params : FreeABPParameters
+        v0 (sigma/delta), tau_r (delta), d_trans (sigma^2/delta), rotation.
+    n : int
+        Number of particles.
+    dt : float
+        Time step (delta).
+    t_max : float
+        Final time (delta).
+    seed : int
+        Root seed (chunk streams as in :func:`simulate_first_passage`).
+    stride : int
+        Record every ``stride`` steps.
+    phi0 : float or None
+        Initial angle (rad); default 0 (the setting of eq. ``mean``); None = uniform.
+    chunk_size : int
+        Particles per independent stream.
+    """
+    if not isinstance(params, FreeABPParameters):
+        raise ParameterError("params", type(params).__name__, "FreeABPParameters")
+    n = require_positive_int("n", n)
+    dt = require_positive("dt", dt)
+    t_max = require_positive("t_max", t_max)
+    stride = require_positive_int("stride", stride)
+    chunk_size = require_positive_int("chunk_size", chunk_size)
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ParameterError("seed", seed, "an integer >= 0")
+    if phi0 is not None:
+        phi0 = require_real("phi0", phi0)
+    steps = int(np.floor(t_max / dt + 1e-9))
+    total = None
+    for index, start in enumerate(range(0, n, chunk_size)):
+        size = min(chunk_size, n - start)
+        sums = _chunk_sums(params, size, dt, steps, stride, chunk_generator(seed, index), phi0)
+        total = sums if total is None else total + sums
+    mean = total / n
+    denominator = max(n - 1, 1)
+
+    def sem(first: int) -> np.ndarray:
+        variance = np.maximum(total[:, first + 1] - n * mean[:, first] ** 2, 0.0) / denominator
+        return np.sqrt(variance / n)
+
+    t = np.arange(total.shape[0]) * stride * dt
+    return FreeABPMoments(t, mean[:, 0], mean[:, 2], sem(0), sem(2), mean[:, 4], sem(4), n)

@@ -1,0 +1,74 @@
+"""Monte Carlo against closed forms: free ABP mean, drift-diffusion MFPT, sphere rotation."""
+
+import numpy as np
+import pytest
+
+from fpe.models.closures import coarse_grained_drift
+from fpe.models.parameters import FreeABPParameters, OpticalTrapParameters
+from langevin_check import simulate_first_passage, simulate_free_abp
+from langevin_check.orientation import SphereOrientation
+from langevin_check.streams import NormalBlocks, chunk_generator
+
+
+@pytest.mark.parametrize("rotation", ["2d", "3d"])
+def test_free_abp_mean_position_matches_eq_mean(rotation):
+    params = FreeABPParameters(v0=1.0, tau_r=5.0, rotation=rotation)
+    moments = simulate_free_abp(params, n=3000, dt=0.01, t_max=10.0, seed=11, stride=100)
+    expected = params.v0 * params.tau_r * (1.0 - np.exp(-moments.t / params.tau_r))
+    later = moments.t > 0
+    assert np.all(np.abs(moments.mean_x[later] - expected[later]) < 4 * moments.sem_x[later])
+    assert np.all(np.abs(moments.mean_y[later]) < 4 * moments.sem_y[later])
+    assert moments.msd[-1] > moments.msd[1]
+
+
+def test_free_abp_translational_noise_adds_4_dt_t_to_the_msd():
+    params = FreeABPParameters(v0=0.0 + 1e-12, tau_r=1.0, d_trans=0.5)
+    moments = simulate_free_abp(params, n=4000, dt=0.01, t_max=2.0, seed=3, stride=50,
+                                phi0=None)
+    expected = 4 * params.d_trans * moments.t
+    later = moments.t > 0
+    assert np.all(np.abs(moments.msd[later] - expected[later]) < 4 * moments.sem_msd[later])
+
+
+@pytest.mark.parametrize("beta", [5.0, 10.0])
+def test_coarse_grained_mfpt_is_l_over_drift(beta):
+    # Drift-diffusion on the half line without wall: E[T] = L / V exactly.
+    params = OpticalTrapParameters(beta=beta, L=20.0)
+    result = simulate_first_passage(params, dynamics="coarse-grained", n=4000, dt=0.01, seed=5)
+    exact = params.L / coarse_grained_drift(params)
+    assert result.censored == 0 and result.mfpt_method == "sample mean"
+    assert abs(result.mfpt - exact) < 4 * result.sem
+
+
+def test_reflecting_wall_keeps_particles_behind_it_and_delays_nothing_much():
+    params = OpticalTrapParameters(beta=10.0, L=20.0)
+    traj = simulate_first_passage(params, dynamics="coarse-grained", n=20, dt=0.01, seed=2,
+                                  x_min=-1.0, record=20, stride=1).trajectories
+    assert np.nanmin(traj.x) >= -1.0
+
+
+def test_sphere_rotation_preserves_norm_and_decorrelates_as_exp_minus_t_over_tau():
+    tau_r, dt, steps, n = 2.0, 0.01, 200, 4000
+    rng = chunk_generator(9, 0)
+    e0 = np.zeros((3, n))
+    e0[0] = 1.0
+    sphere = SphereOrientation(e0, 1.0 / (2.0 * tau_r), dt)
+    noise = NormalBlocks(rng, 3, n)
+    for _ in range(steps):
+        sphere.advance(noise.draw())
+    np.testing.assert_allclose(np.einsum("ij,ij->j", sphere.e, sphere.e), 1.0, atol=1e-12)
+    correlation = sphere.e[0]
+    expected = np.exp(-steps * dt / tau_r)
+    assert abs(correlation.mean() - expected) < 4 * correlation.std() / np.sqrt(n)
+
+
+def test_all_trap_dynamics_run_and_report(tmp_path):
+    params = OpticalTrapParameters(beta=10.0, L=10.0, rotation="3d", d_trans=0.1)
+    for dynamics in ("delayed", "small-delay", "self-consistent", "coarse-grained"):
+        result = simulate_first_passage(params, dynamics=dynamics, n=64, dt=0.02, seed=1,
+                                        t_max=200.0)
+        assert result.n == 64 and result.arrived > 0
+        assert np.all((result.times > 0) & (result.times <= 200.0))
+        summary = result.to_dict()
+        for key in ("mfpt", "sem", "n", "arrived_fraction", "clipped_fraction", "wall_s"):
+            assert key in summary
