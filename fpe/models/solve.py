@@ -1,0 +1,324 @@
+"""High-level solves of the paper's models: MFPT with grid-convergence control, arrival-time
+distributions and channel statistics.  The ``fpe`` command is a thin layer over these functions.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ..forward import arrival_time_distribution
+from ..backward import mean_first_passage_time
+from ..errors import ParameterError
+from ..results import ArrivalTimeDistribution, MFPTResult
+from ..spectrum import stationary_distribution
+from ..validation import require_choice
+from .closures import CLOSURES
+from .optical_trap import (
+    RESOLUTIONS,
+    Resolution,
+    default_coordinates,
+    optical_trap_generator,
+)
+from .parameters import OpticalTrapParameters
+
+__all__ = ["ModelMFPT", "ChannelStatistics", "optical_trap_mfpt", "optical_trap_arrival",
+           "optical_trap_channel", "paper_formula_for"]
+
+
+def richardson(values: list[float]) -> tuple[float, float, bool, float]:
+    """Three-grid Richardson extrapolation of values on spacings 4h, 2h, h.
+
+    Returns (best, observed_order, extrapolated, error_estimate).  The order
+    p = log2((v_2h - v_4h)/(v_h - v_2h)) is accepted in [0.5, 3]; otherwise the
+    finest value is returned with the last difference as the error estimate.
+    """
+    best, order, extrapolated = values[-1], float("nan"), False
+    error = abs(values[-1] - values[-2]) if len(values) >= 2 else float("nan")
+    if len(values) == 3:
+        d1, d2 = values[1] - values[0], values[2] - values[1]
+        if d2 == 0.0:
+            return best, order, False, 0.0
+        if d1 * d2 > 0:
+            order = float(np.log2(d1 / d2))
+            if 0.5 <= order <= 3.0:
+                best = values[2] + d2 / (2.0**order - 1.0)
+                extrapolated = True
+                error = abs(best - values[2])
+    return float(best), order, extrapolated, float(error)
+
+
+def paper_formula_for(params: OpticalTrapParameters) -> float:
+    """The paper's closed form for the mean arrival time: 2L/(v0^2 beta delta) (2d) or 3L/(...) (3d)."""
+    from ..formulas import paper_mean_arrival_time, paper_mean_arrival_time_3d
+
+    return paper_mean_arrival_time(params) if params.rotation == "2d" else paper_mean_arrival_time_3d(params)
+
+
+@dataclass(frozen=True)
+class ModelMFPT:
+    """Mean arrival time of a model, with its grid-refinement evidence.
+
+    Attributes
+    ----------
+    mfpt : float
+        Best estimate of the mean arrival time (delta): the Richardson-extrapolated
+        value if ``extrapolated`` is True, else the finest grid's value.
+    mfpt_grid : float
+        Value on the finest grid.
+    extrapolated : bool
+        Whether ``mfpt`` is a Richardson extrapolation in the x-spacing.
+    observed_order : float
+        Order of convergence in dx estimated from three grids (NaN with fewer).
+    grid_error_estimate : float
+        |mfpt - mfpt_grid| (or the last refinement difference), an estimate of the discretisation error.
+    refinement : list of dict
+        One entry per grid: dx, cells, mfpt, seconds.
+    std : float
+        Standard deviation of the arrival time on the finest grid.
+    paper_formula : float
+        The paper's closed form at these parameters (for comparison only).
+    closure, coords, resolution : str
+        What was solved.
+    result : MFPTResult
+        The finest grid's full backward result (field, moments, splitting, diagnostics, provenance).
+    wall_seconds : float
+        Wall time of all solves.
+    """
+
+    mfpt: float
+    mfpt_grid: float
+    extrapolated: bool
+    observed_order: float
+    grid_error_estimate: float
+    refinement: list[dict[str, Any]]
+    std: float
+    paper_formula: float
+    closure: str
+    coords: str
+    resolution: str
+    result: MFPTResult = field(repr=False)
+    wall_seconds: float = 0.0
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready summary (keys used by ``fpe mfpt --json``)."""
+        r = self.result
+        return {
+            "mfpt": self.mfpt, "mfpt_grid": self.mfpt_grid, "extrapolated": self.extrapolated,
+            "observed_order": self.observed_order, "grid_error_estimate": self.grid_error_estimate,
+            "std": self.std, "moments": list(r.moments), "splitting": r.splitting,
+            "paper_formula": self.paper_formula, "closure": self.closure, "coords": self.coords,
+            "resolution": self.resolution, "refinement": self.refinement,
+            "params": r.provenance.parameters, "grid": r.provenance.grid, "scheme": r.provenance.scheme,
+            "wall_layer_fraction": r.diagnostics.get("wall_layer_fraction"),
+            "residual": r.residual, "version": r.provenance.version, "wall_s": self.wall_seconds,
+        }
+
+
+def _start_spec(params: OpticalTrapParameters, coords: str, phi0: float | None) -> dict[str, Any]:
+    spec: dict[str, Any] = {}
+    names = coords.split(",")
+    if "x" in names:
+        spec["x"] = 0.0
+    if "y" in names:
+        spec["y"] = 0.0
+    if phi0 is not None:
+        if "phi" in names:
+            spec["phi"] = float(phi0)
+        elif "u" in names:
+            spec["u"] = float(np.cos(phi0))
+        else:
+            raise ParameterError("phi0", phi0, "only for coords with an orientation (phi or u)")
+    return spec
+
+
+def _resolution(resolution: str | Resolution) -> Resolution:
+    if isinstance(resolution, Resolution):
+        return resolution
+    return RESOLUTIONS[require_choice("resolution", resolution, tuple(RESOLUTIONS))]
+
+
+def optical_trap_mfpt(
+    params: OpticalTrapParameters,
+    *,
+    closure: str = "linear",
+    coords: str | None = None,
+    resolution: str | Resolution = "default",
+    extrapolate: bool = True,
+    phi0: float | None = None,
+    moments: int = 2,
+    method: str = "auto",
+) -> ModelMFPT:
+    """Mean arrival time at x = L of the optical-trap model under ``closure``.
+
+    With ``extrapolate`` (default) the problem is solved on three x-spacings
+    dx, 2dx, 4dx at the preset's angular resolution; the observed order p
+    gives the Richardson limit T(dx) + (T(dx) - T(2dx))/(2^p - 1).  (With
+    D_T = 0 the x-transport is upwinded, so p ~ 1; the angular error is second
+    order and controlled by the preset.)  If p falls outside [0.5, 3] the
+    finest value is returned unextrapolated and the error estimate is the last
+    refinement difference.
+
+    Parameters
+    ----------
+    params : OpticalTrapParameters
+        Model parameters.
+    closure : {"linear", "self-consistent", "coarse-grained"}
+        Markov closure.
+    coords : str, optional
+        Coordinates (default: the fast exact reduction x,phi / x,u / x).
+    resolution : {"coarse", "default", "fine"} or Resolution
+        Finest grid.
+    extrapolate : bool
+        Three-grid Richardson extrapolation in dx.
+    phi0 : float, optional
+        Fixed start orientation (radians from the x-axis); default uniform.
+    moments : int
+        Raw moments to compute on the finest grid.
+    method : str
+        Linear solver (see :func:`fpe.mean_first_passage_time`).
+    """
+    start = time.perf_counter()
+    require_choice("closure", closure, CLOSURES)
+    coords = coords or default_coordinates(params.rotation, closure)
+    res = _resolution(resolution)
+    label = resolution if isinstance(resolution, str) else "custom"
+    spec = _start_spec(params, coords, phi0)
+    factors = [4, 2, 1] if extrapolate else [1]
+    refinement: list[dict[str, Any]] = []
+    result: MFPTResult | None = None
+    for factor in factors:
+        t0 = time.perf_counter()
+        gen = optical_trap_generator(params, closure=closure, coords=coords,
+                                     resolution=res.coarsened(factor))
+        finest = factor == 1
+        result = mean_first_passage_time(gen, spec, moments=moments if finest else 1, method=method,
+                                         wall_diagnostics=finest)
+        refinement.append({"dx": float(gen.grid.axis("x").widths.max()), "cells": gen.size,
+                           "mfpt": result.value, "seconds": time.perf_counter() - t0})
+    assert result is not None
+    best, order, extrapolated, error = richardson([r["mfpt"] for r in refinement])
+    values = [r["mfpt"] for r in refinement]
+    try:
+        formula = paper_formula_for(params)
+    except ParameterError:
+        formula = float("nan")
+    return ModelMFPT(
+        mfpt=float(best), mfpt_grid=float(values[-1]), extrapolated=extrapolated, observed_order=order,
+        grid_error_estimate=float(error), refinement=refinement, std=result.std, paper_formula=formula,
+        closure=closure, coords=coords, resolution=label, result=result,
+        wall_seconds=time.perf_counter() - start,
+    )
+
+
+def optical_trap_arrival(
+    params: OpticalTrapParameters,
+    *,
+    closure: str = "linear",
+    coords: str | None = None,
+    resolution: str | Resolution = "default",
+    phi0: float | None = None,
+    **options: Any,
+) -> ArrivalTimeDistribution:
+    """Arrival-time distribution at x = L on the preset grid (``options`` go to :func:`fpe.arrival_time_distribution`)."""
+    coords = coords or default_coordinates(params.rotation, closure)
+    gen = optical_trap_generator(params, closure=closure, coords=coords, resolution=_resolution(resolution))
+    return arrival_time_distribution(gen, _start_spec(params, coords, phi0), **options)
+
+
+@dataclass(frozen=True)
+class ChannelStatistics:
+    """Stationary channel statistics of the (y, phi) reduction (no target: the channel is closed).
+
+    Attributes
+    ----------
+    mean_y2 : float
+        Stationary <y^2> (sigma^2), Richardson-extrapolated in the y-spacing if ``extrapolated``.
+    mean_y2_grid : float
+        <y^2> on the finest grid.
+    extrapolated : bool
+        Whether ``mean_y2`` is extrapolated.
+    observed_order : float
+        Observed convergence order in dy.
+    grid_error_estimate : float
+        Estimated discretisation error of ``mean_y2``.
+    refinement : list of dict
+        n_y, mean_y2 per grid.
+    y : ndarray
+        Cell centres along y (finest grid).
+    density_y : ndarray
+        Stationary marginal density p(y) (1/sigma).
+    wall_mass : float
+        Probability in the outermost y-cells (large values mean the domain truncates the channel).
+    closure : str
+        Closure used.
+    params : dict
+        Parameters.
+    grid : dict
+        Finest grid description.
+    wall_seconds : float
+        Wall time.
+    """
+
+    mean_y2: float
+    mean_y2_grid: float
+    extrapolated: bool
+    observed_order: float
+    grid_error_estimate: float
+    refinement: list[dict[str, Any]]
+    y: np.ndarray
+    density_y: np.ndarray
+    wall_mass: float
+    closure: str
+    params: dict[str, Any]
+    grid: dict[str, Any]
+    wall_seconds: float
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready summary (keys used by ``fpe steady --json``)."""
+        return {"mean_y2": self.mean_y2, "mean_y2_grid": self.mean_y2_grid, "extrapolated": self.extrapolated,
+                "observed_order": self.observed_order, "grid_error_estimate": self.grid_error_estimate,
+                "refinement": self.refinement, "wall_mass": self.wall_mass, "closure": self.closure,
+                "params": self.params, "grid": self.grid, "wall_s": self.wall_seconds}
+
+
+def optical_trap_channel(
+    params: OpticalTrapParameters,
+    *,
+    closure: str = "linear",
+    resolution: str | Resolution = "default",
+    y_half_width: float | None = None,
+    extrapolate: bool = True,
+) -> ChannelStatistics:
+    """Stationary <y^2> and p(y) of the channel from the (y, phi) reduction (2d rotation).
+
+    With ``extrapolate`` the stationary state is solved on n_y/4, n_y/2 and n_y
+    cells (the y-transport is upwinded when D_T = 0) and Richardson-extrapolated.
+    """
+    start = time.perf_counter()
+    if closure == "coarse-grained":
+        raise ParameterError("closure", closure, "'linear' or 'self-consistent' for the (y, phi) channel",
+                             "the coarse-grained channel is the OU process of fpe.formulas")
+    if params.rotation != "2d":
+        raise ParameterError("rotation", params.rotation, "'2d' for the (y, phi) channel")
+    res = _resolution(resolution)
+    refinement: list[dict[str, Any]] = []
+    for factor in ([4, 2, 1] if extrapolate else [1]):
+        gen = optical_trap_generator(params, closure=closure, coords="y,phi", resolution=res.coarsened(factor),
+                                     y_half_width=y_half_width)
+        p = stationary_distribution(gen)
+        y_axis = gen.grid.axis("y")
+        marginal = p.sum(axis=1)
+        refinement.append({"n_y": y_axis.n, "mean_y2": float(marginal @ y_axis.centers**2)})
+    best, order, extrapolated, error = richardson([r["mean_y2"] for r in refinement])
+    return ChannelStatistics(
+        mean_y2=best, mean_y2_grid=refinement[-1]["mean_y2"], extrapolated=extrapolated,
+        observed_order=order, grid_error_estimate=error, refinement=refinement,
+        y=y_axis.centers, density_y=marginal / y_axis.widths,
+        wall_mass=float(marginal[0] + marginal[-1]), closure=closure,
+        params={**params.to_dict(), "closure": closure}, grid=gen.grid.describe(),
+        wall_seconds=time.perf_counter() - start,
+    )
