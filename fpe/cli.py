@@ -1,0 +1,312 @@
+"""The ``fpe`` command: a thin layer over the public Python API.
+
+Exit codes: 0 success, 2 bad input (one line naming the parameter, its value
+and the allowed range), 3 numerical failure (named reason).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+from . import __version__
+
+__all__ = ["main", "build_parser"]
+
+EXIT_OK, EXIT_BAD_INPUT, EXIT_NUMERICAL = 0, 2, 3
+
+DESCRIPTION = """\
+Arrival-time (first-passage-time) distributions of feedback-controlled active
+particles from finite-volume Fokker-Planck solves, cross-checked by Langevin
+Monte Carlo.  Units: lengths in sigma (particle size), times in delta (delay).
+
+  fpe mfpt --beta 10 --L 1000 --closure self-consistent --json
+  fpe arrival --beta 10 --L 100 --out run1
+  fpe steady --coords y,phi --beta 0 --json
+  fpe mc --dynamics delayed --beta 10 --L 100 --n 10000 --dt 0.01 --seed 1 --json
+  fpe demo
+"""
+
+
+def _add_model_flags(p: argparse.ArgumentParser, *, mc: bool = False) -> None:
+    g = p.add_argument_group("model (defaults: the paper's parameters)")
+    g.add_argument("--model", choices=("optical-trap", "photon-nudging", "free-abp") if mc
+                   else ("optical-trap", "photon-nudging"), help="physical model (default optical-trap)")
+    g.add_argument("--rotation", choices=("2d", "3d"), help="disk-like (2d) or spherical (3d) rotation")
+    if not mc:
+        g.add_argument("--closure", choices=("linear", "self-consistent", "coarse-grained"),
+                       help="Markov closure of the delayed model (default linear = paper eq. fl)")
+        g.add_argument("--coords", help="reduction: x,phi | x,y,phi | y,phi | x | x,y | x,u | rho,chi")
+        g.add_argument("--resolution", choices=("coarse", "default", "fine"), help="grid preset")
+    g.add_argument("--beta", type=float, help="feedback strength beta (1/sigma), default 10")
+    g.add_argument("--v0", type=float, help="motility (sigma/delta); default 1 (trap), 0.1 (nudging)")
+    g.add_argument("--eta0", type=float, help="trap stiffness (1/delta), default 0.1")
+    g.add_argument("--tau-r", dest="tau_r", type=float, help="rotational relaxation time (delta), default 65")
+    g.add_argument("--delay", type=float, help="feedback delay (delta), default 1")
+    g.add_argument("--d-trans", dest="d_trans", type=float, help="translational diffusion D_T, default 0")
+    g.add_argument("--L", dest="L", type=float, help="distance to the target (sigma)")
+    g.add_argument("--x-min", dest="x_min", type=float,
+                   help="reflecting wall behind the start (sigma); FPE default -100" +
+                   ("; MC default none" if mc else ""))
+    g.add_argument("--phi0", type=float, help="fixed start orientation (rad); default uniform")
+    g.add_argument("--f0", type=float, help="nudging motility boost, default 7")
+    g.add_argument("--alpha0", type=float, help="nudging cut-off angle (degrees), default 30")
+    g.add_argument("--capture-radius", dest="capture_radius", type=float, help="target disk radius, default 1")
+    if not mc:
+        g.add_argument("--outer-radius", dest="outer_radius", type=float,
+                       help="reflecting outer boundary distance from the target (nudging)")
+
+
+def _add_output_flags(p: argparse.ArgumentParser, *, out: bool = True) -> None:
+    g = p.add_argument_group("input/output")
+    g.add_argument("--config", help="TOML file with any of these settings (flags override it)")
+    g.add_argument("--json", action="store_true", default=None, help="print the summary as one JSON object")
+    if out:
+        g.add_argument("--out", help="directory for results and the JSON provenance record")
+        g.add_argument("--force", action="store_true", default=None, help="overwrite a non-empty --out")
+
+
+def _add_mc_flags(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("Monte Carlo")
+    g.add_argument("--dynamics", choices=("delayed", "small-delay", "self-consistent", "coarse-grained"),
+                   help="equations integrated (default delayed)")
+    g.add_argument("--orientation", choices=("estimated", "true"), help="nudging heading (default estimated)")
+    g.add_argument("--clip", choices=("zero", "raise"), help="negative intensity: clip at 0 (default) or raise")
+    g.add_argument("--n", type=int, help="number of particles (default 10000)")
+    g.add_argument("--dt", type=float, help="time step (delta); delay/dt must be an integer (default 0.01)")
+    g.add_argument("--seed", type=int, help="root random seed (default 1)")
+    g.add_argument("--t-max", dest="t_max", type=float, help="censoring time (delta)")
+    g.add_argument("--workers", type=int, help="worker processes (results do not depend on it)")
+    g.add_argument("--checkpoint", help="directory for resumable per-chunk files")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of the ``fpe`` command."""
+    parser = argparse.ArgumentParser(prog="fpe", description=DESCRIPTION,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--version", action="version", version=f"fpe-arrival {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub.required = True
+
+    p = sub.add_parser("mfpt", help="mean arrival time from the adjoint equation",
+                       description="Mean arrival time (and higher moments) by one sparse adjoint solve per grid; "
+                       "three x-spacings give a Richardson-extrapolated value and an error estimate.")
+    _add_model_flags(p)
+    p.add_argument("--no-extrapolate", dest="extrapolate", action="store_false", default=None,
+                   help="solve on the finest grid only")
+    _add_output_flags(p)
+
+    p = sub.add_parser("arrival", help="arrival-time distribution (density, survival, CDF) by forward propagation")
+    _add_model_flags(p)
+    p.add_argument("--survival-tol", dest="survival_tol", type=float, help="stop when S(t) < this (1e-6)")
+    p.add_argument("--t-max", dest="t_max", type=float, help="latest time (delta)")
+    _add_output_flags(p)
+
+    p = sub.add_parser("steady", help="stationary channel statistics <y^2>, p(y) from the (y, phi) reduction")
+    _add_model_flags(p)
+    _add_output_flags(p)
+
+    p = sub.add_parser("mc", help="Langevin Monte Carlo of the delayed equations or a closure")
+    _add_model_flags(p, mc=True)
+    _add_mc_flags(p)
+    _add_output_flags(p)
+
+    p = sub.add_parser("demo", help="the paper's optical-trap case: every closure vs delayed Monte Carlo")
+    p.add_argument("--beta", type=float, default=10.0, help="feedback strength (default 10)")
+    p.add_argument("--L", dest="L", type=float, default=1000.0, help="distance to the target (default 1000)")
+    p.add_argument("--n", type=int, default=2000, help="Monte Carlo particles (default 2000)")
+    p.add_argument("--dt", type=float, default=0.02, help="Monte Carlo time step (default 0.02)")
+    p.add_argument("--seed", type=int, default=1, help="root seed (default 1)")
+    p.add_argument("--out", default="fpe-demo", help="output directory (default ./fpe-demo)")
+    p.add_argument("--force", action="store_true", default=True, help=argparse.SUPPRESS)
+    p.add_argument("--json", action="store_true", default=None, help="print the summary as JSON")
+
+    p = sub.add_parser("info", help="versions, defaults and where results go")
+    p.add_argument("--json", action="store_true", default=None, help="print as JSON")
+    return parser
+
+
+MODEL_DEST = ("model", "rotation", "closure", "coords", "resolution", "beta", "v0", "eta0", "tau_r", "delay",
+              "d_trans", "L", "x_min", "phi0", "f0", "alpha0", "capture_radius", "outer_radius")
+
+
+def _settings(args: argparse.Namespace, allowed: Sequence[str]) -> dict[str, Any]:
+    from .runconfig import load_config, merge_settings
+
+    flags = {k: getattr(args, k) for k in allowed if hasattr(args, k)}
+    file_values = load_config(args.config, section=args.command, allowed=allowed) if getattr(
+        args, "config", None) else {}
+    return merge_settings(file_values, flags)
+
+
+def _finish(args: argparse.Namespace, settings: dict[str, Any], summary: dict[str, Any], start: float,
+            write: Callable[[Path], None] | None = None, table: str | None = None) -> int:
+    from .runconfig import json_dumps, prepare_output_dir, provenance_record, write_record
+
+    summary.setdefault("wall_s", time.perf_counter() - start)
+    out = settings.get("out")
+    if out:
+        directory = prepare_output_dir(out, force=bool(settings.get("force")))
+        if write is not None:
+            write(directory)
+        write_record(directory / "provenance.json",
+                     provenance_record(args.command, settings, summary, wall_s=time.perf_counter() - start))
+        summary["out"] = str(directory)
+    if settings.get("json"):
+        print(json_dumps(summary))
+    else:
+        print(table if table is not None else "\n".join(f"{k}: {v}" for k, v in summary.items()
+                                                         if not isinstance(v, (dict, list))))
+        if out:
+            print(f"results written to {summary['out']}/")
+    return EXIT_OK
+
+
+def _cmd_mfpt(args: argparse.Namespace) -> int:
+    start = time.perf_counter()
+    settings = _settings(args, (*MODEL_DEST, "extrapolate", "out", "force", "json"))
+    from .models.api import solve_mfpt
+
+    result = solve_mfpt(settings)
+    summary = result.to_dict()
+
+    def write(directory: Path) -> None:
+        result.result.save(directory / "mfpt")
+
+    table = (f"mean arrival time {summary['mfpt']:.6g} delta  (grid value {summary['mfpt_grid']:.6g}, "
+             f"error estimate {summary['grid_error_estimate']:.2g}; paper formula {summary['paper_formula']:.6g})")
+    return _finish(args, settings, summary, start, write, table)
+
+
+def _cmd_arrival(args: argparse.Namespace) -> int:
+    start = time.perf_counter()
+    settings = _settings(args, (*MODEL_DEST, "survival_tol", "t_max", "out", "force", "json"))
+    from .models.api import solve_arrival
+
+    dist = solve_arrival(settings)
+    summary = {"mean": dist.mean, "std": dist.std, "quantiles": dist.quantiles,
+               "survival_end": dist.survival_end, "t_end": float(dist.t[-1]),
+               "mass_balance": dist.mass_balance, "min_probability": dist.min_probability,
+               "splitting": dist.splitting, "status": dist.status, "message": dist.message,
+               "params": dist.provenance.parameters, "grid": dist.provenance.grid}
+
+    def write(directory: Path) -> None:
+        import numpy as np
+
+        from .io import atomic_write_text
+
+        rows = np.column_stack([dist.t, dist.density, dist.survival, dist.cdf])
+        lines = ["t,density,survival,cdf"] + [",".join(f"{v:.10g}" for v in row) for row in rows]
+        atomic_write_text(directory / "arrival.csv", "\n".join(lines) + "\n")
+        dist.save(directory / "arrival")
+
+    table = (f"mean {dist.mean:.6g}, std {dist.std:.6g}, median {dist.quantiles.get(0.5, float('nan')):.6g}; "
+             f"survival at t_end={dist.t[-1]:.6g}: {dist.survival_end:.2e}; mass balance {dist.mass_balance:.1e}")
+    return _finish(args, settings, summary, start, write, table)
+
+
+def _cmd_steady(args: argparse.Namespace) -> int:
+    start = time.perf_counter()
+    settings = _settings(args, (*MODEL_DEST, "out", "force", "json"))
+    from .models.api import solve_steady
+
+    stats = solve_steady(settings)
+    summary = stats.to_dict()
+
+    def write(directory: Path) -> None:
+        from .io import atomic_write_text
+
+        lines = ["y,density"] + [f"{y:.10g},{d:.10g}" for y, d in zip(stats.y, stats.density_y, strict=True)]
+        atomic_write_text(directory / "channel.csv", "\n".join(lines) + "\n")
+
+    table = f"stationary <y^2> = {stats.mean_y2:.6g} sigma^2 (error estimate {stats.grid_error_estimate:.2g})"
+    return _finish(args, settings, summary, start, write, table)
+
+
+def _cmd_mc(args: argparse.Namespace) -> int:
+    start = time.perf_counter()
+    settings = _settings(args, (*MODEL_DEST, "dynamics", "orientation", "clip", "n", "dt", "seed", "t_max",
+                                "workers", "checkpoint", "out", "force", "json"))
+    from .models.api import run_monte_carlo
+
+    result = run_monte_carlo(settings)
+    summary = result.to_dict()
+
+    def write(directory: Path) -> None:
+        from .io import atomic_save_npz
+
+        atomic_save_npz(directory / "arrival_times.npz", {"times": result.times})
+
+    table = (f"MFPT {summary['mfpt']} +- {summary['sem']} (n={summary['n']}, arrived {summary['arrived_fraction']}, "
+             f"clipped {summary['clipped_fraction']})")
+    return _finish(args, settings, summary, start, write, table)
+
+
+def _cmd_demo(args: argparse.Namespace) -> int:
+    from .demo import run_demo
+
+    summary = run_demo(beta=args.beta, L=args.L, n=args.n, dt=args.dt, seed=args.seed, out=args.out)
+    if args.json:
+        from .runconfig import json_dumps
+
+        print(json_dumps(summary))
+    return EXIT_OK
+
+
+def _cmd_info(args: argparse.Namespace) -> int:
+    from .models.parameters import OpticalTrapParameters, PhotonNudgingParameters
+    from .runconfig import json_dumps
+
+    info = {"version": __version__, "python": sys.version.split()[0],
+            "defaults": {"optical-trap": OpticalTrapParameters().to_dict(),
+                         "photon-nudging": PhotonNudgingParameters().to_dict()},
+            "results": "written only where --out DIR says (atomically, with provenance.json); "
+                       "fpe demo writes ./fpe-demo/",
+            "exit_codes": {"0": "success", "2": "bad input", "3": "numerical failure"}}
+    try:
+        import numpy
+        import scipy
+
+        info["numpy"], info["scipy"] = numpy.__version__, scipy.__version__
+    except ImportError:  # pragma: no cover - both are hard dependencies
+        pass
+    if args.json:
+        print(json_dumps(info))
+    else:
+        print(f"fpe-arrival {__version__} (python {info['python']}, numpy {info.get('numpy')}, "
+              f"scipy {info.get('scipy')})")
+        for model, values in info["defaults"].items():
+            print(f"{model} defaults: " + ", ".join(f"{k}={v}" for k, v in values.items() if k != "model"))
+        print(f"results: {info['results']}")
+        print("exit codes: 0 success, 2 bad input, 3 numerical failure")
+    return EXIT_OK
+
+
+COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {
+    "mfpt": _cmd_mfpt, "arrival": _cmd_arrival, "steady": _cmd_steady, "mc": _cmd_mc,
+    "demo": _cmd_demo, "info": _cmd_info,
+}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``fpe`` command; returns the exit code."""
+    from .errors import NumericalError, ParameterError
+
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return COMMANDS[args.command](args)
+    except ParameterError as exc:
+        print(f"fpe {args.command}: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except NumericalError as exc:
+        print(f"fpe {args.command}: numerical failure ({type(exc).__name__}): {exc}", file=sys.stderr)
+        return EXIT_NUMERICAL
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
