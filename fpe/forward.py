@@ -199,11 +199,12 @@ class _Recorder:
 def _stop(s: float, t: float, survival_tol: float, t_max: float) -> tuple[int, str] | None:
     if s < survival_tol:
         return 0, f"survival {s:.3e} < survival_tol {survival_tol:g}"
-    if t >= t_max:
+    if t >= t_max * (1.0 - 1e-12):  # t += dt round-off must not add a 1e-16 sliver step
         return 1, f"reached t_max = {t_max:g} with survival {s:.3e}"
     return None
 
 
+@np.errstate(under="ignore")  # probabilities far from the start legitimately underflow to 0
 def propagate(
     generator: Generator,
     initial: Any,

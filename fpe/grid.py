@@ -198,15 +198,16 @@ def stretched_axis(
     ratio = require_positive("ratio", ratio, error=GridError)
     if ratio < 1.0:
         raise GridError("ratio", ratio, ">= 1")
-    if ratio == 1.0:
+    if np.sqrt(ratio) == 1.0:  # ratio within an ulp of 1: k = arccosh(1) = 0 would give 0/0
         return Axis(name, base.edges, measure=measure)
     # For g(s) = 1 + tanh(k (s - 1))/tanh(k) the width ratio between s = 0 and
     # s = 1 is cosh(k)^2; invert it.
     k = float(np.arccosh(np.sqrt(ratio)))
     s = np.linspace(0.0, 1.0, n + 1)
-    if refine == "upper":
+    # g' is largest where tanh's argument is 0, so that end gets the *large* cells.
+    if refine == "lower":
         g = 1.0 + np.tanh(k * (s - 1.0)) / np.tanh(k)
-    elif refine == "lower":
+    elif refine == "upper":
         g = np.tanh(k * s) / np.tanh(k)
     else:
         g = 0.5 + 0.5 * np.tanh(k * (2.0 * s - 1.0)) / np.tanh(k)

@@ -28,7 +28,8 @@ FloatArray = NDArray[np.float64]
 
 def _relative_residual(matrix: sp.spmatrix, x: FloatArray, b: FloatArray) -> float:
     r = matrix @ x - b
-    return float(np.linalg.norm(r) / max(np.linalg.norm(b), 1e-300))
+    with np.errstate(under="ignore"):  # squares of tiny far-field entries underflow harmlessly
+        return float(np.linalg.norm(r) / max(np.linalg.norm(b), 1e-300))
 
 
 class DirectSolver:

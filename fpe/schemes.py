@@ -44,8 +44,8 @@ def bernoulli(z: NDArray[np.float64]) -> FloatArray:
     pos = (z > 0) & ~small
     neg = (z < 0) & ~small
     zs = z[small]
-    out[small] = 1.0 - 0.5 * zs + zs * zs / 12.0
-    with np.errstate(under="ignore"):
+    with np.errstate(under="ignore"):  # z^2 of a tiny |z| may underflow to 0: harmless
+        out[small] = 1.0 - 0.5 * zs + zs * zs / 12.0
         zp = z[pos]
         emz = np.exp(-zp)
         out[pos] = zp * emz / (-np.expm1(-zp))
@@ -79,12 +79,13 @@ def face_weights(
         return vpos + dif / d, vneg + dif / d
     if scheme == "central":
         return 0.5 * v + dif / d, -0.5 * v + dif / d
-    alpha = vpos.copy()
-    gamma = vneg.copy()
+    alpha = np.array(vpos, dtype=float)  # not .copy(): 0-d inputs (1-D boundary) stay arrays
+    gamma = np.array(vneg, dtype=float)
     diffusive = dif > 0.0
     if np.any(diffusive):
         dd = dif[diffusive] / d[diffusive]
-        pe = v[diffusive] / dd
-        alpha[diffusive] = dd * bernoulli(-pe)
-        gamma[diffusive] = dd * bernoulli(pe)
+        with np.errstate(under="ignore"):  # tiny Pe, (D/d) B(Pe ~ 700): harmless subnormals
+            pe = v[diffusive] / dd
+            alpha[diffusive] = dd * bernoulli(-pe)
+            gamma[diffusive] = dd * bernoulli(pe)
     return alpha, gamma
