@@ -261,6 +261,7 @@ def assemble_generator(
     boundaries: Mapping[str, Any] | None = None,
     *,
     absorbing_regions: Mapping[str, RegionMask] | None = None,
+    inactive: RegionMask | None = None,
     scheme: str = "sg",
 ) -> Generator:
     """Assemble the finite-volume generator Q and its sink rates.
@@ -278,6 +279,10 @@ def assemble_generator(
         ``{sink_label: mask}``; a mask is a boolean array of the grid's shape or
         a callable of the cell-centre coordinates.  Masked cells are removed
         and the probability flowing into them is absorbed into that sink.
+    inactive : mask, optional
+        Cells outside the physical domain (e.g. beyond a circular outer wall).
+        They are removed and every flux into them is cancelled, so their
+        boundary acts as a reflecting (staircase) wall.
     scheme : {"sg", "upwind", "central"}
         Face-flux scheme; ``"sg"`` (Scharfetter--Gummel, upwind where D = 0) is the default.
 
@@ -294,6 +299,9 @@ def assemble_generator(
                         "build the grid with the axes in the model's order")
     bcs = resolve_boundaries(grid, boundaries)
     masks = _resolve_regions(grid, absorbing_regions)
+    outside = _resolve_regions(grid, {"inactive": inactive})["inactive"] if inactive is not None else None
+    if outside is not None and any(np.any(m & outside) for m in masks.values()):
+        raise BoundaryError("inactive", "mask", "cells disjoint from the absorbing regions")
     shape, ndim, size = grid.shape, grid.ndim, grid.size
     idx = np.arange(size).reshape(shape)
     volumes = grid.coordinate_volumes
@@ -381,14 +389,22 @@ def assemble_generator(
     active_mask = np.ones(size, dtype=bool)
     for mask in masks.values():
         active_mask &= ~mask.ravel()
+    if outside is not None:
+        active_mask &= ~outside.ravel()
     active = np.flatnonzero(active_mask)
+    if active.size == 0:
+        raise BoundaryError("inactive", "mask", "a mask that leaves some cells active")
     sinks: dict[str, FloatArray] = {label: rates[active] for label, rates in sink_rates.items()}
-    if masks:
+    if masks or outside is not None:
         csc = full.tocsc()
         for label, mask in masks.items():
             inflow = np.asarray(csc[mask.ravel()][:, active].sum(axis=0)).ravel()
             sinks[label] = sinks.get(label, np.zeros(active.size)) + inflow
         matrix = csc[active][:, active].tocsr()
+        if outside is not None:
+            # Cancel the loss towards inactive cells: the diagonal gets back what flowed out.
+            leak = np.asarray(csc[outside.ravel()][:, active].sum(axis=0)).ravel()
+            matrix = (matrix + sp.diags(leak)).tocsr()
     else:
         matrix = full
     matrix.sum_duplicates()

@@ -82,7 +82,9 @@ class DriftDiffusionModel:
             raise NonFiniteError(f"drift component {self.coordinates[k]!r} is not finite on the grid")
         return out
 
-    def diffusion_entries(self, coords: Sequence[FloatArray], shape: tuple[int, ...]) -> dict[tuple[int, int], FloatArray]:
+    def diffusion_entries(
+        self, coords: Sequence[FloatArray], shape: tuple[int, ...]
+    ) -> dict[tuple[int, int], FloatArray]:
         """Non-zero entries D_ij (i <= j) on broadcastable ``coords``, each an array of ``shape``."""
         raw = self.diffusion(*coords)
         entries: dict[tuple[int, int], FloatArray] = {}

@@ -10,9 +10,9 @@ from typing import Any
 
 import numpy as np
 
-from ..forward import arrival_time_distribution
 from ..backward import mean_first_passage_time
 from ..errors import ParameterError
+from ..forward import arrival_time_distribution
 from ..results import ArrivalTimeDistribution, MFPTResult
 from ..spectrum import stationary_distribution
 from ..validation import require_choice
@@ -25,8 +25,14 @@ from .optical_trap import (
 )
 from .parameters import OpticalTrapParameters
 
-__all__ = ["ModelMFPT", "ChannelStatistics", "optical_trap_mfpt", "optical_trap_arrival",
-           "optical_trap_channel", "paper_formula_for"]
+__all__ = [
+    "ChannelStatistics",
+    "ModelMFPT",
+    "optical_trap_arrival",
+    "optical_trap_channel",
+    "optical_trap_mfpt",
+    "paper_formula_for",
+]
 
 
 def richardson(values: list[float]) -> tuple[float, float, bool, float]:
@@ -223,7 +229,10 @@ def optical_trap_arrival(
     phi0: float | None = None,
     **options: Any,
 ) -> ArrivalTimeDistribution:
-    """Arrival-time distribution at x = L on the preset grid (``options`` go to :func:`fpe.arrival_time_distribution`)."""
+    """Arrival-time distribution at x = L on the preset grid.
+
+    ``options`` are passed to :func:`fpe.arrival_time_distribution` (survival_tol, t_max, method, rtol, ...).
+    """
     coords = coords or default_coordinates(params.rotation, closure)
     gen = optical_trap_generator(params, closure=closure, coords=coords, resolution=_resolution(resolution))
     return arrival_time_distribution(gen, _start_spec(params, coords, phi0), **options)

@@ -1,0 +1,203 @@
+r"""Photon nudging with the true orientation as Fokker--Planck problems.
+
+The motility of eq. ``velot`` with the true heading e = (cos phi, sin phi) is
+v(alpha) = v0 (1 + f0 (alpha0 - alpha)/alpha0) for alpha < alpha0 and v0
+otherwise, alpha the angle between e and the direction to the target
+B = (L, 0).  v is *continuous* at alpha0 (the jump of f is multiplied by
+alpha0 - alpha = 0); only its slope jumps, and the upwind/Scharfetter--Gummel
+fluxes are monotone, so the kink cannot create oscillations.
+
+Exact reduction to (rho, chi)
+-----------------------------
+With rho = |B - r| and theta_T the angle of B - r, chi = phi - theta_T is the
+heading relative to the target direction (alpha = |chi|).  From r' = v e +
+sqrt(2 D_T) xi and Ito's formula in polar coordinates centred on B,
+
+.. math::
+
+    d\rho &= \Big(-v(|\chi|)\cos\chi + \frac{D_T}{\rho}\Big)dt + \sqrt{2D_T}\,dW_\parallel,\\
+    d\chi &= \frac{v(|\chi|)\sin\chi}{\rho}\,dt + \sqrt{2D_R}\,dW_R - \frac{\sqrt{2D_T}}{\rho}\,dW_\perp,
+
+(the target direction turns at rate -v sin(chi)/rho as the particle moves,
+which drives chi).  So D_rho_rho = D_T, D_chi_chi = D_R + D_T/rho^2, no cross
+term, and nothing depends on the absolute angle: the arrival problem is
+two-dimensional.  Domain: rho in [R_c, R_out], absorbing at R_c ("target"),
+reflecting at the outer radius R_out; chi periodic.  The (x, y, phi) solve uses
+a capture-disk absorbing region and a circular reflecting wall made of inactive
+cells, so the two describe the same physics.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ..assembly import Generator, assemble_generator
+from ..backward import mean_first_passage_time
+from ..boundary import Absorbing, Reflecting
+from ..forward import arrival_time_distribution
+from ..grid import Axis, Grid, stretched_axis, uniform_axis
+from ..model import DriftDiffusionModel
+from ..results import ArrivalTimeDistribution
+from ..validation import require_choice
+from .parameters import PhotonNudgingParameters
+from .solve import ModelMFPT, richardson
+
+__all__ = [
+    "NUDGING_RESOLUTIONS",
+    "NudgingResolution",
+    "photon_nudging_arrival",
+    "photon_nudging_generator",
+    "photon_nudging_mfpt",
+    "photon_nudging_model",
+]
+
+COORDS = ("rho,chi", "x,y,phi")
+
+
+@dataclass(frozen=True)
+class NudgingResolution:
+    """Grid sizes for photon nudging.
+
+    Attributes
+    ----------
+    n_rho : int
+        Cells along rho in (rho, chi).
+    n_angle : int
+        Cells along chi or phi.
+    n_xy : int
+        Cells along each of x and y in (x, y, phi), clustered at the target.
+    """
+
+    n_rho: int
+    n_angle: int
+    n_xy: int
+
+    def coarsened(self, factor: int) -> NudgingResolution:
+        """Fewer rho (and x, y) cells by ``factor``, same angular resolution."""
+        return NudgingResolution(max(8, self.n_rho // factor), self.n_angle, max(16, self.n_xy // factor))
+
+
+NUDGING_RESOLUTIONS = {
+    "coarse": NudgingResolution(n_rho=128, n_angle=64, n_xy=64),
+    "default": NudgingResolution(n_rho=256, n_angle=128, n_xy=96),
+    "fine": NudgingResolution(n_rho=512, n_angle=256, n_xy=160),
+}
+
+
+def photon_nudging_model(params: PhotonNudgingParameters, *, coords: str = "rho,chi") -> DriftDiffusionModel:
+    """Ito model of nudging with the true orientation on ``coords`` ("rho,chi" or "x,y,phi")."""
+    require_choice("coords", coords, COORDS)
+    d_t, d_r, L = params.d_trans, params.d_rot, params.L
+    described = {**params.to_dict(), "orientation": "true", "coords": coords}
+    if coords == "rho,chi":
+        def drift(rho: Any, chi: Any) -> tuple[Any, Any]:
+            v = params.motility(np.abs(chi))
+            return -v * np.cos(chi) + d_t / rho, v * np.sin(chi) / rho
+
+        def diffusion(rho: Any, chi: Any) -> dict[tuple[int, int], Any]:
+            out: dict[tuple[int, int], Any] = {(1, 1): d_r + d_t / rho**2}
+            if d_t > 0:
+                out[(0, 0)] = d_t
+            return out
+
+        return DriftDiffusionModel(("rho", "chi"), drift, diffusion, name="photon-nudging/true", parameters=described)
+
+    def drift_xy(x: Any, y: Any, phi: Any) -> tuple[Any, Any, Any]:
+        tx, ty = L - x, -y
+        norm = np.hypot(tx, ty)
+        safe = np.where(norm > 0, norm, 1.0)
+        cos_a = np.clip((np.cos(phi) * tx + np.sin(phi) * ty) / safe, -1.0, 1.0)
+        v = params.motility(np.arccos(cos_a))
+        return v * np.cos(phi), v * np.sin(phi), 0.0
+
+    def diffusion_xy(x: Any, y: Any, phi: Any) -> dict[tuple[int, int], Any]:
+        out: dict[tuple[int, int], Any] = {(2, 2): d_r}
+        if d_t > 0:
+            out[(0, 0)] = d_t
+            out[(1, 1)] = d_t
+        return out
+
+    return DriftDiffusionModel(("x", "y", "phi"), drift_xy, diffusion_xy, name="photon-nudging/true",
+                               parameters=described)
+
+
+def _clustered_axis(name: str, lower: float, upper: float, center: float, n: int, ratio: float) -> Axis:
+    """Cells shrinking towards an interior point ``center`` (two stretched halves)."""
+    n_low = max(4, round(n * (center - lower) / (upper - lower)))
+    low = stretched_axis(name, lower, center, n_low, refine="upper", ratio=ratio)
+    high = stretched_axis(name, center, upper, max(4, n - n_low), refine="lower", ratio=ratio)
+    return Axis(name, np.concatenate([low.edges, high.edges[1:]]))
+
+
+def photon_nudging_generator(params: PhotonNudgingParameters, *, coords: str = "rho,chi",
+                             resolution: str | NudgingResolution = "default", scheme: str = "sg") -> Generator:
+    """Assemble the nudging generator on (rho, chi) or (x, y, phi)."""
+    res = NUDGING_RESOLUTIONS[require_choice("resolution", resolution, tuple(NUDGING_RESOLUTIONS))] \
+        if isinstance(resolution, str) else resolution
+    model = photon_nudging_model(params, coords=coords)
+    r_c, r_out, L = params.capture_radius, params.effective_outer_radius, params.L
+    if coords == "rho,chi":
+        # Cells shrink 16-fold towards the capture radius, where the 1/rho
+        # turning of the target direction is fastest; measured: the rho-error
+        # at n_rho = 256 drops from 0.5 % (uniform) to 0.02 %.
+        grid = Grid((stretched_axis("rho", r_c, r_out, res.n_rho, refine="lower", ratio=16.0, measure="radial"),
+                     uniform_axis("chi", -np.pi, np.pi, res.n_angle, periodic=True)))
+        return assemble_generator(grid, model, {"rho": (Absorbing("target"), Reflecting())}, scheme=scheme)
+    ratio = max(1.0, min(20.0, r_out / (4 * r_c)))
+    grid = Grid((_clustered_axis("x", L - r_out, L + r_out, L, res.n_xy, ratio),
+                 _clustered_axis("y", -r_out, r_out, 0.0, res.n_xy, ratio),
+                 uniform_axis("phi", 0.0, 2 * np.pi, res.n_angle, periodic=True)))
+
+    def disk(x: Any, y: Any, phi: Any) -> Any:
+        return (x - L) ** 2 + y**2 <= r_c**2 + 0 * phi
+
+    def outside(x: Any, y: Any, phi: Any) -> Any:
+        return (x - L) ** 2 + y**2 > r_out**2 + 0 * phi
+
+    return assemble_generator(grid, model, {}, absorbing_regions={"target": disk}, inactive=outside, scheme=scheme)
+
+
+def _start(coords: str, params: PhotonNudgingParameters) -> dict[str, float]:
+    return {"rho": params.L} if coords == "rho,chi" else {"x": 0.0, "y": 0.0}
+
+
+def photon_nudging_mfpt(params: PhotonNudgingParameters, *, coords: str = "rho,chi",
+                        resolution: str | NudgingResolution = "default", extrapolate: bool = True,
+                        method: str = "auto", moments: int = 2) -> ModelMFPT:
+    """Mean capture time of nudging with the true orientation, start (0, 0) with uniform heading.
+
+    On (rho, chi) three rho-spacings give a Richardson extrapolation (upwind
+    in rho when D_T = 0); on (x, y, phi) a single grid is solved.
+    """
+    start = time.perf_counter()
+    res = NUDGING_RESOLUTIONS[require_choice("resolution", resolution, tuple(NUDGING_RESOLUTIONS))] \
+        if isinstance(resolution, str) else resolution
+    label = resolution if isinstance(resolution, str) else "custom"
+    factors = [4, 2, 1] if extrapolate and coords == "rho,chi" else [1]
+    refinement = []
+    result = None
+    for factor in factors:
+        t0 = time.perf_counter()
+        gen = photon_nudging_generator(params, coords=coords, resolution=res.coarsened(factor))
+        finest = factor == 1
+        result = mean_first_passage_time(gen, _start(coords, params), moments=moments if finest else 1,
+                                         method=method, wall_diagnostics=finest)
+        refinement.append({"cells": gen.size, "mfpt": result.value, "seconds": time.perf_counter() - t0,
+                           "shape": list(gen.grid.shape)})
+    assert result is not None
+    best, order, extrapolated, error = richardson([r["mfpt"] for r in refinement])
+    return ModelMFPT(mfpt=best, mfpt_grid=refinement[-1]["mfpt"], extrapolated=extrapolated, observed_order=order,
+                     grid_error_estimate=error, refinement=refinement, std=result.std, paper_formula=float("nan"),
+                     closure="true-orientation", coords=coords, resolution=label, result=result,
+                     wall_seconds=time.perf_counter() - start)
+
+
+def photon_nudging_arrival(params: PhotonNudgingParameters, *, coords: str = "rho,chi",
+                           resolution: str | NudgingResolution = "default", **options: Any) -> ArrivalTimeDistribution:
+    """Capture-time distribution of nudging with the true orientation."""
+    gen = photon_nudging_generator(params, coords=coords, resolution=resolution)
+    return arrival_time_distribution(gen, _start(coords, params), **options)
