@@ -125,6 +125,50 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--force", action="store_true", default=True, help=argparse.SUPPRESS)
     p.add_argument("--json", action="store_true", default=None, help="print the summary as JSON")
 
+    p = sub.add_parser("validate", help="every closure vs delayed Monte Carlo and vs Monte Carlo of its own model",
+                       description="For one parameter set: every applicable FPE closure (linear, self-consistent, "
+                       "coarse-grained; true-orientation for photon nudging) and the delayed Monte Carlo, as a table "
+                       "of MFPT, relative deviation from the delayed MC with its 95% CI and KS distance of the "
+                       "arrival-time distributions; each FPE solve is also checked against Monte Carlo of its own "
+                       "Markov model (same reflecting wall x_min).  --closure restricts the table to one closure.",
+                       epilog="exit codes: 0 success; 2 bad input; 3 numerical failure, or (with --strict) an FPE "
+                       "solve that disagrees with Monte Carlo of its own Markov model by more than 4 standard errors")
+    _add_model_flags(p)
+    g = p.add_argument_group("Monte Carlo")
+    g.add_argument("--n", type=int, help="particles per ensemble (default 2000)")
+    g.add_argument("--dt", type=float, help="time step (delta); delay/dt must be an integer (default 0.02)")
+    g.add_argument("--seed", type=int, help="root random seed of every ensemble (default 1)")
+    g.add_argument("--t-max", dest="t_max", type=float, help="censoring time (delta)")
+    g.add_argument("--clip", choices=("zero", "raise"), help="negative intensity: clip at 0 (default) or raise")
+    g.add_argument("--workers", type=int, help="worker processes per ensemble (results do not depend on it)")
+    p.add_argument("--strict", action="store_true", default=None,
+                   help="exit with code 3 if any FPE solve disagrees with Monte Carlo of its own Markov model "
+                   "by more than 4 standard errors")
+    p.add_argument("--quiet", action="store_true", default=None, help="no progress messages on stderr")
+    _add_output_flags(p)
+
+    p = sub.add_parser("sweep", help="parameter grid of FPE solves / Monte Carlo from a TOML [sweep] table",
+                       description="Runs every point of the grid in a TOML [sweep] table (lists or ranges "
+                       "{start, stop, num|step} over any key) through the same solvers as mfpt/arrival/mc and "
+                       "writes one tidy CSV (OUT/sweep.csv, one row per point).  Finished points are kept in "
+                       "OUT/points/, so rerunning the same command resumes a killed sweep.  Flags override the file.",
+                       epilog="exit codes: 0 every point succeeded; 2 bad input (nothing run); 3 the table is "
+                       "complete but some points failed (see their error column)")
+    p.add_argument("--scheduler", help="pool (default; pool:N workers), serial, local:N (dask LocalCluster) or a "
+                   "dask scheduler address tcp://HOST:PORT")
+    p.add_argument("--kind", choices=("mfpt", "arrival", "mc"), help="what each point computes (default mfpt)")
+    p.add_argument("--quiet", action="store_true", default=None, help="no progress bar")
+    _add_model_flags(p)
+    g = p.add_argument_group("Monte Carlo (kind = mc)")
+    g.add_argument("--dynamics", choices=("delayed", "small-delay", "self-consistent", "coarse-grained"),
+                   help="equations integrated (default delayed)")
+    g.add_argument("--orientation", choices=("estimated", "true"), help="nudging heading (default estimated)")
+    g.add_argument("--n", type=int, help="particles per point (default 10000)")
+    g.add_argument("--dt", type=float, help="time step (delta) (default 0.01)")
+    g.add_argument("--seed", type=int, help="root seed; point i uses SeedSequence(seed, spawn_key=(i,)) (default 1)")
+    g.add_argument("--t-max", dest="t_max", type=float, help="censoring time / latest time (delta)")
+    _add_output_flags(p)
+
     p = sub.add_parser("info", help="versions, defaults and where results go")
     p.add_argument("--json", action="store_true", default=None, help="print as JSON")
     return parser
@@ -246,6 +290,35 @@ def _cmd_mc(args: argparse.Namespace) -> int:
     return _finish(args, settings, summary, start, write, table)
 
 
+def _cmd_validate(args: argparse.Namespace) -> int:
+    start = time.perf_counter()
+    settings = _settings(args, (*MODEL_DEST, "n", "dt", "seed", "t_max", "clip", "workers", "strict", "quiet",
+                                "out", "force", "json"))
+    from .validate import format_table, run_validation, stderr_progress, write_tables
+
+    report = run_validation(settings, progress=stderr_progress(bool(settings.get("quiet"))))
+    code = _finish(args, settings, report, start, lambda d: write_tables(d, report), format_table(report))
+    if settings.get("strict") and report["alarms"]:
+        print(f"fpe validate: --strict: {', '.join(report['alarms'])} disagree(s) with Monte Carlo of the same "
+              f"Markov model by more than {report['alarm_z']:g} standard errors", file=sys.stderr)
+        return EXIT_NUMERICAL
+    return code
+
+
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from .sweep import SWEEP_KEYS, format_summary, load_sweep_config, run_sweep
+
+    flags = {k: getattr(args, k) for k in SWEEP_KEYS if getattr(args, k, None) is not None}
+    spec = load_sweep_config(args.config, overrides=flags, force=bool(args.force))
+    try:
+        summary = run_sweep(spec, command_settings={**flags, "config": args.config})
+    except KeyboardInterrupt:
+        print(f"fpe sweep: interrupted; finished points are kept in {spec.out}/points/ -- rerun the same command "
+              "to resume", file=sys.stderr)
+        return 130
+    return format_summary(summary, as_json=bool(args.json))
+
+
 def _cmd_demo(args: argparse.Namespace) -> int:
     from .demo import run_demo
 
@@ -288,7 +361,7 @@ def _cmd_info(args: argparse.Namespace) -> int:
 
 COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {
     "mfpt": _cmd_mfpt, "arrival": _cmd_arrival, "steady": _cmd_steady, "mc": _cmd_mc,
-    "demo": _cmd_demo, "info": _cmd_info,
+    "demo": _cmd_demo, "info": _cmd_info, "validate": _cmd_validate, "sweep": _cmd_sweep,
 }
 
 
