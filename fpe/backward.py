@@ -25,16 +25,16 @@ from numpy.typing import NDArray
 from .assembly import Generator
 from .boundary import Reflecting
 from .errors import ParameterError
-from .linalg import make_solver
+from .linalg import make_solver, single_threaded_blas
 from .results import MFPTResult, make_provenance
 from .validation import require_positive_int
 
 __all__ = [
-    "mean_first_passage_time",
     "first_passage_moments",
-    "splitting_probabilities",
+    "mean_first_passage_time",
     "occupation_density",
     "resolve_initial",
+    "splitting_probabilities",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -67,6 +67,7 @@ def _reflecting_layer_cells(generator: Generator) -> dict[str, NDArray[np.bool_]
     return layers
 
 
+@single_threaded_blas
 def mean_first_passage_time(
     generator: Generator,
     initial: Any,

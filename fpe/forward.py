@@ -41,14 +41,15 @@ from .errors import (
     ParameterError,
     StabilityLimitError,
 )
-from .linalg import DirectSolver
+from .linalg import DirectSolver, single_threaded_blas
 from .results import ArrivalTimeDistribution, make_provenance
 from .validation import require_choice, require_positive, require_positive_int
 
-__all__ = ["propagate", "arrival_time_distribution", "ForwardSolution", "METHODS"]
+__all__ = ["METHODS", "ForwardSolution", "arrival_time_distribution", "propagate"]
 
 FloatArray = NDArray[np.float64]
 METHODS = ("bdf2", "implicit-euler", "explicit-euler", "expm")
+_FLUSH = 1e-280
 
 # Gauss--Legendre 3 on [0, 1] integrates the cubic Hermite interpolant times t^2 exactly.
 _GL_X = 0.5 + 0.5 * np.array([-np.sqrt(0.6), 0.0, np.sqrt(0.6)])
@@ -204,7 +205,7 @@ def _stop(s: float, t: float, survival_tol: float, t_max: float) -> tuple[int, s
     return None
 
 
-@np.errstate(under="ignore")  # probabilities far from the start legitimately underflow to 0
+@single_threaded_blas
 def propagate(
     generator: Generator,
     initial: Any,
@@ -341,6 +342,10 @@ def propagate(
         else:
             c0, rhs_p, rhs_a = 1.0, p_n, a_n
         p_new = cache.solver(c0, h).solve(rhs_p)
+        # Flush far-field probabilities below 1e-280 to zero: subnormal floats make
+        # every later vector operation ~100x slower (measured: 60 s instead of 2 s for
+        # a 3e4-cell run), and the mass involved (< n * 1e-280) is far below round-off.
+        p_new[np.abs(p_new) < _FLUSH] = 0.0
         a_new = (rhs_a + h * (rates @ p_new)) / c0
         if adaptive and len(history) >= 3 and steps >= startup + 1:
             # Milne device: quadratic extrapolation through the last three states

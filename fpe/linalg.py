@@ -10,8 +10,10 @@ raised when it is not met.
 
 from __future__ import annotations
 
+import functools
 import time
-from typing import Any
+from collections.abc import Callable
+from typing import Any, TypeVar
 
 import numpy as np
 import scipy.sparse as sp
@@ -21,7 +23,28 @@ from numpy.typing import NDArray
 from .errors import ConvergenceError, NonFiniteError
 from .validation import require_choice
 
-__all__ = ["DirectSolver", "IterativeSolver", "make_solver"]
+__all__ = ["DirectSolver", "IterativeSolver", "make_solver", "single_threaded_blas"]
+
+_F = TypeVar("_F", bound=Callable[..., Any])
+
+
+def single_threaded_blas(func: _F) -> _F:
+    """Decorator: run ``func`` with BLAS limited to one thread and underflow ignored.
+
+    The sparse solves and vector operations here are memory-bound; on a busy
+    2-core machine a multi-threaded OpenBLAS spin-waits and made a forward run
+    4x slower (measured: 60 s vs 14 s for a 3e4-cell arrival-time run).
+    Probabilities far from the start legitimately underflow to 0.
+    """
+
+    @functools.wraps(func)
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        from threadpoolctl import threadpool_limits
+
+        with threadpool_limits(limits=1, user_api="blas"), np.errstate(under="ignore"):
+            return func(*args, **kwargs)
+
+    return wrapper  # type: ignore[return-value]
 
 FloatArray = NDArray[np.float64]
 
