@@ -302,7 +302,10 @@ def _results(kind: str, settings: Mapping[str, Any]) -> tuple[dict[str, Any], di
         return res, dict(dist.provenance.parameters or {})
     mc = api.run_monte_carlo(settings)
     d = mc.to_dict()
-    return {k: d.get(k) for k in RESULT_KEYS["mc"]}, dict(d.get("params") or {})
+    params = dict(d.get("params") or {})
+    if "x_min" in params:  # the wall the Monte Carlo really used (None = none), not the FPE default in params
+        params["x_min"] = d.get("x_min")
+    return {k: d.get(k) for k in RESULT_KEYS["mc"]}, params
 
 
 def run_point(task: Mapping[str, Any]) -> dict[str, Any]:

@@ -253,6 +253,7 @@ def test_killed_subprocess_resumes(tmp_path):
     assert finished.returncode == 0, finished.stderr
     summary = json.loads(finished.stdout)
     assert summary["loaded"] == done_before and summary["loaded"] + summary["computed"] == 6
+    assert summary["computed"] >= 1  # it really was killed midway
     rows = table(out)
     assert [int(r["index"]) for r in rows] == list(range(6))
     assert len({r["point_id"] for r in rows}) == 6
