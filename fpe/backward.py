@@ -89,8 +89,9 @@ def mean_first_passage_time(
         e.g. ``{"x": 0.0}`` (axes not given are uniform).
     moments : int
         Number of raw moments <tau^n>, n = 1..moments (>= 1).
-    method : {"auto", "direct", "iterative", "gmres", "bicgstab"}
-        Linear solver; ``"auto"`` is SuperLU up to 4e5 cells, ILU-GMRES above.
+    method : {"auto", "direct", "iterative", "gmres", "bicgstab", "amg"}
+        Linear solver; ``"auto"`` is SuperLU up to 4e5 cells and AMG-preconditioned
+        GMRES above; ``"iterative"``/``"gmres"``/``"bicgstab"`` use an ILU preconditioner.
     rtol : float
         Required relative residual of every solve (checked; ConvergenceError otherwise).
     wall_diagnostics : bool

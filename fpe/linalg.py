@@ -23,7 +23,7 @@ from numpy.typing import NDArray
 from .errors import ConvergenceError, NonFiniteError
 from .validation import require_choice
 
-__all__ = ["DirectSolver", "IterativeSolver", "make_solver", "single_threaded_blas"]
+__all__ = ["DirectSolver", "IterativeSolver", "MultigridSolver", "make_solver", "single_threaded_blas"]
 
 _F = TypeVar("_F", bound=Callable[..., Any])
 
@@ -173,13 +173,85 @@ class IterativeSolver:
                 "max_relative_residual": self.max_residual, "ilu_nnz": int(self._ilu.L.nnz + self._ilu.U.nnz)}
 
 
+class MultigridSolver:
+    """GMRES preconditioned by smoothed-aggregation algebraic multigrid (pyamg), residual checked.
+
+    For the large 3-axis grids where SuperLU's fill explodes and ILU-GMRES
+    needs hundreds of iterations.  One multigrid hierarchy is built for A and
+    one (lazily) for A^T.
+
+    Parameters
+    ----------
+    matrix : sparse matrix, shape (n, n)
+        The matrix A.
+    rtol : float
+        Required relative residual ||A x - b||_2 / ||b||_2.
+    maxiter : int
+        GMRES iteration limit.
+    """
+
+    kind = "iterative"
+
+    def __init__(self, matrix: sp.spmatrix, *, rtol: float = 1e-10, maxiter: int = 500, **_: Any) -> None:
+        self.matrix = sp.csr_matrix(matrix)
+        self.rtol, self.maxiter = rtol, maxiter
+        self._hierarchies: dict[bool, Any] = {}
+        self.factor_seconds = 0.0
+        self.solves = 0
+        self.iterations: list[int] = []
+        self.max_residual = 0.0
+
+    def _hierarchy(self, transpose: bool) -> Any:
+        if transpose not in self._hierarchies:
+            import pyamg
+
+            start = time.perf_counter()
+            a = self.matrix.T.tocsr() if transpose else self.matrix
+            self._hierarchies[transpose] = pyamg.smoothed_aggregation_solver(a, symmetry="nonsymmetric")
+            self.factor_seconds += time.perf_counter() - start
+        return self._hierarchies[transpose]
+
+    def solve(self, b: Any, *, transpose: bool = False) -> FloatArray:
+        """Solve A x = b (or A^T x = b); raise ConvergenceError if the residual is not met."""
+        b = np.asarray(b, dtype=float)
+        ml = self._hierarchy(transpose)
+        history: list[float] = []
+        # pyamg's tolerance is on its own (preconditioned) residual; ask for 10x
+        # less and check the true residual below.
+        x = ml.solve(b, tol=0.1 * self.rtol, accel="gmres", maxiter=self.maxiter, residuals=history)
+        a = self.matrix.T if transpose else self.matrix
+        residual = _relative_residual(a, x, b)
+        self.solves += 1
+        self.iterations.append(len(history))
+        self.max_residual = max(self.max_residual, residual)
+        if not np.all(np.isfinite(x)):
+            raise NonFiniteError("multigrid GMRES returned NaN/inf")
+        if residual > self.rtol:
+            raise ConvergenceError(f"AMG-GMRES did not converge: relative residual {residual:.2e} > rtol "
+                                   f"{self.rtol:.1e} after {len(history)} iterations; "
+                                   "try method='direct' or a coarser grid")
+        return x
+
+    def info(self) -> dict[str, Any]:
+        """Diagnostics of the hierarchy and the solves."""
+        return {"solver": "iterative (GMRES + smoothed-aggregation AMG)", "factor_seconds": self.factor_seconds,
+                "solves": self.solves, "iterations": self.iterations, "max_relative_residual": self.max_residual}
+
+
 def make_solver(matrix: sp.spmatrix, *, method: str = "auto", rtol: float = 1e-10,
-                **options: Any) -> DirectSolver | IterativeSolver:
-    """A direct solver for moderate sizes, an iterative one above ~4e5 unknowns (``method="auto"``)."""
-    require_choice("method", method, ("auto", "direct", "iterative", "gmres", "bicgstab"))
+                **options: Any) -> DirectSolver | IterativeSolver | MultigridSolver:
+    """A linear solver for ``matrix``.
+
+    ``"auto"`` picks SuperLU up to 4e5 unknowns and AMG-preconditioned GMRES above;
+    ``"iterative"``/``"gmres"``/``"bicgstab"`` use ILU-preconditioned Krylov
+    methods, ``"amg"`` the multigrid one.
+    """
+    require_choice("method", method, ("auto", "direct", "iterative", "gmres", "bicgstab", "amg"))
     if method == "auto":
-        method = "direct" if matrix.shape[0] <= 400_000 else "iterative"
+        method = "direct" if matrix.shape[0] <= 400_000 else "amg"
     if method == "direct":
         return DirectSolver(matrix)
+    if method == "amg":
+        return MultigridSolver(matrix, rtol=rtol, **options)
     krylov = "gmres" if method in ("iterative", "gmres") else "bicgstab"
     return IterativeSolver(matrix, method=krylov, rtol=rtol, **options)
