@@ -15,7 +15,7 @@ from typing import Any
 from .errors import BoundaryError
 from .grid import Grid
 
-__all__ = ["Reflecting", "Absorbing", "Periodic", "BoundaryCondition", "resolve_boundaries"]
+__all__ = ["Absorbing", "BoundaryCondition", "Periodic", "Reflecting", "resolve_boundaries"]
 
 
 @dataclass(frozen=True)

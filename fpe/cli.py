@@ -15,7 +15,7 @@ from typing import Any
 
 from . import __version__
 
-__all__ = ["main", "build_parser"]
+__all__ = ["build_parser", "main"]
 
 EXIT_OK, EXIT_BAD_INPUT, EXIT_NUMERICAL = 0, 2, 3
 

@@ -15,18 +15,18 @@ from __future__ import annotations
 from typing import Any
 
 __all__ = [
-    "FPEError",
-    "ParameterError",
-    "GridError",
-    "BoundaryError",
-    "StabilityLimitError",
-    "NumericalError",
-    "NonFiniteError",
-    "NegativeProbabilityError",
-    "MassBalanceError",
-    "ConvergenceError",
     "BlowUpError",
+    "BoundaryError",
+    "ConvergenceError",
+    "FPEError",
+    "GridError",
+    "MassBalanceError",
     "NegativeIntensityError",
+    "NegativeProbabilityError",
+    "NonFiniteError",
+    "NumericalError",
+    "ParameterError",
+    "StabilityLimitError",
 ]
 
 

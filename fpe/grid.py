@@ -23,7 +23,7 @@ from numpy.typing import NDArray
 from .errors import GridError, ParameterError
 from .validation import require_choice, require_positive, require_positive_int, require_real
 
-__all__ = ["Axis", "Grid", "uniform_axis", "stretched_axis", "MEASURES"]
+__all__ = ["MEASURES", "Axis", "Grid", "stretched_axis", "uniform_axis"]
 
 FloatArray = NDArray[np.float64]
 Measure = Callable[[FloatArray], FloatArray]

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["atomic_write_bytes", "atomic_write_text", "atomic_write_json", "atomic_save_npz", "to_jsonable"]
+__all__ = ["atomic_save_npz", "atomic_write_bytes", "atomic_write_json", "atomic_write_text", "to_jsonable"]
 
 
 def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> Path:

@@ -16,7 +16,7 @@ from . import __version__
 from .errors import ParameterError
 from .io import atomic_save_npz, atomic_write_json, to_jsonable
 
-__all__ = ["Provenance", "ArrivalTimeDistribution", "MFPTResult", "make_provenance", "load_result"]
+__all__ = ["ArrivalTimeDistribution", "MFPTResult", "Provenance", "load_result", "make_provenance"]
 
 FloatArray = NDArray[np.float64]
 

@@ -23,13 +23,13 @@ from .io import atomic_write_json
 from .validation import nearest_name, require_choice
 
 __all__ = [
-    "MODEL_KEYS",
-    "MC_KEYS",
-    "OUTPUT_KEYS",
     "KEY_TYPES",
+    "MC_KEYS",
+    "MODEL_KEYS",
+    "OUTPUT_KEYS",
+    "build_parameters",
     "load_config",
     "merge_settings",
-    "build_parameters",
     "prepare_output_dir",
     "provenance_record",
     "write_record",

@@ -15,13 +15,13 @@ from typing import Any
 from .errors import ParameterError
 
 __all__ = [
-    "require_real",
-    "require_positive",
-    "require_nonnegative",
-    "require_in_range",
-    "require_choice",
-    "require_positive_int",
     "nearest_name",
+    "require_choice",
+    "require_in_range",
+    "require_nonnegative",
+    "require_positive",
+    "require_positive_int",
+    "require_real",
 ]
 
 

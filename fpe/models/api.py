@@ -14,7 +14,7 @@ from ..errors import ParameterError
 from ..runconfig import build_parameters
 from ..validation import require_choice
 
-__all__ = ["solve_mfpt", "solve_arrival", "solve_steady", "run_monte_carlo"]
+__all__ = ["run_monte_carlo", "solve_arrival", "solve_mfpt", "solve_steady"]
 
 
 def _model(settings: Mapping[str, Any]) -> str:

@@ -62,10 +62,10 @@ __all__ = [
     "CLOSURES",
     "ClosureLaw",
     "closure_law",
-    "self_consistent_breakdown",
-    "orientation_second_moment",
-    "coarse_grained_drift",
     "coarse_grained_diffusion",
+    "coarse_grained_drift",
+    "orientation_second_moment",
+    "self_consistent_breakdown",
 ]
 
 CLOSURES = ("linear", "self-consistent", "coarse-grained")

@@ -39,13 +39,13 @@ from .closures import CLOSURES, closure_law, coarse_grained_diffusion, coarse_gr
 from .parameters import OpticalTrapParameters
 
 __all__ = [
-    "RESOLUTIONS",
     "COORDINATES",
+    "RESOLUTIONS",
     "Resolution",
     "channel_half_width",
-    "optical_trap_model",
-    "optical_trap_grid",
     "optical_trap_generator",
+    "optical_trap_grid",
+    "optical_trap_model",
 ]
 
 TWO_PI = 2.0 * np.pi

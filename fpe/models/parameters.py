@@ -25,9 +25,9 @@ from ..validation import (
 )
 
 __all__ = [
+    "FreeABPParameters",
     "OpticalTrapParameters",
     "PhotonNudgingParameters",
-    "FreeABPParameters",
     "rotational_diffusion",
 ]
 
