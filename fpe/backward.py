@@ -119,7 +119,12 @@ def mean_first_passage_time(
         fields_.append(t_n)
         previous = t_n
     values = tuple(float(p0 @ f) for f in fields_)
-    split_fields = {label: solver.solve(-rates, transpose=True) for label, rates in generator.sinks.items()}
+    if len(generator.sinks) == 1:
+        # With one sink, pi = 1 solves Q^T pi = -s exactly (the column sums of Q are -s),
+        # so no solve is needed.
+        split_fields = {label: np.ones(n) for label in generator.sinks}
+    else:
+        split_fields = {label: solver.solve(-rates, transpose=True) for label, rates in generator.sinks.items()}
     splitting = {label: float(p0 @ f) for label, f in split_fields.items()}
     diagnostics: dict[str, Any] = dict(solver.info())
     if wall_diagnostics:
