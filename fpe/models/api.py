@@ -10,6 +10,8 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
+import numpy as np
+
 from ..errors import ParameterError
 from ..runconfig import build_parameters
 from ..validation import require_choice
@@ -84,8 +86,7 @@ def run_monte_carlo(settings: Mapping[str, Any]) -> Any:
               "workers": settings.get("workers") or 1, "checkpoint_dir": settings.get("checkpoint"),
               "phi0": settings.get("phi0"), "clip": settings.get("clip") or "zero"}
     if model == "free-abp":
-        raise ParameterError("model", model, "'optical-trap' or 'photon-nudging' for first passage",
-                             "the free ABP has no target; use langevin_check.simulate_free_abp")
+        return _free_abp_monte_carlo(params, settings, common)
     if model == "photon-nudging":
         if dynamics != "delayed":
             raise ParameterError("dynamics", dynamics, "'delayed' for photon nudging",
@@ -93,3 +94,38 @@ def run_monte_carlo(settings: Mapping[str, Any]) -> Any:
         return simulate_first_passage(params, dynamics="nudging",
                                       orientation=settings.get("orientation") or "estimated", **common)
     return simulate_first_passage(params, dynamics=dynamics, x_min=settings.get("x_min"), **common)
+
+
+class FreeABPSummary:
+    """Monte Carlo mean position of the free ABP against eq. ``mean`` (``fpe mc --model free-abp``)."""
+
+    def __init__(self, moments: Any, params: Any, phi0: float, wall_s: float) -> None:
+        from ..analytic import abp_mean_position
+
+        self.moments, self.params, self.phi0, self.wall_s = moments, params, phi0, wall_s
+        self.times = np.zeros(0)
+        t_end = float(moments.t[-1])
+        self.exact = np.asarray(abp_mean_position(params, np.array([t_end]), phi0=phi0))[0]
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready summary; there is no target, so ``mfpt`` is None."""
+        m = self.moments
+        return {"mfpt": None, "sem": None, "n": m.n, "arrived_fraction": None, "clipped_fraction": 0.0,
+                "t": float(m.t[-1]), "mean_x": float(m.mean_x[-1]), "sem_x": float(m.sem_x[-1]),
+                "mean_y": float(m.mean_y[-1]), "sem_y": float(m.sem_y[-1]), "msd": float(m.msd[-1]),
+                "exact_mean_x": float(self.exact[0]), "exact_mean_y": float(self.exact[1]), "phi0": self.phi0,
+                "params": self.params.to_dict(), "wall_s": self.wall_s}
+
+
+def _free_abp_monte_carlo(params: Any, settings: Mapping[str, Any], common: Mapping[str, Any]) -> FreeABPSummary:
+    import time
+
+    from langevin_check import simulate_free_abp
+
+    if settings.get("t_max") is None:
+        raise ParameterError("t_max", None, "a final time > 0 for the free ABP", "e.g. --t-max 100")
+    phi0 = 0.0 if settings.get("phi0") is None else float(settings["phi0"])
+    start = time.perf_counter()
+    moments = simulate_free_abp(params, n=common["n"], dt=common["dt"], t_max=float(settings["t_max"]),
+                                seed=common["seed"], phi0=phi0)
+    return FreeABPSummary(moments, params, phi0, time.perf_counter() - start)
