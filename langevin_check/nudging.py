@@ -22,7 +22,15 @@ so p(0) = 0; from the first step on, p = r(t) - r(0) is non-zero.
 Absorption: the step segment from r_n to r_{n+1} entering the disk of radius
 ``params.capture_radius`` around B; the arrival time is interpolated linearly
 along the segment.  There is no Brownian-bridge correction for the disk (the
-paper's case D_T = 0 needs none) and no outer wall: the plane is unbounded.
+paper's case D_T = 0 needs none).
+
+Outer wall: the plane is unbounded (the paper's setting) unless
+``params.outer_radius`` is set explicitly; then a particle that ends a step
+farther than R_out from B is put back on the circle (D_T = 0: the zero-flux wall
+of the Fokker--Planck solve, where the particle slides along the wall until its
+heading turns inwards) or mirrored to 2 R_out - rho (D_T > 0).  The
+Fokker--Planck solves always need a wall (default 2L + 10 R_c), so compare
+against Monte Carlo with ``outer_radius`` given explicitly.
 """
 
 from __future__ import annotations
@@ -73,6 +81,7 @@ class NudgedParticles:
         self.active = np.ones(n, dtype=bool)
         self.clipped_steps = 0
         self.breakdown_steps = 0
+        self.outer_radius = None if params.outer_radius is None else float(params.outer_radius)
         if self.estimated:
             self.m = steps_per_delay(params.delay, dt)
             self.history_x = np.zeros((self.m, n))
@@ -113,6 +122,19 @@ class NudgedParticles:
             self.x += self.noise_amplitude * z[1]
             self.y += self.noise_amplitude * z[2]
         self.rotation.advance(z[:1])
+        if self.outer_radius is not None:
+            self._reflect_at_outer_wall()
+
+    def _reflect_at_outer_wall(self) -> None:
+        dx, dy = self.x - self.params.L, self.y
+        rho = np.sqrt(dx * dx + dy * dy)
+        out = rho > self.outer_radius
+        if not np.any(out):
+            return
+        target = 2.0 * self.outer_radius - rho[out] if self.noisy else np.full(int(out.sum()), self.outer_radius)
+        scale = np.maximum(target, 0.0) / rho[out]
+        self.x[out] = self.params.L + dx[out] * scale
+        self.y[out] = dy[out] * scale
 
     def arrivals(self) -> tuple[np.ndarray, np.ndarray]:
         """Rows whose last step entered the capture disk, and the entry fraction."""
