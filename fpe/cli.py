@@ -169,6 +169,16 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--t-max", dest="t_max", type=float, help="censoring time / latest time (delta)")
     _add_output_flags(p)
 
+    p = sub.add_parser("figures", help="the paper's figures and the diagnostic figures (PDF, PNG, caption)",
+                       description="Builds fig_<label>.pdf/.png/.md/.json in --out: the paper's et, 2et, 3et, 3d, "
+                       "5et, 6et and arrival_densities, validity_map, grid_convergence, channel_width.  Monte Carlo "
+                       "is checkpointed under OUT/checkpoints, so a rerun resumes.")
+    p.add_argument("--only", help="comma-separated figure names (default: all)")
+    p.add_argument("--quick", action="store_true", help="small ensembles and coarse grids (~2 minutes in total)")
+    p.add_argument("--out", default="figures", help="output directory (default ./figures)")
+    p.add_argument("--workers", type=int, default=1, help="worker processes per Monte Carlo ensemble (default 1)")
+    p.add_argument("--list", action="store_true", help="list the figures and exit")
+
     p = sub.add_parser("info", help="versions, defaults and where results go")
     p.add_argument("--json", action="store_true", default=None, help="print as JSON")
     return parser
@@ -330,6 +340,19 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _cmd_figures(args: argparse.Namespace) -> int:
+    from .figures import FIGURES, describe, run_figures
+
+    if args.list:
+        for name, text in describe().items():
+            print(f"{name:18s} {text}")
+        return EXIT_OK
+    only = [n.strip() for n in args.only.split(",") if n.strip()] if args.only else None
+    command = "fpe " + " ".join(sys.argv[1:]) if sys.argv[1:2] == ["figures"] else None
+    run_figures(args.out, only=only or list(FIGURES), quick=args.quick, workers=args.workers, command=command)
+    return EXIT_OK
+
+
 def _cmd_info(args: argparse.Namespace) -> int:
     from .models.parameters import OpticalTrapParameters, PhotonNudgingParameters
     from .runconfig import json_dumps
@@ -362,6 +385,7 @@ def _cmd_info(args: argparse.Namespace) -> int:
 COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {
     "mfpt": _cmd_mfpt, "arrival": _cmd_arrival, "steady": _cmd_steady, "mc": _cmd_mc,
     "demo": _cmd_demo, "info": _cmd_info, "validate": _cmd_validate, "sweep": _cmd_sweep,
+    "figures": _cmd_figures,
 }
 
 

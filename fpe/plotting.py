@@ -19,14 +19,21 @@ import matplotlib as mpl
 import numpy as np
 
 __all__ = [
+    "METHOD_STYLES",
     "OKABE_ITO",
     "ONE_COLUMN",
     "TWO_COLUMN",
+    "color_cycle",
     "paper_style",
     "plot_arrival_density",
+    "plot_convergence",
+    "plot_curve",
+    "plot_error_map",
     "plot_mc_histogram",
+    "plot_mc_points",
     "plot_mc_survival",
     "plot_survival",
+    "plot_trajectory",
     "savefig",
 ]
 
@@ -34,6 +41,21 @@ __all__ = [
 OKABE_ITO = ("#000000", "#E69F00", "#56B4E9", "#009E73", "#F0E442", "#0072B2", "#D55E00", "#CC79A7")
 ONE_COLUMN = 3.4
 TWO_COLUMN = 7.0
+
+#: Line style of each theory, shared by every figure (colour encodes the parameter).
+METHOD_STYLES: dict[str, dict[str, Any]] = {
+    "self-consistent": {"linestyle": "-", "linewidth": 1.1},
+    "linear": {"linestyle": "--", "linewidth": 1.0},
+    "coarse-grained": {"linestyle": ":", "linewidth": 1.3},
+    "paper": {"linestyle": "-", "linewidth": 0.6, "color": "0.55"},
+    "true-orientation": {"linestyle": "-", "linewidth": 1.1},
+}
+
+
+def color_cycle(n: int, *, skip_yellow: bool = True) -> list[str]:
+    """The first ``n`` Okabe--Ito colours (yellow, hard to see on white, skipped by default)."""
+    colours = [c for c in OKABE_ITO if not (skip_yellow and c == "#F0E442")]
+    return [colours[i % len(colours)] for i in range(n)]
 
 _STYLE = {
     "font.size": 8.0,
@@ -112,6 +134,80 @@ def plot_mc_survival(ax: Any, times: Sequence[float], *, n_total: int | None = N
     total = len(times) if n_total is None else int(n_total)
     surv = 1.0 - np.arange(1, len(times) + 1) / max(total, 1)
     return ax.step(times, surv, where="post", label=label, **kwargs)
+
+
+def plot_curve(ax: Any, x: Sequence[float], y: Sequence[float], *, method: str | None = None,
+               label: str | None = None, **kwargs: Any) -> list[Any]:
+    """A theory curve y(x) in the line style of ``method`` (see :data:`METHOD_STYLES`); returns the Line2D list."""
+    style = dict(METHOD_STYLES.get(method or "", {}))
+    style.update(kwargs)
+    return ax.plot(np.asarray(x, dtype=float), np.asarray(y, dtype=float), label=label, **style)
+
+
+def plot_mc_points(ax: Any, x: Sequence[float], y: Sequence[float], yerr: Sequence[float], *,
+                   label: str | None = None, marker: str = "o", filled: bool = True, **kwargs: Any) -> Any:
+    """Monte Carlo estimates with one-standard-error bars; returns the ErrorbarContainer.
+
+    ``yerr`` is the standard error of each point (drawn as +- yerr).  Open
+    symbols (``filled=False``) distinguish a second MC data set of the same colour.
+    """
+    color = kwargs.pop("color", None)
+    kwargs.setdefault("markersize", 3.5)
+    kwargs.setdefault("capsize", 1.5)
+    kwargs.setdefault("elinewidth", 0.7)
+    kwargs.setdefault("linestyle", "none")
+    face = color if filled else "white"
+    return ax.errorbar(np.asarray(x, dtype=float), np.asarray(y, dtype=float), yerr=np.asarray(yerr, dtype=float),
+                       marker=marker, color=color, markerfacecolor=face, markeredgecolor=color,
+                       markeredgewidth=0.7, label=label, **kwargs)
+
+
+def plot_trajectory(ax: Any, x: Sequence[float], y: Sequence[float], *, offset: float = 0.0,
+                    label: str | None = None, **kwargs: Any) -> list[Any]:
+    """One trajectory y(x) (or x(t)), shifted by ``offset`` along the ordinate; NaN samples are dropped."""
+    x = np.asarray(x, dtype=float)
+    y = np.asarray(y, dtype=float)
+    keep = np.isfinite(x) & np.isfinite(y)
+    kwargs.setdefault("linewidth", 0.5)
+    return ax.plot(x[keep], y[keep] + offset, label=label, **kwargs)
+
+
+def plot_convergence(ax: Any, h: Sequence[float], error: Sequence[float], *, label: str | None = None,
+                     order: float | None = None, **kwargs: Any) -> list[Any]:
+    """|error| against the grid spacing ``h`` on log-log axes; with ``order``, a dotted h^order guide
+    through the first point.  Returns the Line2D list (data line first, guide second)."""
+    h = np.asarray(h, dtype=float)
+    err = np.abs(np.asarray(error, dtype=float))
+    kwargs.setdefault("marker", "o")
+    lines = ax.plot(h, err, label=label, **kwargs)
+    if order is not None and len(h) and err[0] > 0:
+        guide = err[0] * (h / h[0]) ** order
+        lines += ax.plot(h, guide, linestyle=":", linewidth=0.7, color=lines[0].get_color())
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    return lines
+
+
+def plot_error_map(ax: Any, values: Any, *, x_labels: Sequence[str], y_labels: Sequence[str], vmax: float = 1.0,
+                   cmap: str = "PuOr_r", annotate: bool = True, fmt: str = "{:+.0f}") -> tuple[Any, list[Any]]:
+    """A (rows = y, columns = x) map of relative errors, colour clipped at +-``vmax``.
+
+    ``values`` are fractions (0.1 = 10 %); annotations print them in percent.
+    PuOr is a colour-blind-safe diverging map.  Returns (AxesImage, list of Text).
+    """
+    values = np.asarray(values, dtype=float)
+    image = ax.imshow(values, cmap=cmap, vmin=-vmax, vmax=vmax, origin="lower", aspect="auto",
+                      interpolation="nearest")
+    ax.set_xticks(range(len(x_labels)), labels=list(x_labels))
+    ax.set_yticks(range(len(y_labels)), labels=list(y_labels))
+    texts = []
+    if annotate:
+        for (i, j), v in np.ndenumerate(values):
+            text = "n/a" if not np.isfinite(v) else fmt.format(100 * v)
+            dark = np.isfinite(v) and abs(v) > 0.6 * vmax
+            texts.append(ax.text(j, i, text, ha="center", va="center", fontsize=5.5,
+                                 color="white" if dark else "black"))
+    return image, texts
 
 
 def savefig(fig: Any, stem: str | Any, *, formats: Sequence[str] = ("pdf", "png")) -> list[str]:

@@ -1,0 +1,168 @@
+"""The paper's photon-nudging figures: trajectories (``5et``) and mean arrival time vs distance (``6et``)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from ..models.parameters import PhotonNudgingParameters
+from .core import Context, FigureResult, new_figure
+
+__all__ = ["ALPHA_COLORS", "make_5et", "make_6et", "nudging_mfpt_vs_distance"]
+
+#: The paper's colours for alpha0 = 15, 30, 45 (black, red, green) in Okabe--Ito.
+ALPHA_COLORS = {15.0: "#000000", 30.0: "#D55E00", 45.0: "#009E73"}
+
+
+def alpha_color(alpha: float) -> str:
+    return ALPHA_COLORS.get(float(alpha), "#CC79A7")
+
+
+TRAJ_FULL = {"alphas": [15.0, 30.0, 45.0], "L": 20.0, "dt": 0.05, "stride": 20, "t_max": 20000.0, "seed": 5,
+             "max_tries": 6, "t_zoom": 400.0}
+TRAJ_QUICK = {"dt": 0.1, "stride": 10, "t_max": 6000.0, "max_tries": 3}
+
+
+def _nudging_trajectory(ctx: Context, alpha: float, s: dict[str, Any]) -> dict[str, Any]:
+    """The first seed (seed, seed+1, ...) whose particle reaches the target disk before t_max."""
+    params = PhotonNudgingParameters(alpha0_deg=alpha, L=s["L"])
+    for attempt in range(s["max_tries"]):
+        mc = ctx.monte_carlo("5et", params, dynamics="nudging", orientation="estimated", n=1, dt=s["dt"],
+                             seed=s["seed"] + attempt, t_max=s["t_max"], record=1, stride=s["stride"])
+        if mc.arrived:
+            break
+    tr = mc.trajectories
+    keep = np.isfinite(tr.x[:, 0])
+    return {"t": tr.t[keep], "x": tr.x[keep, 0], "y": tr.y[keep, 0],
+            "arrival": float(mc.times[0]) if mc.arrived else float("nan"), "seed": s["seed"] + attempt}
+
+
+def make_5et(ctx: Context) -> FigureResult:
+    """Paper Fig. ``5et``: nudging trajectories with the estimated orientation; inset: the full trajectories."""
+    from matplotlib.patches import Circle
+
+    from ..plotting import ONE_COLUMN, plot_trajectory
+
+    s = ctx.settings("5et", TRAJ_QUICK, TRAJ_FULL)
+    traj = {float(a): _nudging_trajectory(ctx, a, s) for a in s["alphas"]}
+    fig = new_figure(ONE_COLUMN, 2.9)
+    ax = fig.add_subplot()
+    inset = ax.inset_axes((0.60, 0.60, 0.38, 0.37))
+    artists: dict[str, Any] = {"zoom": {}, "full": {}}
+    for alpha, d in traj.items():
+        color = alpha_color(alpha)
+        early = d["t"] <= s["t_zoom"]
+        (artists["zoom"][alpha],) = plot_trajectory(ax, d["x"][early], d["y"][early], color=color, linewidth=0.7,
+                                                    label=rf"$\alpha_0={alpha:g}^\circ$")
+        (artists["full"][alpha],) = plot_trajectory(inset, d["x"], d["y"], color=color, linewidth=0.4)
+    for a in (ax, inset):
+        a.plot([0.0], [0.0], marker="o", color="0.3", markersize=2.5, linestyle="none")
+        a.add_patch(Circle((s["L"], 0.0), 1.0, facecolor="none", edgecolor="0.3", linewidth=0.6))
+    ax.set_xlabel(r"$x$ ($\sigma$)")
+    ax.set_ylabel(r"$y$ ($\sigma$)")
+    ax.set_aspect("equal", adjustable="datalim")
+    inset.set_aspect("equal", adjustable="datalim")
+    inset.tick_params(labelsize=5, length=2)
+    inset.set_title("full trajectories", fontsize=5.5, pad=2)
+    artists["inset"] = inset
+    artists["legend"] = ax.legend(loc="lower left", fontsize=6.0, handlelength=1.2)
+    fig.tight_layout()
+    parts = [f"α0 = {a:g}°: " + (f"captured at t = {d['arrival']:.0f}δ" if np.isfinite(d["arrival"])
+                                 else f"not captured by {s['t_max']:g}δ") + f", min x = {np.min(d['x']):.1f}σ"
+             for a, d in traj.items()]
+    caption = (f"Photon-nudging trajectories (eqs. vectors, alpa, velot, 1p) with the estimated orientation "
+               f"p = r(t) - r(t - δ) for cut-offs α0 = {', '.join(f'{a:g}' for a in traj)}° (black, red, green); "
+               f"main panel: the first {s['t_zoom']:g}δ, inset: the full paths from the start (0, 0) (dot) to the "
+               f"capture disk of radius 1σ around (L, 0) = ({s['L']:g}σ, 0) (circle).  f0 = 7, τ_R = 65δ, v0 = 0.1σ/δ, "
+               f"D_T = 0; dt = {s['dt']:g}δ, one sample per {s['dt'] * s['stride']:g}δ; for each α0 the first of "
+               f"seeds {s['seed']}, {s['seed'] + 1}, ... captured before {s['t_max']:g}δ is shown.  " + "; ".join(parts)
+               + ".")
+    data = {str(a): {"arrival": d["arrival"], "seed": d["seed"], "min_x": float(np.min(d["x"]))}
+            for a, d in traj.items()}
+    return FigureResult("5et", fig, artists, data, caption, s)
+
+
+MFPT_FULL = {"alphas": [15.0, 30.0, 45.0], "L_mc": [5.0, 10.0, 20.0, 30.0], "n": 1000, "dt": 0.05,
+             "t_max": 20000.0, "seed": 13, "L_curve": [3.0, 5.0, 7.5, 10.0, 15.0, 20.0, 25.0, 30.0],
+             "resolution": "default"}
+MFPT_QUICK = {"L_mc": [10.0, 20.0], "n": 40, "dt": 0.1, "t_max": 3000.0, "L_curve": [3.0, 5.0, 10.0, 15.0, 20.0],
+              "resolution": "coarse"}
+
+
+def nudging_mfpt_vs_distance(ctx: Context, s: dict[str, Any]) -> dict[str, Any]:
+    """MC (estimated and true orientation) and the true-orientation FPE MFPT against L for each alpha0."""
+    from ..models.photon_nudging import photon_nudging_mfpt
+
+    data: dict[str, Any] = {"alphas": list(s["alphas"]), "L_mc": list(s["L_mc"]), "L_curve": list(s["L_curve"]),
+                            "mc": {"estimated": {}, "true": {}}, "fpe": {}}
+    for alpha in s["alphas"]:
+        for orientation in ("estimated", "true"):
+            rows = []
+            for L in s["L_mc"]:
+                mc = ctx.monte_carlo("6et", PhotonNudgingParameters(alpha0_deg=alpha, L=L), dynamics="nudging",
+                                     orientation=orientation, n=s["n"], dt=s["dt"], seed=s["seed"], t_max=s["t_max"])
+                rows.append((mc.mfpt, mc.sem, mc.censored_fraction, mc.restricted_mean))
+            data["mc"][orientation][alpha] = {key: [r[i] for r in rows] for i, key in
+                                              enumerate(("mfpt", "sem", "censored_fraction", "restricted_mean"))}
+        data["fpe"][alpha] = [photon_nudging_mfpt(PhotonNudgingParameters(alpha0_deg=alpha, L=L),
+                                                  resolution=s["resolution"]).mfpt for L in s["L_curve"]]
+    return data
+
+
+def make_6et(ctx: Context) -> FigureResult:
+    """Paper Fig. ``6et``: nudging MFPT vs distance, estimated (circles) vs true orientation (stars), FPE curve."""
+    from matplotlib.lines import Line2D
+
+    from ..plotting import ONE_COLUMN, plot_curve, plot_mc_points
+
+    s = ctx.settings("6et", MFPT_QUICK, MFPT_FULL)
+    data = nudging_mfpt_vs_distance(ctx, s)
+    fig = new_figure(ONE_COLUMN, 2.8)
+    ax = fig.add_subplot()
+    artists: dict[str, Any] = {"estimated": {}, "true": {}, "fpe": {}}
+    shift = 0.012 * max(data["L_curve"])  # keep the two MC sets at the same L apart
+    for alpha in data["alphas"]:
+        color = alpha_color(alpha)
+        (artists["fpe"][alpha],) = plot_curve(ax, data["L_curve"], data["fpe"][alpha], method="true-orientation",
+                                              color=color, zorder=1)
+        est, true = data["mc"]["estimated"][alpha], data["mc"]["true"][alpha]
+        x = np.asarray(data["L_mc"])
+        artists["estimated"][alpha] = plot_mc_points(ax, x - shift, est["mfpt"], est["sem"], color=color,
+                                                     marker="o", filled=False, zorder=3)
+        artists["true"][alpha] = plot_mc_points(ax, x + shift, true["mfpt"], true["sem"], color=color, marker="*",
+                                                markersize=5.0, zorder=3)
+    ax.set_xlabel(r"distance to the target $L$ ($\sigma$)")
+    ax.set_ylabel(r"mean capture time ($\delta$)")
+    ax.set_xlim(0, max(data["L_curve"]) * 1.05)
+    ax.set_ylim(0, None)
+    handles = [Line2D([], [], color="0.2", marker="o", markerfacecolor="white", linestyle="none", markersize=3.5,
+                      label="MC, estimated orientation"),
+               Line2D([], [], color="0.2", marker="*", linestyle="none", markersize=5.0,
+                      label="MC, true orientation"),
+               Line2D([], [], color="0.2", label="FPE, true orientation")]
+    handles += [Line2D([], [], color=alpha_color(a), linewidth=2.0, label=rf"$\alpha_0={a:g}^\circ$")
+                for a in data["alphas"]]
+    artists["legend"] = ax.legend(handles=handles, loc="upper left", fontsize=6.0, handlelength=1.6)
+    fig.tight_layout()
+    L = data["L_mc"][-1]
+    j = data["L_curve"].index(L) if L in data["L_curve"] else None
+    parts = []
+    for alpha in data["alphas"]:
+        est, true = data["mc"]["estimated"][alpha], data["mc"]["true"][alpha]
+        text = (f"α0 = {alpha:g}°: estimated {est['mfpt'][-1]:.0f} ± {est['sem'][-1]:.0f}, "
+                f"true {true['mfpt'][-1]:.0f} ± {true['sem'][-1]:.0f}")
+        if j is not None:
+            text += f", FPE {data['fpe'][alpha][j]:.0f}"
+        parts.append(text)
+    censored = max(max(v["censored_fraction"]) for o in data["mc"].values() for v in o.values())
+    caption = (f"Mean capture time of photon nudging against the distance L for α0 = "
+               f"{', '.join(f'{a:g}' for a in data['alphas'])}° (black, red, green).  Open circles: Monte Carlo with "
+               f"the estimated orientation p = r(t) - r(t - δ); stars: Monte Carlo with the true orientation "
+               f"(shifted by ±{shift:.2g}σ in L for visibility); {s['n']} particles per point, dt = {s['dt']:g}δ, "
+               f"censored at t_max = {s['t_max']:g}δ (at most {100 * censored:.0f} % censored; the MFPT then adds an "
+               f"exponential-tail extrapolation to the restricted mean), error bars one standard error.  Lines: "
+               f"Fokker-Planck MFPT with the true orientation on (ρ, χ), {s['resolution']} grid, reflecting outer "
+               f"circle at 2L + 10σ (the MC has none).  f0 = 7, τ_R = 65δ, v0 = 0.1σ/δ, capture radius 1σ.  "
+               f"At L = {L:g}σ (δ): " + "; ".join(parts) + ".")
+    return FigureResult("6et", fig, artists, data, caption, s)
