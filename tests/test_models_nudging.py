@@ -1,0 +1,97 @@
+"""Photon nudging with the true orientation on (rho, chi): refinement, outer radius, the kink at alpha0.
+
+Paper parameters (eqs. ``velot``, ``1p``): v0 = 0.1, f0 = 7, alpha0 = 30 deg,
+tau_r = 65, L = 20, R_c = 1.  Numbers in comments: docs/models.md.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from fpe.models.parameters import PhotonNudgingParameters
+from fpe.models.photon_nudging import photon_nudging_generator, photon_nudging_mfpt
+
+
+def test_motility_is_continuous_at_the_cut_off():
+    """v = v0 (1 + f0 (alpha0 - alpha)/alpha0) below alpha0, v0 above: continuous, slope jumps."""
+    p = PhotonNudgingParameters()
+    eps = 1e-9
+    below, above = p.motility(np.array([p.alpha0 - eps, p.alpha0 + eps]))
+    assert below == pytest.approx(above, abs=1e-8) and above == p.v0
+    assert p.motility(np.array([0.0]))[0] == pytest.approx(p.v0 * (1 + p.f0), rel=1e-15)
+
+
+def _refined(outer_radius, resolutions):
+    p = PhotonNudgingParameters(outer_radius=outer_radius)
+    return [photon_nudging_mfpt(p, resolution=r) for r in resolutions]
+
+
+def test_rho_chi_mfpt_converges_coarse_default():
+    """R_out = 25 (closest wall): coarse 1373.1 +- 5.9, default 1367.5 +- 3.2 (Richardson in rho).
+
+    The two agree within the sum of their error estimates.  This holds at R_out = 25, where the
+    rho-error dominates; see the slow test for what the estimate misses.
+    """
+    coarse, default = _refined(25.0, ("coarse", "default"))
+    assert coarse.extrapolated and default.extrapolated
+    assert abs(coarse.mfpt - default.mfpt) <= coarse.grid_error_estimate + default.grid_error_estimate
+    assert default.mfpt == pytest.approx(1367.5, rel=2e-3)  # regression value with its 0.2 % error
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("outer_radius", [25.0, None])
+def test_rho_chi_mfpt_converges_to_fine(outer_radius):
+    """coarse -> default -> fine: differences shrink and default is within 0.2 % of fine.
+
+    The stated grid_error_estimate covers only the rho-spacing (Richardson at
+    fixed n_angle); the chi-error (second order, 64 -> 128 -> 256 cells) is not
+    in it.  At the default R_out = 2L + 10 R_c = 50 this matters: coarse 1788.4
+    +- 0.47, default 1779.9 +- 0.21, fine 1778.0 +- 0.34, i.e. the default's
+    real error (~1.8) is ~9x its estimate.  So the test asserts convergence,
+    not that the estimates bound the differences.
+    """
+    coarse, default, fine = _refined(outer_radius, ("coarse", "default", "fine"))
+    assert abs(default.mfpt - fine.mfpt) < abs(coarse.mfpt - default.mfpt)
+    assert default.mfpt == pytest.approx(fine.mfpt, rel=2e-3)
+
+
+def test_outer_radius_matters():
+    """The reflecting outer circle shortens the capture time: R_out = 25 -> 1367, 50 -> 1780, 100 -> 1980.
+
+    "coarse" without extrapolation is enough for the ordering (differences 400 >> grid error 10).
+    """
+    values = [photon_nudging_mfpt(PhotonNudgingParameters(outer_radius=r), resolution="coarse").mfpt
+              for r in (25.0, 50.0, 100.0)]
+    assert values[0] < values[1] < values[2]
+    assert values[1] - values[0] > 300 and values[2] - values[1] > 100
+
+
+@pytest.mark.parametrize("outer_radius", [25.0, None])
+def test_kink_at_alpha0_gives_no_oscillation(outer_radius):
+    """The MFPT field T(rho, chi) along chi at fixed rho has no spurious extrema.
+
+    It is symmetric in chi (round-off), increases monotonically in |chi| over
+    |chi| <= 120 deg -- across the kink of v at alpha0 = 30 deg -- and is
+    unimodal in |chi| (at most one sign change of the slope).  The one physical
+    non-monotonicity: close to the capture disk (rho < 1.3) with R_out = 25, T
+    peaks near |chi| ~ 140 deg and falls by 2e-5 relative towards 180 deg
+    (a particle pointing straight away turns towards chi = pi and drifts away
+    radially, one pointing at 140 deg passes the disk tangentially first); it is
+    smooth, not an oscillation.
+    """
+    p = PhotonNudgingParameters(outer_radius=outer_radius)
+    gen = photon_nudging_generator(p, resolution="default")
+    field = photon_nudging_mfpt(p, resolution="default", extrapolate=False, moments=1).result.field
+    chi = gen.grid.axis("chi").centers
+    pos = chi > 0
+    t_pos = field[:, pos]  # |chi| increasing
+    t_neg = field[:, ~pos][:, ::-1]  # chi -> -chi
+    scale = field.max()
+    assert np.abs(t_pos - t_neg).max() <= 1e-10 * scale  # mirror symmetry; measured 2e-14
+    slopes = np.diff(t_pos, axis=1)
+    up_to_120 = chi[pos][1:] <= np.radians(120.0)
+    assert (slopes[:, up_to_120] > 0).all()
+    sign_changes = (np.diff(np.sign(slopes), axis=1) != 0).sum(axis=1)
+    assert sign_changes.max() <= 1
+    assert slopes.min() >= -1e-4 * scale  # the physical dip near the disk is ~2e-5 of the maximum
