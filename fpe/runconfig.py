@@ -32,6 +32,7 @@ __all__ = [
     "merge_settings",
     "prepare_output_dir",
     "provenance_record",
+    "read_toml",
     "write_record",
 ]
 
@@ -79,15 +80,19 @@ def validate_keys(values: Mapping[str, Any], allowed: Iterable[str], *, source: 
     return out
 
 
-def load_config(path: str | Path, *, section: str, allowed: Iterable[str]) -> dict[str, Any]:
-    """Read a TOML run configuration, returning the validated keys of ``section`` (or top level)."""
-    file = Path(path)
+def read_toml(path: str | Path) -> dict[str, Any]:
+    """Parse a TOML file; a missing or malformed file is a ParameterError naming ``--config``."""
     try:
-        data = tomllib.loads(file.read_text(encoding="utf-8"))
+        return tomllib.loads(Path(path).read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise ParameterError("--config", str(path), "an existing TOML file") from None
     except tomllib.TOMLDecodeError as exc:
         raise ParameterError("--config", str(path), "valid TOML", str(exc)) from None
+
+
+def load_config(path: str | Path, *, section: str, allowed: Iterable[str]) -> dict[str, Any]:
+    """Read a TOML run configuration, returning the validated keys of ``section`` (or top level)."""
+    data = read_toml(path)
     if section in data and isinstance(data[section], dict):
         data = {**{k: v for k, v in data.items() if not isinstance(v, dict)}, **data[section]}
     else:

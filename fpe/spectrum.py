@@ -45,8 +45,9 @@ def slowest_relaxation_rate(generator: Generator, *, k: int = 1, tol: float = 1e
 def stationary_distribution(generator: Generator, **_: Any) -> FloatArray:
     """Stationary cell probabilities of a closed generator (no sinks): Q p = 0, sum p = 1.
 
-    Solved directly as a bordered system: one balance equation (redundant,
-    because the columns of Q sum to zero) is replaced by the normalisation.
+    Solved directly: one balance equation is redundant (the columns of Q sum
+    to zero), so one probability is fixed, the reduced system solved, and the
+    result normalised.
     Returns the grid-shaped probabilities.
 
     Raises
@@ -59,12 +60,19 @@ def stationary_distribution(generator: Generator, **_: Any) -> FloatArray:
     if generator.sinks and any(np.any(r > 0) for r in generator.sinks.values()):
         raise ParameterError("generator", "has sinks", "a closed generator (reflecting/periodic only)",
                              "use mean_first_passage_time or propagate for absorbing problems")
-    q = generator.matrix.tolil(copy=True)
-    row = int(np.argmax(np.abs(generator.matrix.diagonal())))
-    q[row, :] = np.ones(generator.size)
-    b = np.zeros(generator.size)
-    b[row] = 1.0
-    p = DirectSolver(sp.csc_matrix(q)).solve(b)
+    # Fix p_r = 1 in the most strongly coupled cell r and solve the remaining
+    # balance equations, Q' p' = -Q[:, r] (Q' = Q without row and column r);
+    # unlike bordering with a dense row of ones this keeps SuperLU's fill low.
+    q = generator.matrix.tocsc()
+    n = generator.size
+    row = int(np.argmax(np.abs(q.diagonal())))
+    keep = np.concatenate([np.arange(row), np.arange(row + 1, n)])
+    reduced = q[keep][:, keep]
+    rhs = -np.asarray(q[keep][:, [row]].toarray()).ravel()
+    p = np.empty(n)
+    p[row] = 1.0
+    p[keep] = DirectSolver(sp.csc_matrix(reduced)).solve(rhs)
+    p /= p.sum()
     residual = float(np.abs(generator.matrix @ p).max() / max(np.abs(generator.matrix.diagonal()).max(), 1e-300))
     if residual > 1e-8:
         raise ConvergenceError(f"stationary solve residual {residual:.2e} (is the chain reducible?)")

@@ -186,20 +186,15 @@ def load_sweep_config(path: str | Path | None, *, overrides: Mapping[str, Any] |
     (naming the nearest valid one), a wrong type, a bad range or an
     inadmissible parameter value at any grid point.
     """
-    import tomllib
 
     from .errors import ParameterError
     from .validation import nearest_name
 
     if path is None:
         raise ParameterError("--config", None, "a TOML file with a [sweep] table", "fpe sweep --config grid.toml")
-    file = Path(path)
-    try:
-        data = tomllib.loads(file.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise ParameterError("--config", str(path), "an existing TOML file") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ParameterError("--config", str(path), "valid TOML", str(exc)) from None
+    from .runconfig import read_toml
+
+    data = read_toml(path)
     if isinstance(data.get("sweep"), dict):
         data = {**{k: v for k, v in data.items() if k != "sweep"}, **data["sweep"]}
     for key in data:

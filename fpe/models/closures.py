@@ -34,10 +34,12 @@ intensity noise coupling ``c``.
     g = 2 v0 e / (b + sqrt(b^2 + 4 a v0 e)).  Because the quadratic evaluated
     at xdot = -1/(beta delta) equals -1/(beta delta) < 0, this root always has
     I = 1 + beta delta g > 0: the paper's intensity rule holds automatically
-    (no clipping).  The discriminant b^2 + 4 a v0 e is >= (1 + eta0 delta)^2
-    - ... > 0 for the paper's parameters; where it is negative (no real
-    velocity: the small-delay closure breaks down) the drift is clipped to the
-    vertex -b/(2a) and the point is counted by :func:`self_consistent_breakdown`.
+    (no clipping).  With w = beta delta v0 |e| for e < 0 the discriminant is
+    b^2 + 4 a v0 e = w^2 + 2 (1 - eta0 delta) w + (1 + eta0 delta)^2, a quadratic
+    in w with negative discriminant -16 eta0 delta, so it is > 0 for every
+    orientation whenever eta0 delta > 0: the root always exists.  With eta0 = 0
+    the equation is linear and for beta delta v0 >= 1 has no admissible root at
+    forward orientations; :func:`closure_law` refuses that case.
     Translational noise enters linearised around the root:
     n = sqrt(2 D_T) / sqrt(b^2 + 4 a v0 e) = sqrt(2 D_T)/(-G'(g)) and c = beta delta n.
     To first order in beta delta v0 (and eta0 delta) all four coincide with ``linear``.
@@ -55,6 +57,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ..errors import ParameterError
 from ..validation import require_choice
 from .parameters import OpticalTrapParameters
 
@@ -126,17 +129,14 @@ class ClosureLaw:
             return p.v0 * e + p.beta * p.delay * p.v0**2 * e**2 - p.eta0 * p.v0 * p.delay * e
         a, b, disc = _self_consistent_coefficients(e, p)
         root = np.sqrt(np.maximum(disc, 0.0))
-        denom = b + root
-        # The rationalised form 2c/(b + sqrt(b^2 + 4ac)) has no cancellation when
-        # a -> 0; where the denominator vanishes (disc < 0 and b <= 0) fall back
-        # to the vertex of the parabola, -b/(2a).
-        safe = np.abs(denom) > 1e-300
+        # Two cancellation-free forms of the same root: 2c/(b + sqrt(disc)) for
+        # b >= 0 (well defined as a -> 0) and (sqrt(disc) - b)/(2a) for b < 0
+        # (then a > 0, see closure_law); disc > 0 whenever eta0 delta > 0 (module docstring).
+        positive_b = b >= 0.0
         with np.errstate(divide="ignore", invalid="ignore"):
-            rational = np.where(safe, 2.0 * p.v0 * e / np.where(safe, denom, 1.0), 0.0)
-        if a > 0.0:
-            vertex = -b / (2.0 * a)
-            return np.where(disc >= 0.0, rational, vertex)
-        return rational
+            small_a = 2.0 * p.v0 * e / np.where(positive_b, b + root, 1.0)
+            large_b = (root - b) / (2.0 * a) if a > 0.0 else np.zeros_like(b)
+        return np.where(positive_b, small_a, large_b)
 
     def intensity(self, e_x: ArrayLike) -> FloatArray:
         """Laser intensity factor I = 1 + beta delta xdot multiplying motility and stiffness."""
@@ -166,6 +166,18 @@ class ClosureLaw:
 
 
 def closure_law(name: str, params: OpticalTrapParameters) -> ClosureLaw:
-    """The coefficient functions of closure ``name`` ("linear" or "self-consistent")."""
+    """The coefficient functions of closure ``name`` ("linear" or "self-consistent").
+
+    Raises
+    ------
+    ParameterError
+        For ``"self-consistent"`` with eta0 = 0 and beta delta v0 >= 1: the
+        equation is then linear, b xdot = v0 e, and for forward orientations with
+        b <= 0 it has no solution with a positive intensity (the closure breaks down).
+    """
     require_choice("closure", name, ("linear", "self-consistent"))
+    if name == "self-consistent" and params.eta0 == 0.0 and params.beta * params.delay * params.v0 >= 1.0:
+        raise ParameterError("eta0", params.eta0, "> 0 for the self-consistent closure when beta*delay*v0 >= 1",
+                             f"beta*delay*v0 = {params.beta * params.delay * params.v0:g}: without stiffness the "
+                             "self-consistent velocity diverges at e_x = 1/(beta delta v0)")
     return ClosureLaw(name, params)
