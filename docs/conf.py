@@ -1,0 +1,85 @@
+"""Sphinx configuration of the fpe-arrival documentation (see docs/developer.md).
+
+Build (warnings are errors)::
+
+    python -m sphinx -W --keep-going -b html docs docs/_build/html
+"""
+
+from __future__ import annotations
+
+import importlib.metadata
+import re
+
+project = "fpe-arrival"
+author = "fpe-arrival developers"
+copyright = "fpe-arrival developers"
+release = importlib.metadata.version("fpe-arrival")
+version = release
+
+extensions = [
+    "myst_parser",  # the pages are Markdown (MyST)
+    "sphinx.ext.autodoc",  # API reference from the docstrings
+    "numpydoc",  # the docstrings are numpydoc-style
+    "sphinx.ext.mathjax",  # .. math:: in docstrings and $$ blocks in the pages
+    "sphinx.ext.viewcode",
+]
+# No intersphinx: the build must work offline (CI has no access to other docs sites).
+
+source_suffix = {".md": "markdown", ".rst": "restructuredtext"}
+root_doc = "index"
+exclude_patterns = ["_build", "examples/*.py"]
+
+# MyST: $...$ and $$...$$ math, ::: fences, definition lists, anchors for ## headings
+myst_enable_extensions = ["dollarmath", "amsmath", "colon_fence", "deflist"]
+myst_heading_anchors = 3
+myst_dmath_double_inline = True
+
+# autodoc + numpydoc
+autodoc_default_options = {"members": True, "member-order": "bysource"}
+autodoc_typehints = "signature"
+autoclass_content = "class"
+numpydoc_show_class_members = False
+numpydoc_class_members_toctree = False
+numpydoc_xref_param_type = False
+
+html_theme = "furo"
+html_title = f"fpe-arrival {release}"
+pygments_style = "sphinx"
+
+
+# ---------------------------------------------------------------------------
+# The docstrings write plain-text math so that they read well in help():
+# |x| is an absolute value, not a reStructuredText substitution.  Escape every
+# "|" outside ``literals``, :math:`roles`, `interpreted text`, ".. math::"
+# blocks and "::" literal blocks before docutils sees it.
+# ---------------------------------------------------------------------------
+_PROTECTED = re.compile(r"(``.*?``|:[a-z:]+:`[^`]*`|`[^`]*`)")
+
+
+def _escape_bars(line: str) -> str:
+    parts = _PROTECTED.split(line)
+    return "".join(p if i % 2 else re.sub(r"(?<!\\)\|", r"\\|", p) for i, p in enumerate(parts))
+
+
+def _escape_docstring_bars(app, what, name, obj, options, lines) -> None:
+    block_indent = None  # indentation of the directive that opened a math / literal block
+    for i, line in enumerate(lines):
+        stripped = line.lstrip()
+        indent = len(line) - len(stripped)
+        if block_indent is not None:
+            if not stripped or indent > block_indent:
+                continue
+            block_indent = None
+        if stripped.startswith(".. math::"):
+            block_indent = indent
+            continue
+        if stripped.startswith(".. "):
+            continue
+        lines[i] = _escape_bars(line)
+        if stripped.endswith("::"):
+            block_indent = indent
+
+
+def setup(app):
+    # before numpydoc (priority 500) so that the parsed sections see the escaped text
+    app.connect("autodoc-process-docstring", _escape_docstring_bars, priority=100)
