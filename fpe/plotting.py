@@ -185,6 +185,15 @@ def plot_convergence(ax: Any, h: Sequence[float], error: Sequence[float], *, lab
         lines += ax.plot(h, guide, linestyle=":", linewidth=0.7, color=lines[0].get_color())
     ax.set_xscale("log")
     ax.set_yscale("log")
+    from matplotlib.ticker import FixedLocator, FuncFormatter, LogFormatterSciNotation, LogLocator, NullFormatter
+
+    # Spans under a decade get minor-tick labels that collide: label the data spacings instead.
+    ax.xaxis.set_major_locator(FixedLocator(np.unique(np.round(h, 3))))
+    ax.xaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:.3g}"))
+    ax.xaxis.set_minor_formatter(NullFormatter())
+    ax.yaxis.set_major_locator(LogLocator(subs=(1.0, 2.0, 5.0)))
+    ax.yaxis.set_major_formatter(LogFormatterSciNotation(labelOnlyBase=False))
+    ax.yaxis.set_minor_formatter(NullFormatter())
     return lines
 
 
@@ -213,10 +222,13 @@ def plot_error_map(ax: Any, values: Any, *, x_labels: Sequence[str], y_labels: S
 def savefig(fig: Any, stem: str | Any, *, formats: Sequence[str] = ("pdf", "png")) -> list[str]:
     """Save ``fig`` as ``<stem>.pdf`` and ``<stem>.png`` atomically; returns the paths written."""
     import io
+    import logging
     from pathlib import Path
 
     from .io import atomic_write_bytes
 
+    # fontTools (subsetting the embedded TrueType fonts) warns about DejaVu's old 'head' timestamps
+    logging.getLogger("fontTools").setLevel(logging.ERROR)
     written = []
     for fmt in formats:
         buffer = io.BytesIO()

@@ -47,8 +47,8 @@ def make_arrival_densities(ctx: Context) -> FigureResult:
         params = OpticalTrapParameters(beta=beta, L=s["L"])
         mc = ctx.monte_carlo("arrival_densities", params, dynamics="delayed", n=s["n"], dt=s["dt"], seed=s["seed"])
         ax1, ax2 = axes[row]
-        t_hi = float(np.quantile(mc.times, 0.995))
-        artists["mc_hist"][beta] = plot_mc_histogram(ax1, mc.times, bins=np.linspace(0, t_hi, s["bins"]),
+        t_lo, t_hi = float(np.min(mc.times)) * 0.8, float(np.max(mc.times)) * 1.1
+        artists["mc_hist"][beta] = plot_mc_histogram(ax1, mc.times, bins=np.geomspace(t_lo, t_hi, s["bins"]),
                                                      n_total=mc.n, label=f"delayed MC (n = {mc.n})")
         (artists["mc_survival"][beta],) = plot_mc_survival(ax2, mc.times, n_total=mc.n, color="0.35",
                                                            linewidth=1.6, label="delayed MC")
@@ -64,19 +64,21 @@ def make_arrival_densities(ctx: Context) -> FigureResult:
             data[str(beta)][closure] = {"mean": dist.mean, "std": dist.std, "median": dist.quantiles.get(0.5)}
             stats.append(f"{closure} {dist.mean:.0f}")
         parts.append(f"βσ = {beta:g}: mean " + ", ".join(stats))
-        ax1.set_xlim(0, t_hi)
+        ax1.set_xscale("log")
+        ax1.set_xlim(t_lo, t_hi)
         ax1.set_ylabel(r"density $f(t)$ ($1/\delta$)")
-        ax1.text(0.97, 0.95, rf"$\beta\sigma={beta:g}$, $L={s['L']:g}\sigma$", transform=ax1.transAxes,
+        ax2.text(0.97, 0.95, rf"$\beta\sigma={beta:g}$, $L={s['L']:g}\sigma$", transform=ax2.transAxes,
                  ha="right", va="top")
-        ax2.set_xlim(0, 2.5 * t_hi)
+        ax2.set_xlim(0, t_hi)
         ax2.set_ylim(max(1.0 / mc.n, 1e-5) / 2, 1.3)
         ax2.set_ylabel(r"survival $S(t)$")
         if row == rows - 1:
             ax1.set_xlabel(r"arrival time $t$ ($\delta$)")
             ax2.set_xlabel(r"time $t$ ($\delta$)")
-    axes[0][0].legend(loc="center right", fontsize=6.0)
+    axes[0][0].legend(loc="upper right", fontsize=6.0)
     fig.tight_layout()
-    caption = (f"Arrival-time densities (left) and survival probabilities on a log axis (right) at L = {s['L']:g}σ: "
+    caption = (f"Arrival-time densities (left, log time axis, log-spaced bins) and survival probabilities on a log "
+               f"axis (right) at L = {s['L']:g}σ: "
                f"grey histogram and step line, delayed Monte Carlo of eq. bl ({s['n']} particles, dt = {s['dt']:g}δ, "
                f"no wall; normalised over all particles); lines, Fokker-Planck forward solves of each closure "
                f"({s['resolution']} grid, wall at -100σ, run until S < {s['survival_tol']:g}).  Other parameters as in "
@@ -253,10 +255,10 @@ def make_channel_width(ctx: Context) -> FigureResult:
         mc_mean.append(float(per_particle.mean()))
         mc_sem.append(float(per_particle.std(ddof=1) / np.sqrt(len(per_particle))))
     base = OpticalTrapParameters()
-    paper = float(paper_channel_width_y2(base, np.inf))
-    ou = float(coarse_grained_channel_width_y2(base, np.inf))
-    exact0 = exact_channel_width_y2_beta0(base)
-    fig = new_figure(ONE_COLUMN, 2.7)
+    paper = float(paper_channel_width_y2(base, 1e6))
+    ou = float(coarse_grained_channel_width_y2(base, 1e6))
+    exact0 = exact_channel_width_y2_beta0(base.replace(beta=0.0))
+    fig = new_figure(ONE_COLUMN, 3.3)
     ax = fig.add_subplot()
     artists: dict[str, Any] = {}
     (artists["paper"],) = ax.plot([min(betas), max(betas)], [paper, paper], color="0.45", linestyle="-.",
@@ -273,15 +275,15 @@ def make_channel_width(ctx: Context) -> FigureResult:
                                       label="FPE linear (unstable for β > 0)")
     artists["mc"] = plot_mc_points(ax, betas, mc_mean, mc_sem, color="0.1", marker="o",
                                    label=r"delayed MC, time-averaged $y^2$")
-    (artists["exact"],) = ax.plot([0.0], [exact0], marker="*", color="#CC79A7", markersize=6, linestyle="none",
-                                  label=r"exact, $\beta=0$")
+    (artists["exact"],) = ax.plot([0.0], [exact0], marker="*", color="#CC79A7", markersize=7, linestyle="none",
+                                  zorder=5, label=r"exact, $\beta=0$")
     ax.set_yscale("log")
     ax.set_ylim(20, 3000)
     ax.set_xlim(min(betas) - 0.8, max(betas) + 0.8)
     ax.set_xlabel(r"feedback strength $\beta\sigma$")
     ax.set_ylabel(r"stationary $\langle y^2\rangle$ ($\sigma^2$)")
-    artists["legend"] = ax.legend(loc="upper left", bbox_to_anchor=(0.0, 0.93), fontsize=5.8, ncol=2,
-                                  columnspacing=0.8, handlelength=1.8)
+    artists["legend"] = ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.17), fontsize=6.0, ncol=2,
+                                  columnspacing=1.0, handlelength=2.0)
     fig.tight_layout()
     data = {"betas": betas, "fpe": fpe, "mc": {"mean_y2": mc_mean, "sem": mc_sem}, "paper_y2": paper,
             "corrected_ou_y2": ou, "exact_beta0": exact0, "linear_truncated": truncated}

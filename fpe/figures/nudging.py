@@ -24,18 +24,18 @@ TRAJ_FULL = {"alphas": [15.0, 30.0, 45.0], "L": 20.0, "dt": 0.05, "stride": 20, 
 TRAJ_QUICK = {"dt": 0.1, "stride": 10, "t_max": 6000.0, "max_tries": 3}
 
 
-def _nudging_trajectory(ctx: Context, alpha: float, s: dict[str, Any]) -> dict[str, Any]:
-    """The first seed (seed, seed+1, ...) whose particle reaches the target disk before t_max."""
+def _nudging_trajectory(ctx: Context, alpha: float, s: dict[str, Any], first_seed: int) -> dict[str, Any]:
+    """The first seed (first_seed, first_seed + 1, ...) whose particle reaches the target disk before t_max."""
     params = PhotonNudgingParameters(alpha0_deg=alpha, L=s["L"])
     for attempt in range(s["max_tries"]):
         mc = ctx.monte_carlo("5et", params, dynamics="nudging", orientation="estimated", n=1, dt=s["dt"],
-                             seed=s["seed"] + attempt, t_max=s["t_max"], record=1, stride=s["stride"])
+                             seed=first_seed + attempt, t_max=s["t_max"], record=1, stride=s["stride"])
         if mc.arrived:
             break
     tr = mc.trajectories
     keep = np.isfinite(tr.x[:, 0])
     return {"t": tr.t[keep], "x": tr.x[keep, 0], "y": tr.y[keep, 0],
-            "arrival": float(mc.times[0]) if mc.arrived else float("nan"), "seed": s["seed"] + attempt}
+            "arrival": float(mc.times[0]) if mc.arrived else float("nan"), "seed": first_seed + attempt}
 
 
 def make_5et(ctx: Context) -> FigureResult:
@@ -45,10 +45,9 @@ def make_5et(ctx: Context) -> FigureResult:
     from ..plotting import ONE_COLUMN, plot_trajectory
 
     s = ctx.settings("5et", TRAJ_QUICK, TRAJ_FULL)
-    traj = {float(a): _nudging_trajectory(ctx, a, s) for a in s["alphas"]}
-    fig = new_figure(ONE_COLUMN, 2.9)
-    ax = fig.add_subplot()
-    inset = ax.inset_axes((0.60, 0.60, 0.38, 0.37))
+    traj = {float(a): _nudging_trajectory(ctx, a, s, s["seed"] + 100 * k) for k, a in enumerate(s["alphas"])}
+    fig = new_figure(ONE_COLUMN, 2.0)
+    ax, inset = fig.subplots(1, 2, width_ratios=(1.0, 1.0))
     artists: dict[str, Any] = {"zoom": {}, "full": {}}
     for alpha, d in traj.items():
         color = alpha_color(alpha)
@@ -63,20 +62,23 @@ def make_5et(ctx: Context) -> FigureResult:
     ax.set_ylabel(r"$y$ ($\sigma$)")
     ax.set_aspect("equal", adjustable="datalim")
     inset.set_aspect("equal", adjustable="datalim")
-    inset.tick_params(labelsize=5, length=2)
-    inset.set_title("full trajectories", fontsize=5.5, pad=2)
+    ax.set_title(rf"first {s['t_zoom']:g}$\delta$", fontsize=7, pad=3)
+    inset.set_title("full trajectories", fontsize=7, pad=3)
+    inset.set_xlabel(r"$x$ ($\sigma$)")
     artists["inset"] = inset
-    artists["legend"] = ax.legend(loc="lower left", fontsize=6.0, handlelength=1.2)
+    artists["legend"] = fig.legend(handles=list(artists["zoom"].values()), loc="lower center", ncol=3,
+                                   bbox_to_anchor=(0.5, 1.0), fontsize=6.5, handlelength=1.5)
     fig.tight_layout()
     parts = [f"α0 = {a:g}°: " + (f"captured at t = {d['arrival']:.0f}δ" if np.isfinite(d["arrival"])
                                  else f"not captured by {s['t_max']:g}δ") + f", min x = {np.min(d['x']):.1f}σ"
              for a, d in traj.items()]
     caption = (f"Photon-nudging trajectories (eqs. vectors, alpa, velot, 1p) with the estimated orientation "
                f"p = r(t) - r(t - δ) for cut-offs α0 = {', '.join(f'{a:g}' for a in traj)}° (black, red, green); "
-               f"main panel: the first {s['t_zoom']:g}δ, inset: the full paths from the start (0, 0) (dot) to the "
+               f"left: the first {s['t_zoom']:g}δ, right (the paper's inset): the full paths from the start (0, 0) "
+               f"(dot) to the "
                f"capture disk of radius 1σ around (L, 0) = ({s['L']:g}σ, 0) (circle).  f0 = 7, τ_R = 65δ, v0 = 0.1σ/δ, "
-               f"D_T = 0; dt = {s['dt']:g}δ, one sample per {s['dt'] * s['stride']:g}δ; for each α0 the first of "
-               f"seeds {s['seed']}, {s['seed'] + 1}, ... captured before {s['t_max']:g}δ is shown.  " + "; ".join(parts)
+               f"D_T = 0; dt = {s['dt']:g}δ, one sample per {s['dt'] * s['stride']:g}δ; for each α0 the first "
+               f"particle captured before {s['t_max']:g}δ is shown (seeds in fig_5et.json).  " + "; ".join(parts)
                + ".")
     data = {str(a): {"arrival": d["arrival"], "seed": d["seed"], "min_x": float(np.min(d["x"]))}
             for a, d in traj.items()}
@@ -118,7 +120,7 @@ def make_6et(ctx: Context) -> FigureResult:
 
     s = ctx.settings("6et", MFPT_QUICK, MFPT_FULL)
     data = nudging_mfpt_vs_distance(ctx, s)
-    fig = new_figure(ONE_COLUMN, 2.8)
+    fig = new_figure(ONE_COLUMN, 3.2)
     ax = fig.add_subplot()
     artists: dict[str, Any] = {"estimated": {}, "true": {}, "fpe": {}}
     shift = 0.012 * max(data["L_curve"])  # keep the two MC sets at the same L apart
@@ -143,7 +145,8 @@ def make_6et(ctx: Context) -> FigureResult:
                Line2D([], [], color="0.2", label="FPE, true orientation")]
     handles += [Line2D([], [], color=alpha_color(a), linewidth=2.0, label=rf"$\alpha_0={a:g}^\circ$")
                 for a in data["alphas"]]
-    artists["legend"] = ax.legend(handles=handles, loc="upper left", fontsize=6.0, handlelength=1.6)
+    artists["legend"] = ax.legend(handles=handles, loc="lower center", bbox_to_anchor=(0.5, 1.0), ncol=2,
+                                  fontsize=6.0, handlelength=1.6, columnspacing=1.0)
     fig.tight_layout()
     L = data["L_mc"][-1]
     j = data["L_curve"].index(L) if L in data["L_curve"] else None

@@ -30,9 +30,9 @@ TRAJ_QUICK = {"dt": 0.05, "stride": 20}
 def trap_trajectories(ctx: Context, s: dict[str, Any]) -> dict[float, dict[str, Any]]:
     """One delayed-model trajectory per beta (eq. ``bl``), recorded once per delay; shared by ``et`` and ``2et``."""
     out = {}
-    for beta in s["betas"]:
+    for k, beta in enumerate(s["betas"]):
         params = OpticalTrapParameters(beta=beta, L=s["L"])
-        mc = ctx.monte_carlo("trajectories", params, dynamics="delayed", n=1, dt=s["dt"], seed=s["seed"],
+        mc = ctx.monte_carlo("trajectories", params, dynamics="delayed", n=1, dt=s["dt"], seed=s["seed"] + k,
                              t_max=s["t_max"], record=1, stride=s["stride"])
         tr = mc.trajectories
         keep = np.isfinite(tr.x[:, 0])
@@ -113,8 +113,10 @@ def make_2et(ctx: Context) -> FigureResult:
 MFPT_FULL = {"betas": [5.0, 10.0, 15.0, 20.0], "L_mc": [100.0, 250.0, 500.0, 750.0, 1000.0], "n": 1000,
              "dt": 0.02, "seed": 11, "L_curve": [50.0, 100.0, 200.0, 300.0, 500.0, 750.0, 1000.0],
              "resolution": "default", "closures": list(CLOSURE_ORDER), "x_min_fpe": -100.0}
-MFPT_QUICK = {"L_mc": [100.0, 250.0, 500.0], "n": 100, "dt": 0.05, "L_curve": [50.0, 100.0, 250.0, 500.0],
+MFPT_QUICK = {"L_mc": [100.0, 200.0, 400.0], "n": 100, "dt": 0.05, "L_curve": [50.0, 100.0, 200.0, 400.0],
               "resolution": "coarse"}
+#: spherical rotation is ~2x slower per step and its MFPT 1.5x longer: fewer distances in --quick
+MFPT_QUICK_3D = {**MFPT_QUICK, "L_mc": [100.0, 250.0], "L_curve": [50.0, 100.0, 250.0]}
 
 
 def mfpt_vs_distance(ctx: Context, name: str, s: dict[str, Any], rotation: str) -> dict[str, Any]:
@@ -148,7 +150,7 @@ def draw_mfpt_vs_distance(data: dict[str, Any], *, rotation: str) -> tuple[Any, 
 
     from ..plotting import METHOD_STYLES, ONE_COLUMN, plot_curve, plot_mc_points
 
-    fig = new_figure(ONE_COLUMN, 3.0)
+    fig = new_figure(ONE_COLUMN, 3.4)
     ax = fig.add_subplot()
     artists: dict[str, Any] = {"mc": {}, "fpe": {c: {} for c in data["fpe"]}, "paper": {}}
     for beta in data["betas"]:
@@ -171,11 +173,8 @@ def draw_mfpt_vs_distance(data: dict[str, Any], *, rotation: str) -> tuple[Any, 
     method_handles.append(Line2D([], [], label=paper_name, **METHOD_STYLES["paper"]))
     beta_handles = [Line2D([], [], color=beta_color(b), linewidth=2.0, label=rf"$\beta\sigma={b:g}$")
                     for b in data["betas"]]
-    leg1 = ax.legend(handles=method_handles, loc="upper left", fontsize=6.0, handlelength=2.2)
-    ax.add_artist(leg1)
-    leg2 = ax.legend(handles=beta_handles, loc="upper left", bbox_to_anchor=(0.0, 0.66), fontsize=6.0,
-                     handlelength=1.0)
-    artists["legends"] = (leg1, leg2)
+    artists["legend"] = ax.legend(handles=method_handles + beta_handles, loc="lower center", ncol=3,
+                                  bbox_to_anchor=(0.5, 1.0), fontsize=6.0, handlelength=2.2, columnspacing=0.9)
     fig.tight_layout()
     return fig, artists
 
@@ -213,7 +212,7 @@ def make_3et(ctx: Context) -> FigureResult:
 
 def make_3d(ctx: Context) -> FigureResult:
     """Paper Fig. ``3d``: mean arrival time vs L, spherical rotation (eq. ``bio1``)."""
-    s = ctx.settings("3d", MFPT_QUICK, MFPT_FULL)
+    s = ctx.settings("3d", MFPT_QUICK_3D, MFPT_FULL)
     data = mfpt_vs_distance(ctx, "3d", s, "3d")
     fig, artists = draw_mfpt_vs_distance(data, rotation="3d")
     return FigureResult("3d", fig, artists, data, _mfpt_caption(data, s, "3d"), s)
