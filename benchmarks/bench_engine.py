@@ -159,7 +159,7 @@ def large_attempt(nx: int, ny: int, nphi: int, method: str, options: dict) -> di
                                           wall_diagnostics=False, rtol=1e-8, **options)
         d = res.diagnostics
         out.update(value=res.value, residual=res.residual, ilu=d["factor_seconds"],
-                   iterations=d["iterations"], ilu_nnz=d["ilu_nnz"])
+                   iterations=d["iterations"], ilu_nnz=d.get("ilu_nnz", 0))
     except fpe.errors.ConvergenceError as exc:
         out["error"] = str(exc)
     out["seconds"] = time.perf_counter() - start
@@ -168,11 +168,10 @@ def large_attempt(nx: int, ny: int, nphi: int, method: str, options: dict) -> di
 
 
 def large_case(nx: int = 160, ny: int = 50, nphi: int = 128) -> None:
-    """~1e6-cell (x, y, phi) adjoint MFPT by ILU-GMRES, each attempt in a child process."""
+    """~1e6-cell (x, y, phi) adjoint MFPT by AMG-GMRES (and ILU-GMRES for comparison), each in a child process."""
     print(f"\n== --large: 3-axis (x, y, phi) grid {nx}x{ny}x{nphi} = {nx * ny * nphi:,} cells, "
           f"adjoint MFPT, rtol 1e-8, each attempt killed after {LARGE_BUDGET:.0f} s")
-    attempts = (("iterative", {}), ("iterative", {"drop_tol": 1e-6, "fill_factor": 30}),
-                ("bicgstab", {"drop_tol": 1e-6, "fill_factor": 30}))
+    attempts = (("amg", {}), ("iterative", {}), ("iterative", {"drop_tol": 1e-6, "fill_factor": 30}))
     here = os.path.dirname(os.path.abspath(__file__))
     for method, options in attempts:
         code = (f"import json, sys; sys.path.insert(0, {here!r}); import bench_engine as b; "
@@ -194,7 +193,7 @@ def large_case(nx: int = 160, ny: int = 50, nphi: int = 128) -> None:
                   f"{r['error']}")
             continue
         two_axis = fpe_mfpt(nx, nphi)[0]
-        print(f"  {label}: total {r['seconds']:.1f} s (assembly {r['assembly']:.1f} s, ILU "
+        print(f"  {label}: total {r['seconds']:.1f} s (assembly {r['assembly']:.1f} s, preconditioner "
               f"{r['ilu']:.1f} s, iterations {r['iterations']}), peak RSS {r['peak_gb']:.2f} GB, "
               f"relative residual {r['residual']:.1e}; ILU nnz {r['ilu_nnz']:,} (Q nnz "
               f"{r['nnz']:,})")
