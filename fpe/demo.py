@@ -144,8 +144,10 @@ def _figure(directory: Path, mc: Any, distributions: dict[str, Any], params: Opt
         ax1.set_ylabel(r"density $f(t)$ ($1/\delta$)")
         ax1.set_title(rf"$\beta\sigma={params.beta:g}$, $L={params.L:g}\sigma$", loc="left")
         ax1.legend(loc="upper right")
-        ax2.set_xlim(0, 3 * t_hi)
-        ax2.set_ylim(1e-4, 1.2)
+        t_last = float(np.max(mc.times)) if len(mc.times) else t_hi
+        ax2.set_xlim(0, 1.25 * t_last)
+        # Below 1/n the empirical survival has no resolution.
+        ax2.set_ylim(0.5 / max(mc.n, 1), 1.2)
         ax2.set_xlabel(r"time $t$ ($\delta$)")
         ax2.set_ylabel(r"survival $S(t)$")
         fig.tight_layout()
