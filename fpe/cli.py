@@ -56,9 +56,9 @@ def _add_model_flags(p: argparse.ArgumentParser, *, mc: bool = False) -> None:
     g.add_argument("--f0", type=float, help="nudging motility boost, default 7")
     g.add_argument("--alpha0", type=float, help="nudging cut-off angle (degrees), default 30")
     g.add_argument("--capture-radius", dest="capture_radius", type=float, help="target disk radius, default 1")
-    if not mc:
-        g.add_argument("--outer-radius", dest="outer_radius", type=float,
-                       help="reflecting outer boundary distance from the target (nudging)")
+    g.add_argument("--outer-radius", dest="outer_radius", type=float,
+                   help="reflecting outer boundary distance from the target (nudging; FPE default 2L + 10 R_c"
+                   + ("; MC default none" if mc else "") + ")")
 
 
 def _add_output_flags(p: argparse.ArgumentParser, *, out: bool = True) -> None:
@@ -232,7 +232,9 @@ def _cmd_mfpt(args: argparse.Namespace) -> int:
         result.result.save(directory / "mfpt")
 
     table = (f"mean arrival time {summary['mfpt']:.6g} delta  (grid value {summary['mfpt_grid']:.6g}, "
-             f"error estimate {summary['grid_error_estimate']:.2g}; paper formula {summary['paper_formula']:.6g})")
+             f"error estimate {summary['grid_error_estimate']:.2g}")
+    paper = summary.get("paper_formula")
+    table += f"; paper formula {paper:.6g})" if paper is not None and paper == paper else ")"
     return _finish(args, settings, summary, start, write, table)
 
 
@@ -278,6 +280,10 @@ def _cmd_steady(args: argparse.Namespace) -> int:
         atomic_write_text(directory / "channel.csv", "\n".join(lines) + "\n")
 
     table = f"stationary <y^2> = {stats.mean_y2:.6g} sigma^2 (error estimate {stats.grid_error_estimate:.2g})"
+    if stats.wall_mass > 1e-3:
+        table += (f"\nwarning: {stats.wall_mass:.1%} of the probability sits in the outermost y-cells: the channel is "
+                  "not confined (the linear closure's intensity 1 + beta delta v0 cos(phi) is negative for some "
+                  "headings) and <y^2> is set by the domain size")
     return _finish(args, settings, summary, start, write, table)
 
 
@@ -297,6 +303,9 @@ def _cmd_mc(args: argparse.Namespace) -> int:
 
     table = (f"MFPT {summary['mfpt']} +- {summary['sem']} (n={summary['n']}, arrived {summary['arrived_fraction']}, "
              f"clipped {summary['clipped_fraction']})")
+    if summary.get("censored"):
+        table += (f"\nwarning: {summary['censored']} of {summary['n']} particles censored at t_max; the MFPT is a "
+                  f"{summary.get('mfpt_method')} -- raise --t-max for a direct estimate")
     return _finish(args, settings, summary, start, write, table)
 
 

@@ -43,7 +43,7 @@ from .errors import (
 )
 from .linalg import DirectSolver, single_threaded_blas
 from .results import ArrivalTimeDistribution, make_provenance
-from .validation import require_choice, require_positive, require_positive_int
+from .validation import require_choice, require_in_range, require_positive, require_positive_int
 
 __all__ = ["METHODS", "ForwardSolution", "arrival_time_distribution", "propagate"]
 
@@ -260,7 +260,8 @@ def propagate(
     """
     start = time.perf_counter()
     require_choice("method", method, METHODS)
-    survival_tol = require_positive("survival_tol", survival_tol)
+    survival_tol = require_in_range("survival_tol", survival_tol, 0.0, 1.0, closed=(False, False),
+                                    hint="the survival probability at which to stop, e.g. 1e-6")
     if not (t_max > 0):
         raise ParameterError("t_max", t_max, "> 0")
     if not np.isfinite(t_max) and not generator.sinks:

@@ -163,11 +163,13 @@ def run_validation(settings: Mapping[str, Any], *,
     mc_summaries: dict[str, Any] = {}
 
     if model == "photon-nudging":
-        jobs = [("true-orientation", None, {"orientation": "true"})]
-        delayed_extra: dict[str, Any] = {"orientation": "estimated"}
-        notes.append("photon nudging: FPE true-orientation model (reflecting outer circle at "
-                     f"{params.effective_outer_radius:g} sigma from the target); own-model MC orientation 'true', "
-                     "delayed MC orientation 'estimated' (both on the unbounded plane)")
+        # The FPE domain always has a reflecting outer circle; give both Monte Carlo runs the same one,
+        # so the own-model check compares the same Markov model (on the unbounded plane it differs).
+        wall = params.effective_outer_radius
+        jobs = [("true-orientation", None, {"orientation": "true", "outer_radius": wall})]
+        delayed_extra: dict[str, Any] = {"orientation": "estimated", "outer_radius": wall}
+        notes.append(f"photon nudging: reflecting outer circle {wall:g} sigma from the target in the FPE and in "
+                     "both Monte Carlo runs; own-model MC orientation 'true', delayed MC orientation 'estimated'")
     elif model == "optical-trap":
         closures = (settings["closure"],) if settings.get("closure") else CLOSURE_ORDER
         jobs = [(c, c, {"dynamics": CLOSURE_DYNAMICS[c], "x_min": params.x_min}) for c in closures]

@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from fpe import __version__
+from fpe.errors import ParameterError
 from fpe.validation import require_positive_int
 
 from .checkpoint import load_chunk, save_chunk
@@ -200,6 +201,9 @@ def simulate_first_passage(
     directory = None
     if checkpoint_dir is not None:
         directory = str(checkpoint_dir)
+        if Path(directory).exists() and not Path(directory).is_dir():
+            raise ParameterError("checkpoint_dir", directory, "a directory (new or existing)",
+                                 "it exists and is a file")
         Path(directory).mkdir(parents=True, exist_ok=True)
         fingerprint = config.fingerprint()
         for index in range(config.n_chunks):

@@ -19,20 +19,39 @@ from ..validation import require_choice
 __all__ = ["run_monte_carlo", "solve_arrival", "solve_mfpt", "solve_steady"]
 
 
+_ONLY_FOR = {
+    "optical-trap": ("beta", "eta0", "x_min", "closure", "rotation"),
+    "photon-nudging": ("f0", "alpha0", "capture_radius", "outer_radius", "orientation"),
+}
+
+
 def _model(settings: Mapping[str, Any]) -> str:
-    return require_choice("model", settings.get("model") or "optical-trap",
-                          ("optical-trap", "photon-nudging", "free-abp"))
+    """The model name, refusing settings that belong to another model (they would be silently ignored)."""
+    model = require_choice("model", settings.get("model") or "optical-trap",
+                           ("optical-trap", "photon-nudging", "free-abp"))
+    for owner, keys in _ONLY_FOR.items():
+        if owner == model:
+            continue
+        for key in keys:
+            if settings.get(key) is not None and not (model == "free-abp" and key == "rotation"):
+                raise ParameterError(key, settings[key], f"only with --model {owner}",
+                                     f"--model {model} does not use it; remove it")
+    return model
 
 
 def solve_mfpt(settings: Mapping[str, Any]) -> Any:
-    """MFPT of the configured model (``ModelMFPT`` for the trap, ``NudgingMFPT`` for nudging)."""
-    params = build_parameters(settings)
+    """MFPT of the configured model (a :class:`~fpe.models.solve.ModelMFPT` for both models)."""
     model = _model(settings)
+    params = build_parameters(settings)
     if model == "photon-nudging":
         from .photon_nudging import photon_nudging_mfpt
 
+        if settings.get("phi0") is not None:
+            raise ParameterError("phi0", settings["phi0"], "not set for photon nudging",
+                                 "the nudging solves start with a uniform heading")
         return photon_nudging_mfpt(params, coords=settings.get("coords") or "rho,chi",
-                                   resolution=settings.get("resolution") or "default")
+                                   resolution=settings.get("resolution") or "default",
+                                   extrapolate=settings.get("extrapolate", True) is not False)
     from .solve import optical_trap_mfpt
 
     return optical_trap_mfpt(params, closure=settings.get("closure") or "linear", coords=settings.get("coords"),
@@ -43,14 +62,19 @@ def solve_mfpt(settings: Mapping[str, Any]) -> Any:
 
 def solve_arrival(settings: Mapping[str, Any]) -> Any:
     """Arrival-time distribution of the configured model."""
+    model = _model(settings)
     params = build_parameters(settings)
     options: dict[str, Any] = {}
     if settings.get("survival_tol") is not None:
         options["survival_tol"] = settings["survival_tol"]
     if settings.get("t_max") is not None:
         options["t_max"] = settings["t_max"]
-    if _model(settings) == "photon-nudging":
+    if model == "photon-nudging":
         from .photon_nudging import photon_nudging_arrival
+
+        if settings.get("phi0") is not None:
+            raise ParameterError("phi0", settings["phi0"], "not set for photon nudging",
+                                 "the nudging solves start with a uniform heading")
 
         return photon_nudging_arrival(params, coords=settings.get("coords") or "rho,chi",
                                       resolution=settings.get("resolution") or "default", **options)
@@ -81,10 +105,18 @@ def run_monte_carlo(settings: Mapping[str, Any]) -> Any:
     model = _model(settings)
     params = build_parameters(settings)
     dynamics = settings.get("dynamics") or "delayed"
-    common = {"n": settings.get("n") or 10_000, "dt": settings.get("dt") or 0.01, "seed": settings.get("seed", 1)
-              if settings.get("seed") is not None else 1, "t_max": settings.get("t_max"),
-              "workers": settings.get("workers") or 1, "checkpoint_dir": settings.get("checkpoint"),
-              "phi0": settings.get("phi0"), "clip": settings.get("clip") or "zero"}
+
+    def given(key: str, default: Any) -> Any:
+        # "is None", not "or": an explicit 0 must reach the validation, not become the default.
+        return default if settings.get(key) is None else settings[key]
+
+    common = {"n": given("n", 10_000), "dt": given("dt", 0.01), "seed": given("seed", 1),
+              "t_max": settings.get("t_max"), "workers": given("workers", 1),
+              "checkpoint_dir": settings.get("checkpoint"), "phi0": settings.get("phi0"),
+              "clip": given("clip", "zero")}
+    if model == "free-abp" and settings.get("dynamics") not in (None, "delayed"):
+        raise ParameterError("dynamics", settings["dynamics"], "not set for the free ABP",
+                             "the free ABP has no feedback dynamics to choose")
     if model == "free-abp":
         return _free_abp_monte_carlo(params, settings, common)
     if model == "photon-nudging":

@@ -1,0 +1,42 @@
+"""Input rules added after review: explicit zeros are validated, flags of another model are refused,
+survival_tol must be a probability, a checkpoint path must be a directory, nudging validation shares the wall."""
+
+import pytest
+
+from fpe.cli import main
+
+
+@pytest.mark.parametrize(
+    ("argv", "name"),
+    [
+        (["mc", "--n", "0"], "n=0"),
+        (["mc", "--dt", "0", "--n", "10"], "dt=0"),
+        (["mc", "--workers", "0", "--n", "10"], "workers=0"),
+        (["mc", "--model", "photon-nudging", "--x-min", "-5", "--n", "10"], "x_min"),
+        (["mfpt", "--model", "photon-nudging", "--beta", "3"], "beta"),
+        (["mfpt", "--model", "photon-nudging", "--phi0", "0"], "phi0"),
+        (["mc", "--orientation", "true", "--n", "10"], "orientation"),
+        (["mfpt", "--f0", "3"], "f0"),
+        (["arrival", "--L", "20", "--survival-tol", "2"], "survival_tol"),
+    ],
+)
+def test_bad_input_exits_2_naming_the_parameter(argv, name, capsys):
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert name in err and "allowed" in err
+    assert "Traceback" not in err
+
+
+def test_checkpoint_path_that_is_a_file_is_refused(tmp_path, capsys):
+    path = tmp_path / "not-a-dir"
+    path.write_text("x")
+    assert main(["mc", "--n", "10", "--L", "5", "--checkpoint", str(path)]) == 2
+    assert "checkpoint_dir" in capsys.readouterr().err
+
+
+def test_steady_warns_when_the_channel_is_not_confined(capsys):
+    # The linear closure at beta = 10 has negative intensity for cos(phi) < -0.1: y is unstable.
+    assert main(["steady", "--beta", "10", "--resolution", "coarse"]) == 0
+    assert "not confined" in capsys.readouterr().out
+    assert main(["steady", "--beta", "10", "--closure", "self-consistent", "--resolution", "coarse"]) == 0
+    assert "not confined" not in capsys.readouterr().out
