@@ -377,7 +377,8 @@ def test_propagate_without_sinks_needs_finite_t_max():
 @pytest.mark.parametrize(
     ("option", "value", "allowed"),
     [
-        ("survival_tol", 0.0, "> 0"),
+        ("survival_tol", 0.0, "in (0, 1)"),
+        ("survival_tol", 1.0, "in (0, 1)"),
         ("rtol", -1e-3, "> 0"),
         ("rtol", np.nan, "finite"),
         ("max_steps", 0, "an integer >= 1"),
