@@ -109,6 +109,10 @@ def _summarise(config: SimulationConfig, outcomes: list[ChunkOutcome], *, comput
         method = ("restricted mean + exponential tail (extrapolated)" if math.isfinite(mfpt)
                   else "unavailable (see restricted_mean)")
     trajectory = outcomes[0].trajectory
+    params = config.params.to_dict()
+    if "x_min" in params:
+        # The parameter object's x_min is the Fokker--Planck wall; record the wall this run actually used.
+        params["x_min"] = config.x_min
     return MonteCarloResult(
         times=times, n=n, arrived=arrived, censored=censored,
         arrived_fraction=arrived / n, censored_fraction=censored / n,
@@ -118,7 +122,7 @@ def _summarise(config: SimulationConfig, outcomes: list[ChunkOutcome], *, comput
         breakdown_fraction=breakdown / steps if steps else 0.0,
         particle_steps=steps, wall_s=wall_s, seed=config.seed, dt=config.dt,
         dynamics=config.dynamics, orientation=config.orientation, clip=config.clip,
-        x_min=config.x_min, params=config.params.to_dict(), n_chunks=config.n_chunks,
+        x_min=config.x_min, params=params, n_chunks=config.n_chunks,
         chunks_computed=computed, chunks_loaded=config.n_chunks - computed,
         config_hash=config.fingerprint(), version=__version__,
         trajectories=None if trajectory is None else Trajectories(**trajectory),
