@@ -91,7 +91,7 @@ def mean_first_passage_time(
         Number of raw moments <tau^n>, n = 1..moments (>= 1).
     method : {"auto", "direct", "iterative", "gmres", "bicgstab", "amg"}
         Linear solver; ``"auto"`` is SuperLU up to 4e5 cells and AMG-preconditioned
-        GMRES above; ``"iterative"``/``"gmres"``/``"bicgstab"`` use an ILU preconditioner.
+        BiCGSTAB above; ``"iterative"``/``"gmres"``/``"bicgstab"`` use an ILU preconditioner.
     rtol : float
         Required relative residual of every solve (checked; ConvergenceError otherwise).
     wall_diagnostics : bool

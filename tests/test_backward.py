@@ -139,7 +139,7 @@ def test_iterative_solver_agrees_with_direct():
     )
     gen = fpe.assemble_generator(g, model, {"x": (fpe.Reflecting(), fpe.Absorbing())})
     direct = fpe.mean_first_passage_time(gen, {"x": 0.0}, moments=1)
-    for method in ("gmres", "bicgstab"):
+    for method in ("gmres", "bicgstab", "amg"):
         it = fpe.mean_first_passage_time(gen, {"x": 0.0}, moments=1, method=method, rtol=1e-10)
         assert it.solver == "iterative"
         # residual 1e-10 with a condition number ~1e3: ~1e-7 relative at worst
