@@ -325,7 +325,8 @@ def _cmd_validate(args: argparse.Namespace) -> int:
 
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
-    from .sweep import SWEEP_KEYS, format_summary, load_sweep_config, run_sweep
+    from .sweep import format_summary, run_sweep
+    from .sweep_grid import SWEEP_KEYS, load_sweep_config
 
     flags = {k: getattr(args, k) for k in SWEEP_KEYS if getattr(args, k, None) is not None}
     spec = load_sweep_config(args.config, overrides=flags, force=bool(args.force))

@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 import fpe.sweep as sweep
+import fpe.sweep_grid as sweep_grid
 from fpe.cli import main
 from fpe.errors import ParameterError
 
@@ -71,7 +72,7 @@ def run(argv, capsys):
 
 
 def test_issue_config_parses_as_written(tmp_path):
-    spec = sweep.load_sweep_config(write(tmp_path / "g.toml", ISSUE_CONFIG))
+    spec = sweep_grid.load_sweep_config(write(tmp_path / "g.toml", ISSUE_CONFIG))
     assert spec.axes == {"beta": [5.0, 10.0], "L": [100.0, 250.0]}
     assert spec.fixed == {"kind": "mfpt", "model": "optical-trap", "closure": "self-consistent", "coords": "x,phi"}
     assert [(p["beta"], p["L"]) for p in spec.points] == [(5, 100), (5, 250), (10, 100), (10, 250)]
@@ -81,7 +82,7 @@ def test_issue_config_parses_as_written(tmp_path):
 def test_ranges(tmp_path):
     text = ("[sweep]\nbeta = {start = 5, stop = 20, num = 4}\ntau_r = {start = 20, stop = 80, step = 20}\n"
             "n = {start = 100, stop = 300, num = 3}\nkind = \"mc\"\n")
-    spec = sweep.load_sweep_config(write(tmp_path / "r.toml", text))
+    spec = sweep_grid.load_sweep_config(write(tmp_path / "r.toml", text))
     assert spec.axes["beta"] == [5.0, 10.0, 15.0, 20.0]
     assert spec.axes["tau_r"] == [20.0, 40.0, 60.0, 80.0]
     assert spec.axes["n"] == [100, 200, 300] and all(isinstance(v, int) for v in spec.axes["n"])
@@ -90,36 +91,36 @@ def test_ranges(tmp_path):
            "n = {start = 1, stop = 2, num = 3}": "int", "beta = {start = 5, stop = 20, nm = 3}": "'num'"}
     for line, words in bad.items():
         with pytest.raises(ParameterError, match=words):
-            sweep.load_sweep_config(write(tmp_path / "b.toml", f"[sweep]\n{line}\n"))
+            sweep_grid.load_sweep_config(write(tmp_path / "b.toml", f"[sweep]\n{line}\n"))
 
 
 def test_unknown_key_names_nearest(tmp_path):
     with pytest.raises(ParameterError, match=r"betta.*did you mean 'beta'"):
-        sweep.load_sweep_config(write(tmp_path / "u.toml", "[sweep]\nbetta = [1, 2]\n"))
+        sweep_grid.load_sweep_config(write(tmp_path / "u.toml", "[sweep]\nbetta = [1, 2]\n"))
 
 
 def test_flags_override_file(tmp_path):
-    spec = sweep.load_sweep_config(write(tmp_path / "g.toml", ISSUE_CONFIG),
+    spec = sweep_grid.load_sweep_config(write(tmp_path / "g.toml", ISSUE_CONFIG),
                                    overrides={"L": 50.0, "scheduler": "serial", "seed": 3})
     assert spec.axes == {"beta": [5.0, 10.0]} and spec.fixed["L"] == 50.0
     assert spec.scheduler == "serial" and spec.root_seed == 3
 
 
 def test_scheduler_parsing():
-    assert sweep.parse_scheduler("serial") == ("serial", None)
-    assert sweep.parse_scheduler("pool:3") == ("pool", 3)
-    assert sweep.parse_scheduler("local:2") == ("local", 2)
-    assert sweep.parse_scheduler("tcp://10.0.0.1:8786") == ("dask", "tcp://10.0.0.1:8786")
+    assert sweep_grid.parse_scheduler("serial") == ("serial", None)
+    assert sweep_grid.parse_scheduler("pool:3") == ("pool", 3)
+    assert sweep_grid.parse_scheduler("local:2") == ("local", 2)
+    assert sweep_grid.parse_scheduler("tcp://10.0.0.1:8786") == ("dask", "tcp://10.0.0.1:8786")
     with pytest.raises(ParameterError, match="scheduler"):
-        sweep.parse_scheduler("pool:0")
+        sweep_grid.parse_scheduler("pool:0")
 
 
 def test_point_seeds_are_spawned_children():
     children = np.random.SeedSequence(7).spawn(3)
     for i, child in enumerate(children):
         state = child.generate_state(2, dtype=np.uint32)
-        assert sweep.point_seed(7, i) == (int(state[0]) << 31) ^ int(state[1])
-    assert len({sweep.point_seed(7, i) for i in range(100)}) == 100
+        assert sweep_grid.point_seed(7, i) == (int(state[0]) << 31) ^ int(state[1])
+    assert len({sweep_grid.point_seed(7, i) for i in range(100)}) == 100
 
 
 # --------------------------------------------------------------------------- running
