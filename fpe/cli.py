@@ -251,13 +251,7 @@ def _cmd_arrival(args: argparse.Namespace) -> int:
                "params": dist.provenance.parameters, "grid": dist.provenance.grid}
 
     def write(directory: Path) -> None:
-        import numpy as np
-
-        from .io import atomic_write_text
-
-        rows = np.column_stack([dist.t, dist.density, dist.survival, dist.cdf])
-        lines = ["t,density,survival,cdf"] + [",".join(f"{v:.10g}" for v in row) for row in rows]
-        atomic_write_text(directory / "arrival.csv", "\n".join(lines) + "\n")
+        dist.to_csv(directory / "arrival.csv")
         dist.save(directory / "arrival")
 
     table = (f"mean {dist.mean:.6g}, std {dist.std:.6g}, median {dist.quantiles.get(0.5, float('nan')):.6g}; "

@@ -83,8 +83,7 @@ def run_demo(*, beta: float = 10.0, L: float = 1000.0, n: int = 2000, dt: float 
         half = 1.96 * mfpt.mfpt * mc.sem / mc.mfpt**2
         rows.append([closure, "Fokker-Planck", mfpt.mfpt, dist.std, mfpt.grid_error_estimate, dev, dev - half,
                      dev + half, float(cmp.ks_statistic)])
-        _csv(directory / f"arrival_{closure}.csv", "t,density,survival,cdf",
-             [list(r) for r in np.column_stack([dist.t, dist.density, dist.survival, dist.cdf])])
+        dist.to_csv(directory / f"arrival_{closure}.csv")
         say(f"    MFPT {mfpt.mfpt:.2f} (grid error ~{mfpt.grid_error_estimate:.2g}); "
             f"{100 * dev:+.1f} % vs delayed MC; KS distance {cmp.ks_statistic:.3f}")
     from .formulas import paper_mean_arrival_time

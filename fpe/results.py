@@ -203,6 +203,14 @@ class ArrivalTimeDistribution(_SavableResult):
         """True if the survival fell below the requested tolerance."""
         return self.status == 0
 
+    def to_csv(self, path: str | Path) -> Path:
+        """Write the columns t, density, survival, cdf to ``path`` atomically (10 significant digits)."""
+        from .io import atomic_write_text
+
+        rows = np.column_stack([self.t, self.density, self.survival, self.cdf])
+        lines = ["t,density,survival,cdf"] + [",".join(f"{v:.10g}" for v in row) for row in rows]
+        return atomic_write_text(path, "\n".join(lines) + "\n")
+
     def quantile(self, q: float) -> float:
         """Arrival-time quantile t_q with CDF(t_q) = q (linear interpolation between output times)."""
         if not 0.0 < q < 1.0:

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
@@ -42,7 +40,7 @@ def slowest_relaxation_rate(generator: Generator, *, k: int = 1, tol: float = 1e
     return float(rates[0]) if k == 1 else rates
 
 
-def stationary_distribution(generator: Generator, **_: Any) -> FloatArray:
+def stationary_distribution(generator: Generator) -> FloatArray:
     """Stationary cell probabilities of a closed generator (no sinks): Q p = 0, sum p = 1.
 
     Solved directly: one balance equation is redundant (the columns of Q sum

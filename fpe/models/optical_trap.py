@@ -46,6 +46,7 @@ __all__ = [
     "optical_trap_generator",
     "optical_trap_grid",
     "optical_trap_model",
+    "resolve_resolution",
 ]
 
 TWO_PI = 2.0 * np.pi
@@ -197,11 +198,17 @@ def optical_trap_model(params: OpticalTrapParameters, *, closure: str, coords: s
                                parameters=described)
 
 
+def resolve_resolution(resolution: str | Resolution) -> Resolution:
+    """A :class:`Resolution` from a preset name ("coarse", "default", "fine") or a Resolution."""
+    if isinstance(resolution, Resolution):
+        return resolution
+    return RESOLUTIONS[require_choice("resolution", resolution, tuple(RESOLUTIONS))]
+
+
 def optical_trap_grid(params: OpticalTrapParameters, *, coords: str, resolution: str | Resolution = "default",
                       y_half_width: float | None = None) -> Grid:
     """The grid of ``coords`` at a resolution preset (``"coarse"``, ``"default"``, ``"fine"``) or a Resolution."""
-    res = RESOLUTIONS[require_choice("resolution", resolution, tuple(RESOLUTIONS))] \
-        if isinstance(resolution, str) else resolution
+    res = resolve_resolution(resolution)
     half = channel_half_width(params) if y_half_width is None else float(y_half_width)
     axes = []
     for name in coords.split(","):

@@ -36,7 +36,6 @@ from typing import Any
 import numpy as np
 
 from ..assembly import Generator, assemble_generator
-from ..backward import mean_first_passage_time
 from ..boundary import Absorbing, Reflecting
 from ..forward import arrival_time_distribution
 from ..grid import Axis, Grid, stretched_axis, uniform_axis
@@ -44,7 +43,7 @@ from ..model import DriftDiffusionModel
 from ..results import ArrivalTimeDistribution
 from ..validation import require_choice
 from .parameters import PhotonNudgingParameters
-from .solve import ModelMFPT, richardson
+from .solve import ModelMFPT, refined_mfpt
 
 __all__ = [
     "NUDGING_RESOLUTIONS",
@@ -86,6 +85,12 @@ NUDGING_RESOLUTIONS = {
     "default": NudgingResolution(n_rho=256, n_angle=128, n_xy=96),
     "fine": NudgingResolution(n_rho=512, n_angle=256, n_xy=160),
 }
+
+
+def _resolve(resolution: str | NudgingResolution) -> NudgingResolution:
+    if isinstance(resolution, NudgingResolution):
+        return resolution
+    return NUDGING_RESOLUTIONS[require_choice("resolution", resolution, tuple(NUDGING_RESOLUTIONS))]
 
 
 def photon_nudging_model(params: PhotonNudgingParameters, *, coords: str = "rho,chi") -> DriftDiffusionModel:
@@ -136,8 +141,7 @@ def _clustered_axis(name: str, lower: float, upper: float, center: float, n: int
 def photon_nudging_generator(params: PhotonNudgingParameters, *, coords: str = "rho,chi",
                              resolution: str | NudgingResolution = "default", scheme: str = "sg") -> Generator:
     """Assemble the nudging generator on (rho, chi) or (x, y, phi)."""
-    res = NUDGING_RESOLUTIONS[require_choice("resolution", resolution, tuple(NUDGING_RESOLUTIONS))] \
-        if isinstance(resolution, str) else resolution
+    res = _resolve(resolution)
     model = photon_nudging_model(params, coords=coords)
     r_c, r_out, L = params.capture_radius, params.effective_outer_radius, params.L
     if coords == "rho,chi":
@@ -174,26 +178,12 @@ def photon_nudging_mfpt(params: PhotonNudgingParameters, *, coords: str = "rho,c
     in rho when D_T = 0); on (x, y, phi) a single grid is solved.
     """
     start = time.perf_counter()
-    res = NUDGING_RESOLUTIONS[require_choice("resolution", resolution, tuple(NUDGING_RESOLUTIONS))] \
-        if isinstance(resolution, str) else resolution
-    label = resolution if isinstance(resolution, str) else "custom"
-    factors = [4, 2, 1] if extrapolate and coords == "rho,chi" else [1]
-    refinement = []
-    result = None
-    for factor in factors:
-        t0 = time.perf_counter()
-        gen = photon_nudging_generator(params, coords=coords, resolution=res.coarsened(factor))
-        finest = factor == 1
-        result = mean_first_passage_time(gen, _start(coords, params), moments=moments if finest else 1,
-                                         method=method, wall_diagnostics=finest)
-        refinement.append({"cells": gen.size, "mfpt": result.value, "seconds": time.perf_counter() - t0,
-                           "shape": list(gen.grid.shape)})
-    assert result is not None
-    best, order, extrapolated, error = richardson([r["mfpt"] for r in refinement])
-    return ModelMFPT(mfpt=best, mfpt_grid=refinement[-1]["mfpt"], extrapolated=extrapolated, observed_order=order,
-                     grid_error_estimate=error, refinement=refinement, std=result.std, paper_formula=float("nan"),
-                     closure="true-orientation", coords=coords, resolution=label, result=result,
-                     wall_seconds=time.perf_counter() - start)
+    res = _resolve(resolution)
+    return refined_mfpt(
+        lambda factor: photon_nudging_generator(params, coords=coords, resolution=res.coarsened(factor)),
+        _start(coords, params), factors=[4, 2, 1] if extrapolate and coords == "rho,chi" else [1],
+        moments=moments, method=method, paper_formula=float("nan"), closure="true-orientation",
+        coords=coords, resolution=resolution if isinstance(resolution, str) else "custom", started=start)
 
 
 def photon_nudging_arrival(params: PhotonNudgingParameters, *, coords: str = "rho,chi",

@@ -5,11 +5,13 @@ distributions and channel statistics.  The ``fpe`` command is a thin layer over 
 from __future__ import annotations
 
 import time
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
+from ..assembly import Generator
 from ..backward import mean_first_passage_time
 from ..errors import ParameterError
 from ..forward import arrival_time_distribution
@@ -18,10 +20,10 @@ from ..spectrum import stationary_distribution
 from ..validation import require_choice
 from .closures import CLOSURES
 from .optical_trap import (
-    RESOLUTIONS,
     Resolution,
     default_coordinates,
     optical_trap_generator,
+    resolve_resolution,
 )
 from .parameters import OpticalTrapParameters
 
@@ -32,6 +34,7 @@ __all__ = [
     "optical_trap_channel",
     "optical_trap_mfpt",
     "paper_formula_for",
+    "refined_mfpt",
 ]
 
 
@@ -82,7 +85,7 @@ class ModelMFPT:
     grid_error_estimate : float
         |mfpt - mfpt_grid| (or the last refinement difference), an estimate of the discretisation error.
     refinement : list of dict
-        One entry per grid: dx, cells, mfpt, seconds.
+        One entry per grid: dx (largest cell width along the first axis), cells, shape, mfpt, seconds.
     std : float
         Standard deviation of the arrival time on the finest grid.
     paper_formula : float
@@ -141,12 +144,6 @@ def _start_spec(params: OpticalTrapParameters, coords: str, phi0: float | None) 
     return spec
 
 
-def _resolution(resolution: str | Resolution) -> Resolution:
-    if isinstance(resolution, Resolution):
-        return resolution
-    return RESOLUTIONS[require_choice("resolution", resolution, tuple(RESOLUTIONS))]
-
-
 def optical_trap_mfpt(
     params: OpticalTrapParameters,
     *,
@@ -190,33 +187,56 @@ def optical_trap_mfpt(
     start = time.perf_counter()
     require_choice("closure", closure, CLOSURES)
     coords = coords or default_coordinates(params.rotation, closure)
-    res = _resolution(resolution)
-    label = resolution if isinstance(resolution, str) else "custom"
-    spec = _start_spec(params, coords, phi0)
-    factors = [4, 2, 1] if extrapolate else [1]
-    refinement: list[dict[str, Any]] = []
-    result: MFPTResult | None = None
-    for factor in factors:
-        t0 = time.perf_counter()
-        gen = optical_trap_generator(params, closure=closure, coords=coords,
-                                     resolution=res.coarsened(factor))
-        finest = factor == 1
-        result = mean_first_passage_time(gen, spec, moments=moments if finest else 1, method=method,
-                                         wall_diagnostics=finest)
-        refinement.append({"dx": float(gen.grid.axis("x").widths.max()), "cells": gen.size,
-                           "mfpt": result.value, "seconds": time.perf_counter() - t0})
-    assert result is not None
-    best, order, extrapolated, error = richardson([r["mfpt"] for r in refinement])
-    values = [r["mfpt"] for r in refinement]
+    res = resolve_resolution(resolution)
     try:
         formula = paper_formula_for(params)
     except ParameterError:
         formula = float("nan")
+    return refined_mfpt(
+        lambda factor: optical_trap_generator(params, closure=closure, coords=coords,
+                                              resolution=res.coarsened(factor)),
+        _start_spec(params, coords, phi0), factors=[4, 2, 1] if extrapolate else [1], moments=moments,
+        method=method, paper_formula=formula, closure=closure, coords=coords,
+        resolution=resolution if isinstance(resolution, str) else "custom", started=start)
+
+
+def refined_mfpt(
+    build: Callable[[int], Generator],
+    start_spec: Mapping[str, Any],
+    *,
+    factors: Sequence[int],
+    moments: int,
+    method: str,
+    paper_formula: float,
+    closure: str,
+    coords: str,
+    resolution: str,
+    started: float,
+) -> ModelMFPT:
+    """Solve the MFPT on the grids ``build(factor)`` (coarsest first) and Richardson-extrapolate.
+
+    Shared by every model: ``build(f)`` returns the generator on the grid coarsened
+    ``f`` times along the axes with a first-order error; the finest grid (factor 1)
+    also gets the requested moments and the wall diagnostics.
+    """
+    refinement: list[dict[str, Any]] = []
+    result: MFPTResult | None = None
+    for factor in factors:
+        t0 = time.perf_counter()
+        gen = build(factor)
+        finest = factor == factors[-1]
+        result = mean_first_passage_time(gen, start_spec, moments=moments if finest else 1, method=method,
+                                         wall_diagnostics=finest)
+        refinement.append({"dx": float(gen.grid.axes[0].widths.max()), "cells": gen.size,
+                           "shape": list(gen.grid.shape), "mfpt": result.value,
+                           "seconds": time.perf_counter() - t0})
+    assert result is not None
+    best, order, extrapolated, error = richardson([r["mfpt"] for r in refinement])
     return ModelMFPT(
-        mfpt=float(best), mfpt_grid=float(values[-1]), extrapolated=extrapolated, observed_order=order,
-        grid_error_estimate=float(error), refinement=refinement, std=result.std, paper_formula=formula,
-        closure=closure, coords=coords, resolution=label, result=result,
-        wall_seconds=time.perf_counter() - start,
+        mfpt=float(best), mfpt_grid=float(refinement[-1]["mfpt"]), extrapolated=extrapolated,
+        observed_order=order, grid_error_estimate=float(error), refinement=refinement, std=result.std,
+        paper_formula=paper_formula, closure=closure, coords=coords, resolution=resolution, result=result,
+        wall_seconds=time.perf_counter() - started,
     )
 
 
@@ -234,7 +254,7 @@ def optical_trap_arrival(
     ``options`` are passed to :func:`fpe.arrival_time_distribution` (survival_tol, t_max, method, rtol, ...).
     """
     coords = coords or default_coordinates(params.rotation, closure)
-    gen = optical_trap_generator(params, closure=closure, coords=coords, resolution=_resolution(resolution))
+    gen = optical_trap_generator(params, closure=closure, coords=coords, resolution=resolve_resolution(resolution))
     return arrival_time_distribution(gen, _start_spec(params, coords, phi0), **options)
 
 
@@ -313,7 +333,7 @@ def optical_trap_channel(
                              "the coarse-grained channel is the OU process of fpe.formulas")
     if params.rotation != "2d":
         raise ParameterError("rotation", params.rotation, "'2d' for the (y, phi) channel")
-    res = _resolution(resolution)
+    res = resolve_resolution(resolution)
     refinement: list[dict[str, Any]] = []
     for factor in ([4, 2, 1] if extrapolate else [1]):
         gen = optical_trap_generator(params, closure=closure, coords="y,phi", resolution=res.coarsened(factor),
