@@ -238,7 +238,10 @@ _MAX_CELLS = {1: 12, 2: 7, 3: 4}
 @st.composite
 def _axis(draw, name, periodic, max_cells):
     n = draw(st.integers(3 if periodic else 2, max_cells))
-    lower = draw(st.floats(-2.0, 0.0, allow_subnormal=False))
+    # Rounded to 1e-6: a lower edge like -2.5e-306 (a normal float) makes the test's own
+    # drift b*sin(2q) underflow under np.seterr(all="raise") -- a property of the strategy,
+    # not of the engine.
+    lower = round(draw(st.floats(-2.0, 0.0)), 6)
     length = draw(st.floats(0.5, 2.0))
     kind = "random" if periodic else draw(st.sampled_from(["uniform", "stretched", "random"]))
     if kind == "uniform":
