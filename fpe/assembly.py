@@ -38,7 +38,7 @@ from .boundary import Absorbing, resolve_boundaries
 from .errors import BoundaryError, GridError, NonFiniteError, ParameterError
 from .grid import Grid
 from .model import DriftDiffusionModel
-from .schemes import SCHEMES, face_weights
+from .schemes import SCHEMES, face_weights, upwind3_weights
 from .validation import require_choice
 
 __all__ = ["Generator", "assemble_generator"]
@@ -107,7 +107,8 @@ class Generator:
         """max_c |sum_r Q_rc + sum_k s_kc|, relative to the largest diagonal entry."""
         col = np.asarray(self.matrix.sum(axis=0)).ravel() + self.total_sink_rate
         scale = max(float(np.abs(self.matrix.diagonal()).max(initial=0.0)), 1e-300)
-        return float(np.abs(col).max(initial=0.0) / scale)
+        with np.errstate(under="ignore"):  # a residual of subnormal rates: 0 is the right answer
+            return float(np.abs(col).max(initial=0.0) / scale)
 
     def min_off_diagonal(self) -> float:
         """Smallest off-diagonal entry of Q (>= 0 for an M-matrix)."""
@@ -237,6 +238,104 @@ def _axis_neighbours(grid: Grid, l: int) -> tuple[IntArray, IntArray, FloatArray
     return plus, minus, inv
 
 
+def _add_upwind3(triplets: _Triplets, axis: Any, k: int, idx: IntArray, f: IntArray, velocity: FloatArray,
+                 diffusion: FloatArray, active_cells: NDArray[np.bool_], absorbed: NDArray[np.bool_]) -> None:
+    """Add the kappa reconstruction to the upwind flux of the pure-advection interior faces along axis k.
+
+    The face between ``left = f - 1`` and ``right = f`` carries the extra flux
+    V (psi_f - psi_U) = V sum_j w_j psi_j over the far-upwind, upwind and
+    downwind cells (see :func:`fpe.schemes.upwind3_weights`); psi_j times the
+    transverse cell size is P_j / width_j.  kappa = 1/3 where all three cells
+    are active; 1 (interpolation) where the far-upwind cell is missing (a wall
+    behind the upwind cell); -1 (extrapolation) where the downwind cell is an
+    absorbing one.  Faces towards inactive cells carry no flux at all and are
+    left alone, as are faces with neither neighbour usable.
+    """
+    n, ndim = axis.n, idx.ndim
+    cc, widths = axis.centers, axis.widths
+
+    def center(j: IntArray) -> FloatArray:
+        # Unwrapped coordinate of cell j (j may leave [0, n) on a periodic axis).
+        return cc[j % n] + axis.length * (j // n)
+
+    q_face = axis.faces[f]
+    pure = diffusion == 0.0
+    lcell = np.take(idx, (f - 1) % n, axis=k)
+    rcell = np.take(idx, f % n, axis=k)
+    for sign, up, far, down in ((1.0, f - 1, f - 2, f), (-1.0, f, f + 1, f - 1)):
+        exists = _shape_along(k, ndim, np.ones(f.size, dtype=bool) if axis.periodic else (far >= 0) & (far <= n - 1))
+        cells = {name: np.take(idx, j % n, axis=k) for name, j in (("far", far), ("up", up), ("down", down))}
+        base = pure & (sign * velocity > 0.0) & active_cells[cells["up"]]
+        far_ok = exists & active_cells[cells["far"]]
+        interior = base & far_ok & active_cells[cells["down"]]
+        inflow_wall = base & ~far_ok & active_cells[cells["down"]]
+        into_sink = base & far_ok & absorbed[cells["down"]]
+        use = interior | inflow_wall | into_sink
+        if not use.any():
+            continue
+        kappa = np.where(interior, 1.0 / 3.0, np.where(inflow_wall, 1.0, -1.0))[use]
+        q = {name: np.broadcast_to(_shape_along(k, ndim, center(j)), use.shape)[use]
+             for name, j in (("far", far), ("up", up), ("down", down))}
+        weights = upwind3_weights(q["far"], q["up"], q["down"],
+                                  np.broadcast_to(_shape_along(k, ndim, q_face), use.shape)[use], kappa)
+        v = velocity[use]
+        for name, w, j in zip(("far", "up", "down"), weights, (far, up, down), strict=True):
+            width = np.broadcast_to(_shape_along(k, ndim, widths[j % n]), use.shape)[use]
+            nonzero = w != 0.0
+            triplets.transfer(rcell[use][nonzero], lcell[use][nonzero], cells[name][use][nonzero],
+                              (v * w / width)[nonzero])
+
+
+def _add_upwind3_outflow(triplets: _Triplets, sink: FloatArray, axis: Any, k: int, idx: IntArray, side: int,
+                         outward: FloatArray, diffusion: FloatArray, active_cells: NDArray[np.bool_]) -> None:
+    """Second-order outflow through an absorbing domain face: psi_f extrapolated from the last two cells."""
+    n = axis.n
+    if n < 2:
+        return
+    cc, widths = axis.centers, axis.widths
+    up, far, q_face = (0, 1, axis.faces[0]) if side == 0 else (n - 1, n - 2, axis.faces[n])
+    cells_up = np.take(idx, up, axis=k)
+    cells_far = np.take(idx, far, axis=k)
+    use = (diffusion == 0.0) & (outward > 0.0) & active_cells[cells_up] & active_cells[cells_far]
+    if not use.any():
+        return
+    w_far, w_up, _ = upwind3_weights(np.asarray(cc[far]), np.asarray(cc[up]), np.asarray(cc[up]),
+                                     np.asarray(q_face), -1.0)
+    v = np.broadcast_to(outward, use.shape)[use]
+    for cells, w, width in ((cells_up[use], w_up, widths[up]), (cells_far[use], w_far, widths[far])):
+        rate = v * float(w) / width
+        np.add.at(sink, cells, rate)
+        triplets.add(cells_up[use], cells, -rate)
+
+
+def _crossing_distances(grid: Grid, k: int, regions: list[Callable[..., Any]], region_of: IntArray,
+                        up: IntArray, down: IntArray) -> FloatArray:
+    """Distance along axis k from each upwind centre to the boundary of the downwind cell's region.
+
+    Bisection (40 halvings) of the region's callable on the segment between
+    the two cell centres, which are outside (up) and inside (down) the region.
+    """
+    axis = grid.axes[k]
+    up_index = np.unravel_index(up, grid.shape)
+    coords = [grid.axes[l].centers[up_index[l]] for l in range(grid.ndim)]
+    q_up = axis.centers[up_index[k]]
+    q_down = axis.centers[np.unravel_index(down, grid.shape)[k]]
+    label = region_of[down]
+    lo, hi = np.zeros(up.size), np.ones(up.size)
+    for _ in range(40):
+        mid = 0.5 * (lo + hi)
+        point = list(coords)
+        point[k] = q_up + mid * (q_down - q_up)
+        inside = np.zeros(up.size, dtype=bool)
+        for i, region in enumerate(regions):
+            sel = label == i
+            if sel.any():
+                inside[sel] = np.broadcast_to(region(*[c[sel] for c in point]), (int(sel.sum()),))
+        hi = np.where(inside, mid, hi)
+        lo = np.where(inside, lo, mid)
+    return np.maximum(hi, 1e-3) * np.abs(q_down - q_up)
+
+
 def _resolve_regions(grid: Grid, regions: Mapping[str, RegionMask] | None) -> dict[str, NDArray[np.bool_]]:
     masks: dict[str, NDArray[np.bool_]] = {}
     if not regions:
@@ -263,6 +362,7 @@ def assemble_generator(
     absorbing_regions: Mapping[str, RegionMask] | None = None,
     inactive: RegionMask | None = None,
     scheme: str = "sg",
+    region_boundary: str = "staircase",
 ) -> Generator:
     """Assemble the finite-volume generator Q and its sink rates.
 
@@ -283,8 +383,21 @@ def assemble_generator(
         Cells outside the physical domain (e.g. beyond a circular outer wall).
         They are removed and every flux into them is cancelled, so their
         boundary acts as a reflecting (staircase) wall.
-    scheme : {"sg", "upwind", "central"}
-        Face-flux scheme; ``"sg"`` (Scharfetter--Gummel, upwind where D = 0) is the default.
+    scheme : {"sg", "upwind", "central", "sg-upwind3"}
+        Face-flux scheme; ``"sg"`` (Scharfetter--Gummel, upwind where D = 0) is
+        the default.  ``"sg-upwind3"`` adds a kappa = 1/3 reconstruction on
+        pure-advection faces (second/third order, not an M-matrix; see
+        :mod:`fpe.schemes`).
+    region_boundary : {"staircase", "crossing"}
+        How pure-advection fluxes (D = 0 on the face) enter an absorbing
+        region.  ``"staircase"``: at the face, one cell width from the upwind
+        centre.  ``"crossing"`` (Shortley--Weller): the region's boundary is
+        located by bisection of its callable between the two centres, at
+        distance s from the upwind centre, and the absorption rate becomes
+        |V|/s, which makes the backward solution exact for T linear along the
+        axis with T = 0 on the curved boundary; s is bounded below by 1e-3 of
+        the centre distance.  The generator stays an M-matrix.  Mask (array)
+        regions keep the staircase.
 
     Returns
     -------
@@ -292,6 +405,7 @@ def assemble_generator(
     """
     start = time.perf_counter()
     require_choice("scheme", scheme, SCHEMES)
+    require_choice("region_boundary", region_boundary, ("staircase", "crossing"))
     if not isinstance(grid, Grid):
         raise GridError("grid", type(grid).__name__, "an fpe.Grid")
     if tuple(model.coordinates) != grid.names:
@@ -307,6 +421,20 @@ def assemble_generator(
     volumes = grid.coordinate_volumes
     centers = grid.center_coordinates()
     d_center = model.diffusion_entries(centers, shape)
+    absorbed = np.zeros(size, dtype=bool)
+    for mask in masks.values():
+        absorbed |= mask.ravel()
+    active_cells = ~absorbed
+    if outside is not None:
+        active_cells &= ~outside.ravel()
+    crossing = region_boundary == "crossing"
+    region_of = np.full(size, -1)
+    regions_callable: list[Callable[..., Any]] = []
+    for label, mask in masks.items():
+        region = (absorbing_regions or {}).get(label)
+        if callable(region):
+            region_of[mask.ravel()] = len(regions_callable)
+            regions_callable.append(region)
     triplets = _Triplets()
     sink_rates: dict[str, FloatArray] = {}
     cross = False
@@ -342,10 +470,22 @@ def assemble_generator(
             alpha, gamma = face_weights(velocity, dif_int, dist_b, scheme)
             lcell = np.take(idx, left, axis=k).ravel()
             rcell = np.take(idx, right, axis=k).ravel()
-            rate_lr = (alpha / _shape_along(k, ndim, widths[left])).ravel()
-            rate_rl = (gamma / _shape_along(k, ndim, widths[right])).ravel()
+            with np.errstate(under="ignore"):  # a subnormal SG weight over a width: harmless
+                rate_lr = (alpha / _shape_along(k, ndim, widths[left])).ravel()
+                rate_rl = (gamma / _shape_along(k, ndim, widths[right])).ravel()
+            if crossing and not axis.periodic:
+                pure_face = np.broadcast_to(dif_int == 0.0, alpha.shape).ravel()
+                v_flat = np.broadcast_to(velocity, alpha.shape).ravel()
+                for rate, up, down, sign in ((rate_lr, lcell, rcell, 1.0), (rate_rl, rcell, lcell, -1.0)):
+                    cut = pure_face & (sign * v_flat > 0.0) & active_cells[up] & (region_of[down] >= 0)
+                    if cut.any():
+                        dist = _crossing_distances(grid, k, regions_callable, region_of, up[cut], down[cut])
+                        rate[cut] = np.abs(v_flat[cut]) / dist
             triplets.transfer(rcell, lcell, lcell, rate_lr)
             triplets.transfer(lcell, rcell, rcell, rate_rl)
+            if scheme == "sg-upwind3":
+                _add_upwind3(triplets, axis, k, idx, f, velocity, dif_int, active_cells,
+                             absorbed & (region_of < 0) if crossing else absorbed)
 
         if not axis.periodic:
             for side, cond in zip((0, 1), bcs[k], strict=True):
@@ -362,6 +502,8 @@ def assemble_generator(
                 cells = np.take(idx, cell_i, axis=k).ravel()
                 rates = np.zeros(size)
                 np.add.at(rates, cells, (alpha / widths[cell_i]).ravel())
+                if scheme == "sg-upwind3":
+                    _add_upwind3_outflow(triplets, rates, axis, k, idx, side, outward, dif_b, active_cells)
                 sink_rates[cond.sink] = sink_rates.get(cond.sink, np.zeros(size)) + rates
                 triplets.add(cells, cells, -(alpha / widths[cell_i]).ravel())
 
@@ -386,12 +528,7 @@ def assemble_generator(
     full = triplets.matrix(size)
     if not np.all(np.isfinite(full.data)):
         raise NonFiniteError("the assembled generator contains NaN or infinity")
-    active_mask = np.ones(size, dtype=bool)
-    for mask in masks.values():
-        active_mask &= ~mask.ravel()
-    if outside is not None:
-        active_mask &= ~outside.ravel()
-    active = np.flatnonzero(active_mask)
+    active = np.flatnonzero(active_cells)
     if active.size == 0:
         raise BoundaryError("inactive", "mask", "a mask that leaves some cells active")
     sinks: dict[str, FloatArray] = {label: rates[active] for label, rates in sink_rates.items()}

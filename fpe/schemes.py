@@ -15,6 +15,23 @@ velocity V = A - d_k D_kk and face diffusion D, every scheme writes the flux as
   first order, more numerical diffusion).
 * ``"central"`` -- alpha = V/2 + D/d, gamma = -V/2 + D/d: second order but not
   positive for |Pe| > 2; a reference for tests only.
+* ``"sg-upwind3"`` -- Scharfetter--Gummel wherever D > 0 on the face; on
+  pure-advection faces (D = 0, e.g. x and y with D_T = 0) the upwind value is
+  replaced by the kappa = 1/3 upwind-biased reconstruction
+
+  .. math::  \psi_f = \psi_U + (q_f - q_U)\Big[\tfrac{1-\kappa}{2}\,
+             \frac{\psi_U - \psi_{UU}}{q_U - q_{UU}}
+             + \tfrac{1+\kappa}{2}\,\frac{\psi_D - \psi_U}{q_D - q_U}\Big]
+
+  (U upwind, UU the next upwind, D downwind; third-order flux on uniform
+  cells, second order on stretched ones).  It is linear, so the generator is
+  still one sparse matrix, but it has negative off-diagonal entries: it is
+  *not* an M-matrix, transients can undershoot at steep fronts, and the
+  forward solvers' negativity check applies.  Meant for steady (MFPT,
+  splitting) solves of D_T = 0 transport, where first-order upwinding adds a
+  numerical diffusion |V| dq / 2 comparable with the physical one.  Faces
+  whose three stencil cells are not all active, and faces next to a domain
+  boundary without a far-upwind cell, fall back to first-order upwinding.
 """
 
 from __future__ import annotations
@@ -24,9 +41,12 @@ from numpy.typing import NDArray
 
 from .validation import require_choice
 
-__all__ = ["SCHEMES", "bernoulli", "face_weights"]
+__all__ = ["SCHEMES", "UPWIND3_KAPPA", "bernoulli", "face_weights", "upwind3_weights"]
 
-SCHEMES = ("sg", "upwind", "central")
+SCHEMES = ("sg", "upwind", "central", "sg-upwind3")
+
+#: kappa of the upwind-biased reconstruction used by ``"sg-upwind3"``.
+UPWIND3_KAPPA = 1.0 / 3.0
 
 FloatArray = NDArray[np.float64]
 
@@ -67,10 +87,13 @@ def face_weights(
         Face diffusion coefficient D >= 0, same shape.
     distance : ndarray
         Distance d > 0 between the two cell centres, broadcastable.
-    scheme : {"sg", "upwind", "central"}
-        The flux approximation.
+    scheme : {"sg", "upwind", "central", "sg-upwind3"}
+        The flux approximation (``"sg-upwind3"`` returns the Scharfetter--Gummel
+        weights; its three-point correction is assembled separately).
     """
     require_choice("scheme", scheme, SCHEMES)
+    if scheme == "sg-upwind3":
+        scheme = "sg"  # the two-point part; the reconstruction is added by the assembly
     v = np.asarray(velocity, dtype=float)
     dif = np.asarray(diffusion, dtype=float)
     d = np.broadcast_to(np.asarray(distance, dtype=float), v.shape)
@@ -89,3 +112,33 @@ def face_weights(
             alpha[diffusive] = dd * bernoulli(-pe)
             gamma[diffusive] = dd * bernoulli(pe)
     return alpha, gamma
+
+
+def upwind3_weights(q_far: FloatArray, q_up: FloatArray, q_down: FloatArray, q_face: FloatArray,
+                    kappa: float | FloatArray = UPWIND3_KAPPA) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Weights (w_far, w_up, w_down) of psi_f - psi_U = sum_j w_j psi_j for the kappa reconstruction.
+
+    Parameters
+    ----------
+    q_far, q_up, q_down : ndarray
+        Centre coordinates of the far-upwind, upwind and downwind cells
+        (already unwrapped across a periodic seam), broadcastable.
+    q_face : ndarray
+        Coordinate of the face.
+    kappa : float or ndarray
+        1/3 in the interior; 1 (linear interpolation, no far-upwind cell
+        needed) next to an inflow wall; -1 (linear extrapolation, no downwind
+        cell needed) at an outflow into a sink.
+
+    Returns
+    -------
+    w_far, w_up, w_down : ndarray
+        They sum to zero (a constant psi is reproduced exactly) and are exact
+        for linear psi on any spacing.
+    """
+    kappa = np.asarray(kappa, dtype=float)
+    h = q_face - q_up
+    with np.errstate(divide="ignore", invalid="ignore"):  # the unused side may coincide (its weight is 0)
+        c_up = np.where(kappa < 1.0, 0.5 * (1.0 - kappa) * h / (q_up - q_far), 0.0)
+        c_down = np.where(kappa > -1.0, 0.5 * (1.0 + kappa) * h / (q_down - q_up), 0.0)
+    return -c_up, c_up - c_down, c_down
