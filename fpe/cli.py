@@ -59,6 +59,8 @@ def _add_model_flags(p: argparse.ArgumentParser, *, mc: bool = False) -> None:
     g.add_argument("--outer-radius", dest="outer_radius", type=float,
                    help="reflecting outer boundary distance from the target (nudging; FPE default 2L + 10 R_c"
                    + ("; MC default none" if mc else "") + ")")
+    g.add_argument("--outer-boundary", dest="outer_boundary", choices=("reflecting", "absorbing"),
+                   help="what the outer circle does (nudging FPE): reflect (default) or absorb into sink 'outer'")
 
 
 def _add_output_flags(p: argparse.ArgumentParser, *, out: bool = True) -> None:
@@ -185,7 +187,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 MODEL_DEST = ("model", "rotation", "closure", "coords", "resolution", "beta", "v0", "eta0", "tau_r", "delay",
-              "d_trans", "L", "x_min", "phi0", "f0", "alpha0", "capture_radius", "outer_radius")
+              "d_trans", "L", "x_min", "phi0", "f0", "alpha0", "capture_radius", "outer_radius",
+              "outer_boundary")
 
 
 def _settings(args: argparse.Namespace, allowed: Sequence[str]) -> dict[str, Any]:

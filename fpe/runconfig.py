@@ -43,14 +43,15 @@ KEY_TYPES: dict[str, type | tuple[type, ...]] = {
     "model": str, "rotation": str, "closure": str, "coords": str, "resolution": str,
     "beta": float, "v0": float, "eta0": float, "tau_r": float, "delay": float, "d_trans": float,
     "L": float, "x_min": float, "f0": float, "alpha0": float, "capture_radius": float,
-    "outer_radius": float, "phi0": float,
+    "outer_radius": float, "outer_boundary": str, "phi0": float,
     "dynamics": str, "orientation": str, "clip": str, "n": int, "dt": float, "seed": int,
     "t_max": float, "workers": int, "checkpoint": str,
     "out": str, "force": bool, "json": bool, "quiet": bool, "survival_tol": float,
     "extrapolate": bool, "strict": bool, "scheduler": str, "kind": str,
 }
 MODEL_KEYS = ("model", "rotation", "closure", "coords", "resolution", "beta", "v0", "eta0", "tau_r",
-              "delay", "d_trans", "L", "x_min", "f0", "alpha0", "capture_radius", "outer_radius", "phi0")
+              "delay", "d_trans", "L", "x_min", "f0", "alpha0", "capture_radius", "outer_radius",
+              "outer_boundary", "phi0")
 MC_KEYS = ("dynamics", "orientation", "clip", "n", "dt", "seed", "t_max", "workers", "checkpoint")
 OUTPUT_KEYS = ("out", "force", "json", "quiet")
 
@@ -119,7 +120,7 @@ def build_parameters(settings: Mapping[str, Any]) -> Any:
         names = ("beta", "v0", "eta0", "tau_r", "delay", "d_trans", "L", "x_min", "rotation")
         return OpticalTrapParameters(**{k: pick[k] for k in names if k in pick})
     if model == "photon-nudging":
-        names = ("v0", "f0", "tau_r", "delay", "d_trans", "L", "capture_radius", "outer_radius")
+        names = ("v0", "f0", "tau_r", "delay", "d_trans", "L", "capture_radius", "outer_radius", "outer_boundary")
         kwargs = {k: pick[k] for k in names if k in pick}
         if "alpha0" in pick:
             kwargs["alpha0_deg"] = pick["alpha0"]

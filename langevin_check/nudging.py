@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from fpe.errors import ParameterError
 from fpe.models.parameters import PhotonNudgingParameters
 
 from .config import steps_per_delay
@@ -81,6 +82,10 @@ class NudgedParticles:
         self.active = np.ones(n, dtype=bool)
         self.clipped_steps = 0
         self.breakdown_steps = 0
+        if params.outer_boundary != "reflecting":
+            raise ParameterError("outer_boundary", params.outer_boundary, "'reflecting' for the Monte Carlo",
+                                 "the Langevin nudging simulation has no absorbing outer circle; "
+                                 "compare the absorbing case between the (rho, chi) and (x, y, phi) solves")
         self.outer_radius = None if params.outer_radius is None else float(params.outer_radius)
         if self.estimated:
             self.m = steps_per_delay(params.delay, dt)

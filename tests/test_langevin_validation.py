@@ -97,3 +97,17 @@ def test_free_abp_validation():
     with pytest.raises(ParameterError) as info:
         simulate_free_abp(FreeABPParameters(), n=10, dt=-0.1, t_max=1.0, seed=0)
     assert info.value.name == "dt"
+
+
+def test_nudging_refuses_an_absorbing_outer_circle():
+    """The MC has only the reflecting wall: an absorbing one must not be silently replaced by it."""
+    nudge = PhotonNudgingParameters(outer_radius=25.0, outer_boundary="absorbing")
+    with pytest.raises(ParameterError) as info:
+        run(params=nudge, dynamics="nudging", orientation="true", dt=0.1)
+    assert info.value.name == "outer_boundary"
+
+
+def test_outer_boundary_is_validated():
+    with pytest.raises(ParameterError) as info:
+        PhotonNudgingParameters(outer_boundary="periodic")
+    assert info.value.name == "outer_boundary"

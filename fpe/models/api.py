@@ -21,7 +21,7 @@ __all__ = ["run_monte_carlo", "solve_arrival", "solve_mfpt", "solve_steady"]
 
 _ONLY_FOR = {
     "optical-trap": ("beta", "eta0", "x_min", "closure", "rotation"),
-    "photon-nudging": ("f0", "alpha0", "capture_radius", "outer_radius", "orientation"),
+    "photon-nudging": ("f0", "alpha0", "capture_radius", "outer_radius", "outer_boundary", "orientation"),
 }
 
 

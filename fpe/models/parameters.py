@@ -147,8 +147,13 @@ class PhotonNudgingParameters:
     capture_radius : float
         Radius R_c of the absorbing disk around the target (sigma), > 0.
     outer_radius : float or None
-        Distance from the target of the reflecting outer boundary used by the
+        Distance from the target of the outer boundary used by the
         Fokker--Planck solves (sigma); ``None`` means 2 L + 10 capture radii.
+    outer_boundary : {"reflecting", "absorbing"}
+        What the outer circle does: reflect (default, the physical set-up of
+        a bounded sample cell) or absorb into a second sink ``"outer"`` (then
+        the MFPT is the mean exit time through either circle, and the
+        splitting probability of ``"target"`` is the capture probability).
     rotation : {"2d"}
         Only disk-like rotation is modelled for nudging.
     """
@@ -162,10 +167,12 @@ class PhotonNudgingParameters:
     L: float = 20.0
     capture_radius: float = 1.0
     outer_radius: float | None = None
+    outer_boundary: str = "reflecting"
     rotation: Rotation = "2d"
 
     def __post_init__(self) -> None:
         _common_checks(self)
+        require_choice("outer_boundary", self.outer_boundary, ("reflecting", "absorbing"))
         require_nonnegative("f0", self.f0, hint="motility boost factor")
         alpha = require_real("alpha0_deg", self.alpha0_deg)
         if not 0.0 < alpha <= 180.0:
@@ -193,7 +200,7 @@ class PhotonNudgingParameters:
 
     @property
     def effective_outer_radius(self) -> float:
-        """The outer reflecting radius actually used (sigma)."""
+        """The outer radius actually used (sigma)."""
         if self.outer_radius is None:
             return 2.0 * self.L + 10.0 * self.capture_radius
         return float(self.outer_radius)

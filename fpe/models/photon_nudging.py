@@ -139,8 +139,16 @@ def _clustered_axis(name: str, lower: float, upper: float, center: float, n: int
 
 
 def photon_nudging_generator(params: PhotonNudgingParameters, *, coords: str = "rho,chi",
-                             resolution: str | NudgingResolution = "default", scheme: str = "sg") -> Generator:
-    """Assemble the nudging generator on (rho, chi) or (x, y, phi)."""
+                             resolution: str | NudgingResolution = "default", scheme: str = "sg",
+                             region_boundary: str = "crossing") -> Generator:
+    """Assemble the nudging generator on (rho, chi) or (x, y, phi).
+
+    On (x, y, phi) the capture disk (and an absorbing outer circle) are
+    absorbing regions whose curved boundary enters the upwind fluxes at its
+    exact crossing point (``region_boundary="crossing"``, see
+    :func:`fpe.assemble_generator`); a reflecting outer circle is a staircase
+    of inactive cells.
+    """
     res = _resolve(resolution)
     model = photon_nudging_model(params, coords=coords)
     r_c, r_out, L = params.capture_radius, params.effective_outer_radius, params.L
@@ -150,8 +158,14 @@ def photon_nudging_generator(params: PhotonNudgingParameters, *, coords: str = "
         # at n_rho = 256 drops from 0.5 % (uniform) to 0.02 %.
         grid = Grid((stretched_axis("rho", r_c, r_out, res.n_rho, refine="lower", ratio=16.0, measure="radial"),
                      uniform_axis("chi", -np.pi, np.pi, res.n_angle, periodic=True)))
-        return assemble_generator(grid, model, {"rho": (Absorbing("target"), Reflecting())}, scheme=scheme)
-    ratio = max(1.0, min(20.0, r_out / (4 * r_c)))
+        outer = Absorbing("outer") if params.outer_boundary == "absorbing" else Reflecting()
+        return assemble_generator(grid, model, {"rho": (Absorbing("target"), outer)}, scheme=scheme)
+    # With the exact crossing point the disk needs no fine cells, and the
+    # bulk transport (first-order upwind) profits from uniform ones: measured
+    # at R_out = 25 (absorbing), n_angle = 32: uniform 100 x 100 gives 256.8,
+    # target-clustered (ratio 6.25) 192 x 192 still 264.1, vs (rho, chi) 249.2.
+    # The staircase disk needs cells clustered at the target.
+    ratio = 1.0 if region_boundary == "crossing" else max(1.0, min(20.0, r_out / (4 * r_c)))
     grid = Grid((_clustered_axis("x", L - r_out, L + r_out, L, res.n_xy, ratio),
                  _clustered_axis("y", -r_out, r_out, 0.0, res.n_xy, ratio),
                  uniform_axis("phi", 0.0, 2 * np.pi, res.n_angle, periodic=True)))
@@ -162,7 +176,11 @@ def photon_nudging_generator(params: PhotonNudgingParameters, *, coords: str = "
     def outside(x: Any, y: Any, phi: Any) -> Any:
         return (x - L) ** 2 + y**2 > r_out**2 + 0 * phi
 
-    return assemble_generator(grid, model, {}, absorbing_regions={"target": disk}, inactive=outside, scheme=scheme)
+    if params.outer_boundary == "absorbing":
+        return assemble_generator(grid, model, {}, absorbing_regions={"target": disk, "outer": outside},
+                                  scheme=scheme, region_boundary=region_boundary)
+    return assemble_generator(grid, model, {}, absorbing_regions={"target": disk}, inactive=outside, scheme=scheme,
+                              region_boundary=region_boundary)
 
 
 def _start(coords: str, params: PhotonNudgingParameters) -> dict[str, float]:
@@ -171,7 +189,7 @@ def _start(coords: str, params: PhotonNudgingParameters) -> dict[str, float]:
 
 def photon_nudging_mfpt(params: PhotonNudgingParameters, *, coords: str = "rho,chi",
                         resolution: str | NudgingResolution = "default", extrapolate: bool = True,
-                        method: str = "auto", moments: int = 2) -> ModelMFPT:
+                        method: str = "auto", moments: int = 2, scheme: str = "sg") -> ModelMFPT:
     """Mean capture time of nudging with the true orientation, start (0, 0) with uniform heading.
 
     On (rho, chi) three rho-spacings give a Richardson extrapolation (upwind
@@ -180,7 +198,8 @@ def photon_nudging_mfpt(params: PhotonNudgingParameters, *, coords: str = "rho,c
     start = time.perf_counter()
     res = _resolve(resolution)
     return refined_mfpt(
-        lambda factor: photon_nudging_generator(params, coords=coords, resolution=res.coarsened(factor)),
+        lambda factor: photon_nudging_generator(params, coords=coords, resolution=res.coarsened(factor),
+                                                scheme=scheme),
         _start(coords, params), factors=[4, 2, 1] if extrapolate and coords == "rho,chi" else [1],
         moments=moments, method=method, paper_formula=float("nan"), closure="true-orientation",
         coords=coords, resolution=resolution if isinstance(resolution, str) else "custom", started=start)
