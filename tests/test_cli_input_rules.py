@@ -18,6 +18,9 @@ from fpe.cli import main
         (["mc", "--orientation", "true", "--n", "10"], "orientation"),
         (["mfpt", "--f0", "3"], "f0"),
         (["arrival", "--L", "20", "--survival-tol", "2"], "survival_tol"),
+        (["mfpt", "--outer-boundary", "absorbing"], "outer_boundary"),
+        (["mc", "--model", "photon-nudging", "--orientation", "true", "--outer-radius", "25",
+          "--outer-boundary", "absorbing", "--n", "10"], "outer_boundary"),
     ],
 )
 def test_bad_input_exits_2_naming_the_parameter(argv, name, capsys):
