@@ -9,8 +9,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from fpe import mean_first_passage_time
 from fpe.models.parameters import PhotonNudgingParameters
-from fpe.models.photon_nudging import photon_nudging_generator, photon_nudging_mfpt
+from fpe.models.photon_nudging import NudgingResolution, photon_nudging_generator, photon_nudging_mfpt
 
 
 def test_motility_is_continuous_at_the_cut_off():
@@ -95,3 +96,46 @@ def test_kink_at_alpha0_gives_no_oscillation(outer_radius):
     sign_changes = (np.diff(np.sign(slopes), axis=1) != 0).sum(axis=1)
     assert sign_changes.max() <= 1
     assert slopes.min() >= -1e-4 * scale  # the physical dip near the disk is ~2e-5 of the maximum
+
+
+def _absorbing(**kw):
+    return PhotonNudgingParameters(outer_radius=25.0, outer_boundary="absorbing", **kw)
+
+
+def test_absorbing_outer_circle_is_a_second_sink():
+    """(rho, chi) with sink "outer": splitting probabilities sum to 1; value 249.2 at n_rho = 512, 128 angles."""
+    r = photon_nudging_mfpt(_absorbing(), resolution=NudgingResolution(n_rho=256, n_angle=64, n_xy=16),
+                            extrapolate=False, moments=1).result
+    assert set(r.splitting) == {"target", "outer"}
+    assert sum(r.splitting.values()) == pytest.approx(1.0, abs=1e-9)
+    assert r.value == pytest.approx(249.4, rel=3e-3)  # 249.42 at 256 x 64; angular error +0.13 % (docs/models.md)
+
+
+def test_crossing_beats_the_staircase_on_x_y_phi():
+    """Coarse (x, y, phi), 48 x 48 x 16: the exact crossing point of both circles roughly halves the error.
+
+    Measured: crossing on a uniform grid +7.3 %, staircase on the target-clustered grid +21.5 %
+    (vs (rho, chi) 249.2); the slow test shows the crossing grid converging to within 1 %.
+    """
+    ref = 249.2
+    res = NudgingResolution(n_rho=16, n_angle=16, n_xy=48)
+    values = {rb: mean_first_passage_time(photon_nudging_generator(_absorbing(), coords="x,y,phi", resolution=res,
+                                                                   region_boundary=rb), {"x": 0.0, "y": 0.0},
+                                          moments=1).value for rb in ("crossing", "staircase")}
+    assert abs(values["crossing"] - ref) < 0.5 * abs(values["staircase"] - ref)
+    assert values["crossing"] == pytest.approx(ref, rel=0.1)
+
+
+@pytest.mark.slow
+def test_x_y_phi_agrees_with_rho_chi_within_one_percent():
+    """Issue criterion: alpha0 = 30 deg, L = 20, R_c = 1, absorbing outer circle at R_out = 25.
+
+    (x, y, phi) uniform 256 x 256 x 32 with the crossing boundaries (2.1e6 cells, AMG-BiCGSTAB,
+    ~3 min) against (rho, chi) at 512 x 128.  The (x, y, phi) error is first order in dx (upwind, D_T = 0),
+    measured +1.06 % at 200 cells, see docs/models.md.
+    """
+    ref = mean_first_passage_time(photon_nudging_generator(_absorbing(), resolution=NudgingResolution(512, 128, 16)),
+                                  {"rho": 20.0}, moments=1).value
+    gen = photon_nudging_generator(_absorbing(), coords="x,y,phi", resolution=NudgingResolution(16, 32, 256))
+    value = mean_first_passage_time(gen, {"x": 0.0, "y": 0.0}, moments=1, method="amg").value
+    assert value == pytest.approx(ref, rel=0.01)
