@@ -68,9 +68,11 @@ DTCHECK_POINT = (20.0, 100.0, "2d")
 CHUNK = 2500
 #: FPE resolutions of the arrival-time distributions used by the KS tests (the MFPT is
 #: always the Richardson-extrapolated value at the "default" preset).  With D_T = 0 the
-#: x-transport is upwinded and the numerical diffusion smears the ballistic arrival front
-#: t ~ L / max g; the CDF there converges slowly in dx, so the KS test is run against the
-#: finest of two x-grids and against their first-order Richardson combination 2 F_h - F_2h.
+#: generator's upwinded x-transport smears the ballistic arrival front t ~ L / max g (the
+#: CDF there converges like dx^1/2), so the small-delay and self-consistent distributions
+#: come from the semi-Lagrangian split solver (``forward="split"``, sharp front); the KS
+#: test is run against the finer grid and, as a check, the coarser one.  The coarse-grained
+#: model (D > 0 in x) uses the generator and the Richardson combination 2 F_h - F_2h.
 KS_RESOLUTIONS = (Resolution(n_x=512, n_angle=48, n_y=8), Resolution(n_x=1024, n_angle=48, n_y=8))
 KS_QUICK = (Resolution(n_x=128, n_angle=48, n_y=8), Resolution(n_x=256, n_angle=48, n_y=8))
 
@@ -158,11 +160,14 @@ def markov_reference(params: OpticalTrapParameters, model: str, *, resolution: s
     else:
         ref["reference"] = f"FPE {closure}"
     t0 = time.perf_counter()
-    dists = [optical_trap_arrival(params, closure=closure, resolution=r) for r in ks_resolutions]
+    forward = "generator" if model == "coarse-grained" else "split"
+    dists = [optical_trap_arrival(params, closure=closure, resolution=r, forward=forward) for r in ks_resolutions]
     ref["ks_fpe_s"] = time.perf_counter() - t0
     ref["ks_n_x"] = ks_resolutions[-1].n_x
+    ref["ks_forward"] = forward
     ref["ks_dist_mean"] = dists[-1].mean
-    return ref, [dists[-1], extrapolated_cdf(dists[0], dists[1], dists[-1].mean)]
+    check = dists[0] if forward == "split" else extrapolated_cdf(dists[0], dists[1], dists[-1].mean)
+    return ref, [dists[-1], check]
 
 
 def front_time(params: OpticalTrapParameters, model: str) -> float:
@@ -208,7 +213,7 @@ def compare(mc, ref: dict[str, Any], dists, t_c: float = 0.0) -> dict[str, Any]:
     gap = np.abs(np.interp(ts, dists[0].t, dists[0].cdf) - np.arange(1, ts.size + 1) / ts.size)
     row = {"z": (mc.mfpt - ref["mfpt"]) / combined, "ks_D": ks.ks_statistic, "ks_p": ks.ks_pvalue,
            "ks_t_at_D": float(ts[np.argmax(gap)]), "mc_t01": float(np.percentile(ts, 1)),
-           "ks_D_extrap": ks_x.ks_statistic, "ks_p_extrap": ks_x.ks_pvalue,
+           "ks_D_check": ks_x.ks_statistic, "ks_p_check": ks_x.ks_pvalue,
            "rel_diff": mc.mfpt / ref["mfpt"] - 1.0}
     row.update(truncated_ks(mc.times, dists[0], 2.0 * t_c) if t_c > 0 else
                {"t_c": 0.0, "ks_D_late": ks.ks_statistic, "ks_p_late": ks.ks_pvalue,
@@ -274,7 +279,7 @@ class Study:
                 rows.append(row)
                 self.log(f"{stage} {model:15s} beta={beta:g} L={L:g} {rotation} dt={dt:g}: "
                          f"MC {mc.mfpt:.3f} +- {mc.sem:.3f}  ref {ref['mfpt']:.3f}  z={row['z']:+.2f} "
-                         f"KS p={row['ks_p']:.3f} (extrap {row['ks_p_extrap']:.3f}, D at t={row['ks_t_at_D']:.2f}; "
+                         f"KS p={row['ks_p']:.3f} (check {row['ks_p_check']:.3f}, D at t={row['ks_t_at_D']:.2f}; "
                          f"T>{row['t_c']:.1f}: p={row['ks_p_late']:.3f}, mass z={row['mass_z']:+.1f})  "
                          f"({mc.wall_s:.0f} s)")
         self.save(stage, rows, time.perf_counter() - start)
@@ -397,13 +402,14 @@ class Study:
                 continue
             lines += [f"### {stage}", "",
                       "| model | beta | L | rot | dt | N | MC mean ± SE | reference | z | KS p (full) "
-                      "| KS p (2F_h−F_2h) | t_c | KS p (T>t_c) | mass z | MC s |",
-                      "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+                      "| KS p (check: n_x/2 split, or 2F_h−F_2h) | FPE forward | t_c | KS p (T>t_c) | mass z | MC s |",
+                      "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
             for r in data["rows"]:
                 ref = f"{f(r['mfpt'], 3)} ± {f(r['grid_err'], 3)} ({r['reference']})"
                 lines.append(f"| {r['model']} | {r['beta']:g} | {r['L']:g} | {r['rotation']} | {r['dt']:g} | {r['n']} "
                              f"| {f(r['mc_mean'], 3)} ± {f(r['mc_se'], 3)} | {ref} | {r['z']:+.2f} | {r['ks_p']:.3g} "
-                             f"| {r['ks_p_extrap']:.3g} | {r['t_c']:.1f} | {r['ks_p_late']:.3g} | {r['mass_z']:+.1f} "
+                             f"| {r.get('ks_p_check', float('nan')):.3g} | {r.get('ks_forward', 'generator')} "
+                             f"| {r['t_c']:.1f} | {r['ks_p_late']:.3g} | {r['mass_z']:+.1f} "
                              f"| {r['mc_s']:.0f} |")
             lines.append("")
         data = load("order")

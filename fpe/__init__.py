@@ -31,6 +31,7 @@ _PUBLIC = {
     # solvers
     "propagate": "fpe.forward",
     "arrival_time_distribution": "fpe.forward",
+    "split_arrival_time_distribution": "fpe.transport",
     "mean_first_passage_time": "fpe.backward",
     "first_passage_moments": "fpe.backward",
     "splitting_probabilities": "fpe.backward",

@@ -105,6 +105,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("arrival", help="arrival-time distribution (density, survival, CDF) by forward propagation")
     _add_model_flags(p)
     p.add_argument("--survival-tol", dest="survival_tol", type=float, help="stop when S(t) < this (1e-6)")
+    p.add_argument("--forward", choices=("generator", "split"),
+                   help="optical trap: adaptive BDF2 on the generator (default) or the semi-Lagrangian split "
+                        "solver that keeps the D_T = 0 arrival front sharp")
     p.add_argument("--t-max", dest="t_max", type=float, help="latest time (delta)")
     _add_output_flags(p)
 
@@ -243,7 +246,7 @@ def _cmd_mfpt(args: argparse.Namespace) -> int:
 
 def _cmd_arrival(args: argparse.Namespace) -> int:
     start = time.perf_counter()
-    settings = _settings(args, (*MODEL_DEST, "survival_tol", "t_max", "out", "force", "json"))
+    settings = _settings(args, (*MODEL_DEST, "survival_tol", "t_max", "forward", "out", "force", "json"))
     from .models.api import solve_arrival
 
     dist = solve_arrival(settings)

@@ -46,7 +46,7 @@ KEY_TYPES: dict[str, type | tuple[type, ...]] = {
     "outer_radius": float, "outer_boundary": str, "phi0": float,
     "dynamics": str, "orientation": str, "clip": str, "n": int, "dt": float, "seed": int,
     "t_max": float, "workers": int, "checkpoint": str,
-    "out": str, "force": bool, "json": bool, "quiet": bool, "survival_tol": float,
+    "out": str, "force": bool, "json": bool, "quiet": bool, "survival_tol": float, "forward": str,
     "extrapolate": bool, "strict": bool, "scheduler": str, "kind": str,
 }
 MODEL_KEYS = ("model", "rotation", "closure", "coords", "resolution", "beta", "v0", "eta0", "tau_r",

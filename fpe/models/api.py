@@ -75,6 +75,9 @@ def solve_arrival(settings: Mapping[str, Any]) -> Any:
         if settings.get("phi0") is not None:
             raise ParameterError("phi0", settings["phi0"], "not set for photon nudging",
                                  "the nudging solves start with a uniform heading")
+        if settings.get("forward") not in (None, "generator"):
+            raise ParameterError("forward", settings["forward"], "'generator' for photon nudging",
+                                 "the split solver needs an x-velocity independent of x (optical trap)")
 
         return photon_nudging_arrival(params, coords=settings.get("coords") or "rho,chi",
                                       resolution=settings.get("resolution") or "default", **options)
@@ -82,7 +85,7 @@ def solve_arrival(settings: Mapping[str, Any]) -> Any:
 
     return optical_trap_arrival(params, closure=settings.get("closure") or "linear", coords=settings.get("coords"),
                                 resolution=settings.get("resolution") or "default", phi0=settings.get("phi0"),
-                                **options)
+                                forward=settings.get("forward") or "generator", **options)
 
 
 def solve_steady(settings: Mapping[str, Any]) -> Any:

@@ -247,14 +247,26 @@ def optical_trap_arrival(
     coords: str | None = None,
     resolution: str | Resolution = "default",
     phi0: float | None = None,
+    forward: str = "generator",
     **options: Any,
 ) -> ArrivalTimeDistribution:
     """Arrival-time distribution at x = L on the preset grid.
 
-    ``options`` are passed to :func:`fpe.arrival_time_distribution` (survival_tol, t_max, method, rtol, ...).
+    ``forward="generator"`` (default) integrates dP/dt = Q P with the adaptive
+    stepper; ``options`` go to :func:`fpe.arrival_time_distribution`
+    (survival_tol, t_max, method, rtol, ...).  ``forward="split"`` uses the
+    semi-Lagrangian split solver :func:`fpe.transport.split_arrival_time_distribution`
+    (D_T = 0 and a closure whose x-velocity depends on the orientation only: linear,
+    self-consistent), which keeps the ballistic arrival front sharp; ``options``
+    then go to that function (dt, courant, survival_tol, t_max).
     """
+    require_choice("forward", forward, ("generator", "split"))
     coords = coords or default_coordinates(params.rotation, closure)
     gen = optical_trap_generator(params, closure=closure, coords=coords, resolution=resolve_resolution(resolution))
+    if forward == "split":
+        from ..transport import split_arrival_time_distribution
+
+        return split_arrival_time_distribution(gen, _start_spec(params, coords, phi0), **options)
     return arrival_time_distribution(gen, _start_spec(params, coords, phi0), **options)
 
 
