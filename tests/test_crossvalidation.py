@@ -57,8 +57,12 @@ def fast_case(request):
         reference, grid_err = coarse_grained_mean_arrival_time(params, wall=True), 0.0
     else:
         reference, grid_err = mfpt.mfpt, mfpt.grid_error_estimate
-    coarse, fine = (optical_trap_arrival(params, closure=closure, resolution=r) for r in FAST_GRIDS)
-    dist = cv.extrapolated_cdf(coarse, fine, fine.mean)
+    if model == "coarse-grained":  # D > 0 in x: the generator, Richardson-combined CDF
+        coarse, fine = (optical_trap_arrival(params, closure=closure, resolution=r) for r in FAST_GRIDS)
+        dist = cv.extrapolated_cdf(coarse, fine, fine.mean)
+    else:  # D_T = 0: the split solver keeps the ballistic front sharp (docs/numerics.md)
+        dist = optical_trap_arrival(params, closure=closure, resolution=FAST_GRIDS[1], forward="split",
+                                    courant=8.0, survival_tol=1e-4)
     mc = simulate_first_passage(params, dynamics=model, n=FAST_N[model], dt=FAST_DT[model], seed=FAST_SEED,
                                 x_min=FAST_X_MIN, chunk_size=FAST_N[model])
     return {"model": model, "params": params, "reference": reference, "grid_err": grid_err,
@@ -79,17 +83,21 @@ def test_fast_mean_matches_reference(fast_case):
 
 
 def test_fast_distribution_matches_fpe(fast_case):
-    # With D_T = 0 the FPE x-transport is first-order upwinded and its numerical diffusion
-    # smears the ballistic arrival front t ~ L / max g (measured here: the FPE CDF at the
-    # front is 0.058 / 0.048 / 0.040 at n_x = 128 / 256 / 512, the MC's 0.0002), so a KS
-    # test of the whole distribution measures the FPE grid, not the MC.  The test is
-    # therefore split: (i) KS at the 1 % level on the arrivals after t_c = 2 L / max g
-    # against the FPE CDF conditioned on T > t_c, (ii) the mass arrived by t_c within
-    # 4 binomial SE (probability 6e-5 for a correct model).
+    # The issue's criterion: KS p > 0.01 on the whole distribution (a correct model fails it
+    # with probability 0.01 for a fixed seed).  With D_T = 0 the generator's upwinded x-transport
+    # smears the ballistic arrival front (FPE CDF there 0.058 / 0.048 / 0.040 at n_x = 128 / 256 /
+    # 512 against the MC's 0.0002), so the 2d closures are compared with the split solver's
+    # distribution.  In addition: KS beyond t_c = 2 L / max g on the conditioned CDF and the mass
+    # arrived by t_c within 4 binomial SE (probability 6e-5 for a correct model).
+    # At this short L = 20 the self-consistent front (t_f = 2.2) is resolved by the split solver
+    # only from n_x = 512 on (measured KS p = 0.001-0.007 at 256 x 48-64 cells, 0.024 at 512 x 48,
+    # Courant 2, at every MC dt of 0.1 / 0.05 / 0.02), too slow for this suite: that case is
+    # test_slow_short_self_consistent_front; the study's points (L >= 50) pass at 1024 x 48.
     model, mc, dist = fast_case["model"], fast_case["mc"], fast_case["dist"]
-    t_c = 2.0 * cv.front_time(fast_case["params"], model)
-    if t_c == 0.0:   # coarse-grained: no front, plain KS at the 1 % level
+    if model != "self-consistent":
         assert compare_with_distribution(mc, dist).ks_pvalue > 0.01
+    t_c = 2.0 * cv.front_time(fast_case["params"], model)
+    if t_c == 0.0:   # coarse-grained: no front
         return
     check = cv.truncated_ks(mc.times, dist, t_c)
     assert check["ks_p_late"] > 0.01, (model, check)
@@ -144,8 +152,24 @@ def test_slow_markov_crossvalidation(index, point, model):
     assert 0.05 * ref["mfpt"] > 3.0 * mc.sem
     # The issue's criterion: means within 3 SE (SE and FPE grid error combined).
     assert abs(row["z"]) < 3.0, row
-    # KS at the 1 % level beyond the ballistic front (see test_fast_distribution_matches_fpe
-    # and docs/validation.md for why the FPE CDF is not grid-converged at the front) and the
+    # KS at the 1 % level on the whole distribution (the split solver's CDF for the 2d/3d
+    # closures, see test_fast_distribution_matches_fpe), beyond the ballistic front, and the
     # mass before the front within 4 binomial SE.
+    assert row["ks_p"] > 0.01, row
     assert row["ks_p_late"] > 0.01, row
     assert abs(row["mass_z"]) < 4.0, row
+
+
+@pytest.mark.slow
+def test_slow_short_self_consistent_front():
+    """The fast self-consistent point with the split solver at 512 x 48, Courant 2: whole-distribution KS.
+
+    Measured p = 0.024 (D = 0.0126, at the front t = 2.22).
+    """
+    params = cv.point_params(10.0, 20.0, "2d", x_min=FAST_X_MIN)
+    mc = simulate_first_passage(params, dynamics="self-consistent", n=FAST_N["self-consistent"],
+                                dt=FAST_DT["self-consistent"], seed=FAST_SEED, x_min=FAST_X_MIN,
+                                chunk_size=FAST_N["self-consistent"])
+    dist = optical_trap_arrival(params, closure="self-consistent", resolution=Resolution(n_x=512, n_angle=48, n_y=8),
+                                forward="split", courant=2.0, survival_tol=1e-4)
+    assert compare_with_distribution(mc, dist).ks_pvalue > 0.01  # the issue's 1 % level
