@@ -78,8 +78,9 @@ def test_region_boundary_is_validated():
 # kappa reconstruction ("sg-upwind3")
 # ---------------------------------------------------------------------------
 @settings(max_examples=60, deadline=None)
+# Coefficients rounded to 1e-6: a drawn b = 1e-300 would make the test's own products underflow.
 @given(st.lists(st.floats(0.05, 2.0), min_size=3, max_size=3), st.sampled_from([1.0 / 3.0, 1.0, -1.0]),
-       st.floats(-3, 3), st.floats(-3, 3))
+       st.floats(-3, 3).map(lambda v: round(v, 6)), st.floats(-3, 3).map(lambda v: round(v, 6)))
 def test_upwind3_weights_reproduce_linear_profiles(gaps, kappa, a, b):
     """Weights sum to zero and reconstruct psi = a + b q at the face exactly, on any spacing."""
     q_far = 0.0
