@@ -288,14 +288,15 @@ def assemble_generator(
         :mod:`fpe.schemes`).
     region_boundary : {"staircase", "crossing"}
         How pure-advection fluxes (D = 0 on the face) enter an absorbing
-        region.  ``"staircase"``: at the face, one cell width from the upwind
-        centre.  ``"crossing"`` (Shortley--Weller): the region's boundary is
-        located by bisection of its callable between the two centres, at
-        distance s from the upwind centre, and the absorption rate becomes
-        |V|/s, which makes the backward solution exact for T linear along the
-        axis with T = 0 on the curved boundary; s is bounded below by 1e-3 of
-        the centre distance.  The generator stays an M-matrix.  Mask (array)
-        regions keep the staircase.
+        region.  ``"staircase"``: the upwind rate |V|/width of the face
+        between the cells, as if the region began there.  ``"crossing"``
+        (Shortley--Weller): the region's boundary is located by bisection of
+        its callable between the two centres, at distance s from the upwind
+        centre, and the absorption rate becomes |V|/s, which on uniform cells
+        makes the backward solution exact for T linear along the axis with
+        T = 0 on the curved boundary; s is bounded below by 1e-3 of the centre
+        distance.  The generator stays an M-matrix.  Mask (array) regions and
+        periodic axes keep the staircase.
 
     Returns
     -------

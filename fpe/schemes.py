@@ -29,9 +29,14 @@ velocity V = A - d_k D_kk and face diffusion D, every scheme writes the flux as
   *not* an M-matrix, transients can undershoot at steep fronts, and the
   forward solvers' negativity check applies.  Meant for steady (MFPT,
   splitting) solves of D_T = 0 transport, where first-order upwinding adds a
-  numerical diffusion |V| dq / 2 comparable with the physical one.  Faces
-  whose three stencil cells are not all active, and faces next to a domain
-  boundary without a far-upwind cell, fall back to first-order upwinding.
+  numerical diffusion |V| dq / 2 comparable with the physical one.  Where the
+  far-upwind cell is missing (a wall behind the upwind cell) kappa = 1
+  (interpolation) is used, into an absorbing cell kappa = -1 (extrapolation),
+  and faces towards inactive cells keep the first-order flux.  The adjoint
+  weights at those cells do not sum to zero, so MFPTs are first order next
+  to walls and crossing faces (measured: 1-D transport into a crossing
+  region, error 5e-2 ... 3e-3 at n = 20 ... 320); only with absorbing domain
+  ends is the interior order reached.  Sink rates can be negative.
 """
 
 from __future__ import annotations

@@ -31,7 +31,7 @@ parts, a fraction of a cell at the front, and O(dt^2) from the splitting.
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -41,7 +41,7 @@ from scipy.integrate import trapezoid
 
 from .assembly import Generator, assemble_generator
 from .boundary import Absorbing, Reflecting
-from .errors import ParameterError
+from .errors import NonFiniteError, ParameterError
 from .model import DriftDiffusionModel
 from .results import ArrivalTimeDistribution, make_provenance
 from .validation import require_positive, require_positive_int
@@ -69,6 +69,11 @@ def _check_transport_axis(generator: Generator) -> tuple[FloatArray, float]:
     if any(0 in key for key in diffusion):
         raise ParameterError("generator", f"diffusion along {axis.name!r}", "D = 0 along the transport axis",
                              "with D_T > 0 use fpe.arrival_time_distribution")
+    for other, sides in zip(grid.axes[1:], generator.boundaries[1:], strict=True):
+        if any(isinstance(side, Absorbing) for side in sides):
+            raise ParameterError("generator", f"absorbing boundary on {other.name!r}",
+                                 "absorbing ends on the transport axis only",
+                                 "the split solver would lose that sink's mass; use fpe.arrival_time_distribution")
     c = model.drift_component(0, centers, grid.shape).reshape(axis.n, -1)
     spread = np.abs(c - c[:1]).max(initial=0.0)
     if spread > 1e-12 * max(np.abs(c).max(initial=0.0), 1e-300):
@@ -89,7 +94,9 @@ def _other_axes_exponential(generator: Generator, dt: float) -> FloatArray:
                                  parameters=model.parameters)
     boundaries = {a.name: b for a, b in zip(grid.axes, generator.boundaries, strict=True)}
     boundaries[grid.axes[0].name] = (Reflecting(), Reflecting())
-    q = assemble_generator(grid, frozen, boundaries, scheme=generator.scheme).matrix
+    # Always Scharfetter--Gummel: an M-matrix, so its exponential is a stochastic matrix
+    # (a non-positive scheme's exponential has negative entries that clipping would not conserve).
+    q = assemble_generator(grid, frozen, boundaries, scheme="sg").matrix
     n_x = grid.axes[0].n
     m = grid.size // n_x
     blocks = [q[i * m:(i + 1) * m, i * m:(i + 1) * m].toarray() for i in range(n_x)]
@@ -171,8 +178,8 @@ def split_arrival_time_distribution(
     dt : float, optional
         Time step (model time units); default ``courant * dx / max|c|``.
     courant : float
-        Largest |c| dt / dx when ``dt`` is not given; the remap is exact in
-        time for any value, the splitting error grows like dt^2.
+        Largest |c| dt / dx when ``dt`` is not given (ignored otherwise); the
+        remap is exact in time for any value, the splitting error grows like dt^2.
     t_max : float
         Stop time; the rest is continued by the exponential tail (status 1).
     survival_tol : float
@@ -196,17 +203,21 @@ def split_arrival_time_distribution(
     lower, upper = generator.boundaries[0]
     if not (isinstance(lower, Absorbing) or isinstance(upper, Absorbing)):
         raise ParameterError("generator", "no absorbing end on the first axis", "an Absorbing lower or upper end")
-    labels = [b.sink for b in (lower, upper) if isinstance(b, Absorbing)]
+    labels = list(dict.fromkeys(b.sink for b in (lower, upper) if isinstance(b, Absorbing)))  # ends may share one
     vmax = float(np.abs(velocity).max(initial=0.0))
     if dt is None:
         if vmax == 0.0:
             raise ParameterError("generator", "velocity 0 everywhere", "some transport along the first axis")
         dt = require_positive("courant", courant) * dx / vmax
     dt = require_positive("dt", dt)
+    if dt * vmax == 0.0:
+        raise ParameterError("generator", "velocity 0 everywhere", "some transport along the first axis")
+    if not (isinstance(t_max, (int, float)) and t_max > 0):  # inf allowed, NaN and <= 0 not
+        raise ParameterError("t_max", t_max, "> 0 (inf for no limit)")
     survival_tol = require_positive("survival_tol", survival_tol)
     max_steps = require_positive_int("max_steps", max_steps)
     n_x = generator.grid.axes[0].n
-    p = generator.as_initial(generator.initial_distribution(initial) if isinstance(initial, dict)
+    p = generator.as_initial(generator.initial_distribution(initial) if isinstance(initial, Mapping)
                              else initial).reshape(n_x, -1).copy()
     half = _other_axes_exponential(generator, 0.5 * dt)
     shift_cells = velocity * dt / dx
@@ -227,10 +238,12 @@ def split_arrival_time_distribution(
             absorbed[label].append(absorbed[label][-1] + outs.get(label, 0.0))
         times.append(t)
         survival.append(float(p.sum()))
+        if not np.isfinite(survival[-1]):
+            raise NonFiniteError(f"split solver: probabilities became non-finite at t = {t:g}")
         if survival[-1] < survival_tol:
             status, message = 0, f"survival {survival[-1]:.2e} < survival_tol"
             break
-        if t >= t_max:
+        if t >= t_max * (1.0 - 1e-12):  # round-off of the accumulated t must not add a step
             message = f"stopped at t_max = {t_max:g} with survival {survival[-1]:.2e}"
             break
     return _distribution(generator, np.array(times), np.array(survival),
@@ -251,7 +264,9 @@ def _distribution(generator: Generator, t: FloatArray, s: FloatArray, absorbed: 
     mean_trunc = float(trapezoid(s, t))
     second_trunc = float(2.0 * trapezoid(t * s, t))
     s_end, t_end = float(s[-1]), float(t[-1])
-    tail_rate = float(flux[-1] / s[-1]) if s_end > 0 and flux[-1] > 0 else float("nan")
+    # exact for an exponential tail (the step-averaged flux / S would overestimate the rate)
+    tail_rate = (float(np.log(s[-2] / s[-1]) / dt) if t.size > 2 and s_end > 0 and s[-2] > s[-1] and flux[-1] > 0
+                 else float("nan"))
     if s_end > 0 and np.isfinite(tail_rate):
         mean = mean_trunc + s_end / tail_rate
         second = second_trunc + 2 * s_end * (t_end / tail_rate + 1 / tail_rate**2)
@@ -259,9 +274,12 @@ def _distribution(generator: Generator, t: FloatArray, s: FloatArray, absorbed: 
     else:
         mean, second, shares = mean_trunc, second_trunc, {k: 0.0 for k in absorbed}
     variance = second - mean**2
-    te = (np.concatenate([[0.0], np.geomspace(t[1] if t.size > 1 else 1.0, t_end,
-                                              require_positive_int("n_eval", n_eval))])
-          if t_eval is None else np.asarray(t_eval, dtype=float).ravel())
+    if t_eval is None:
+        # log-spaced from the first step, or the step times themselves for very short runs
+        te = (np.concatenate([[0.0], np.geomspace(t[1], t_end, require_positive_int("n_eval", n_eval))])
+              if t.size > 2 else t.copy())
+    else:
+        te = np.asarray(t_eval, dtype=float).ravel()
     if te.size == 0 or np.any(te < 0) or np.any(np.diff(te) <= 0) or not np.all(np.isfinite(te)):
         raise ParameterError("t_eval", "array", "finite, non-negative, strictly increasing times")
     beyond = te > t_end
@@ -283,7 +301,7 @@ def _distribution(generator: Generator, t: FloatArray, s: FloatArray, absorbed: 
         sink_absorbed=sink_absorbed, splitting={k: float(v[-1] + shares[k] * s_end) for k, v in absorbed.items()},
         mean=float(mean), variance=float(variance), std=float(np.sqrt(variance)) if variance >= 0 else float("nan"),
         mean_truncated=mean_trunc, quantiles=quantiles, survival_end=s_end, tail_rate=tail_rate,
-        mass_balance=float(np.abs(s + a - 1.0).max()), min_probability=0.0, status=status, message=message,
+        mass_balance=float(np.abs(s + a - s[0]).max()), min_probability=0.0, status=status, message=message,
         diagnostics=diagnostics,
         provenance=make_provenance(generator, {"forward": "split-semi-lagrangian", "dt": diagnostics["dt"],
                                                "survival_tol": diagnostics["survival_tol"]}),

@@ -126,3 +126,33 @@ def test_optical_trap_generator_is_what_the_split_solver_reads():
     dist = split_arrival_time_distribution(gen, {"x": 0.0})
     assert dist.provenance.parameters["L"] == 5.0
     assert dist.provenance.scheme["forward"] == "split-semi-lagrangian"
+
+
+def test_both_ends_may_share_one_sink():
+    """Absorbing() on both ends is the same sink label 'target': counted once, all mass arrives there."""
+    grid = Grid((uniform_axis("x", 0.0, 1.0, 20), uniform_axis("s", 0.0, 2.0, 2)))
+    model = fpe.DriftDiffusionModel(("x", "s"), lambda x, s: (np.where(s < 1, 1.0, -1.0) + 0 * x, 0 * s),
+                                    lambda x, s: {(1, 1): 0.2 + 0 * x * s})
+    gen = fpe.assemble_generator(grid, model, {"x": (fpe.Absorbing(), fpe.Absorbing())})
+    dist = split_arrival_time_distribution(gen, {"x": 0.4}, courant=1.0)
+    assert set(dist.splitting) == {"target"}
+    assert dist.splitting["target"] == pytest.approx(1.0, abs=1e-6)
+
+
+def test_one_step_run_and_partial_start_mass():
+    """A run that stops after one step still returns a distribution; mass balance is relative to the start mass."""
+    gen = _ballistic(d_rot=0.3)
+    dist = split_arrival_time_distribution(gen, 0.5 * gen.initial_distribution(x=0.5), dt=0.01, t_max=0.01)
+    assert dist.status == 1 and dist.t[-1] == pytest.approx(0.01)
+    assert dist.mass_balance < 1e-12
+
+
+def test_absorbing_other_axis_and_bad_t_max_are_refused():
+    grid = Grid((uniform_axis("x", 0.0, 1.0, 8), uniform_axis("y", 0.0, 1.0, 4)))
+    model = fpe.DriftDiffusionModel(("x", "y"), lambda x, y: (1.0 + 0 * x * y, 0 * y), lambda x, y: {(1, 1): 0.1})
+    gen = fpe.assemble_generator(grid, model, {"x": (fpe.Reflecting(), fpe.Absorbing()),
+                                               "y": (fpe.Reflecting(), fpe.Absorbing("side"))})
+    with pytest.raises(ParameterError, match="absorbing boundary on 'y'"):
+        split_arrival_time_distribution(gen, {"x": 0.5})
+    with pytest.raises(ParameterError, match="t_max"):
+        split_arrival_time_distribution(_ballistic(), {"x": 0.5}, t_max=-1.0)

@@ -177,7 +177,11 @@ def photon_nudging_generator(params: PhotonNudgingParameters, *, coords: str = "
         return (x - L) ** 2 + y**2 > r_out**2 + 0 * phi
 
     if params.outer_boundary == "absorbing":
-        return assemble_generator(grid, model, {}, absorbing_regions={"target": disk, "outer": outside},
+        # The circle touches the square at four points: the cells there have the
+        # square's face between their centre and the circle, so those faces must
+        # absorb too (reflecting, a D_T = 0 particle would stick there).
+        square = {"x": (Absorbing("outer"), Absorbing("outer")), "y": (Absorbing("outer"), Absorbing("outer"))}
+        return assemble_generator(grid, model, square, absorbing_regions={"target": disk, "outer": outside},
                                   scheme=scheme, region_boundary=region_boundary)
     return assemble_generator(grid, model, {}, absorbing_regions={"target": disk}, inactive=outside, scheme=scheme,
                               region_boundary=region_boundary)
