@@ -198,7 +198,11 @@ def run_validation(settings: Mapping[str, Any], *,
         step(f"{method}: FPE mean first-passage time")
         solved = api.solve_mfpt(fpe)
         step(f"{method}: FPE arrival-time distribution")
-        dist = api.solve_arrival(fpe)
+        # D_T = 0 trap closures: the split solver keeps the ballistic front sharp, so the KS
+        # columns test the model, not the generator's upwind smearing (docs/validation.md).
+        split = model == "optical-trap" and closure in ("linear", "self-consistent") and not settings.get("d_trans")
+        # S < 1e-4 then the exponential tail: the KS test needs no more, and it halves the run.
+        dist = api.solve_arrival({"survival_tol": 1e-4, **fpe, "forward": "split"} if split else fpe)
         own_dynamics = extra.get("dynamics") or f"orientation={extra['orientation']}"
         step(f"{method}: Monte Carlo of its own Markov model ({own_dynamics})")
         own = api.run_monte_carlo(_mc_settings(settings, **extra))
@@ -206,7 +210,8 @@ def run_validation(settings: Mapping[str, Any], *,
         fpe_summaries[method] = {"mfpt": solved.mfpt, "mfpt_grid": solved.mfpt_grid,
                                  "grid_error_estimate": solved.grid_error_estimate, "coords": solved.coords,
                                  "resolution": solved.resolution, "arrival_mean": dist.mean,
-                                 "arrival_survival_end": dist.survival_end, "arrival_status": dist.status}
+                                 "arrival_survival_end": dist.survival_end, "arrival_status": dist.status,
+                                 "arrival_forward": "split" if split else "generator"}
         dev, low, high = _relative_deviation(solved.mfpt, delayed.mfpt, delayed.sem)
         ks_d, ks_d_p, _ = _compare(delayed, dist)
         ks_o, ks_o_p, z_censored = _compare(own, dist)
