@@ -143,3 +143,28 @@ def test_x_y_phi_converges_towards_rho_chi():
     gaps = [ref - v for v in values]
     assert gaps[0] > gaps[1] > 0.0
     assert gaps[1] < 0.8 * gaps[0]
+
+
+def _absorbing_mc_module():
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "nudging_absorbing_mc.py"
+    spec = importlib.util.spec_from_file_location("nudging_absorbing_mc", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_rho_chi_with_absorbing_circle_matches_independent_mc():
+    """(rho, chi), sink "outer" at 25, against the independent Euler simulation of benchmarks/nudging_absorbing_mc.py.
+
+    N = 6000, dt = 0.05, seed 7: 248.98 +- 3.45, capture 0.261 +- 0.006 (measured).  The study run
+    (N = 8e4) gives 249.79 +- 0.93; (rho, chi) 249.17.  3.5 SE: false alarm 5e-4 for a fixed seed.
+    """
+    mc = _absorbing_mc_module().simulate(_absorbing(), n=6000, dt=0.05, seed=7)
+    r = photon_nudging_mfpt(_absorbing(), resolution=NudgingResolution(n_rho=256, n_angle=64, n_xy=16),
+                            extrapolate=False, moments=1).result
+    assert abs(mc["mfpt"] - r.value) < 3.5 * mc["sem"]
+    assert abs(mc["p_target"] - r.splitting["target"]) < 3.5 * mc["p_target_se"]
+    assert 0.05 * r.value > 3.5 * mc["sem"]  # non-vacuity: a 5 % error would be detected
