@@ -119,7 +119,7 @@ def test_absorbing_circle_square_faces_absorb():
     outward-heading probability to the sink "outer".
     """
     gen = photon_nudging_generator(_absorbing(), coords="x,y,phi", resolution=NudgingResolution(16, 16, 48))
-    x, y, phi = gen.grid.axes
+    _, y, phi = gen.grid.axes
     outer = gen.expand(gen.sinks["outer"], fill=0.0)
     j = int(np.argmin(np.abs(y.centers)))
     backwards = np.cos(phi.centers) < -0.5
