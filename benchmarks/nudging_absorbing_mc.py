@@ -73,8 +73,9 @@ def main() -> None:
     ap.add_argument("--dt", type=float, default=0.05)
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--outer-radius", type=float, default=25.0)
+    ap.add_argument("--f0", type=float, default=7.0, help="motility boost (0: a plain ABP)")
     args = ap.parse_args()
-    params = PhotonNudgingParameters(outer_radius=args.outer_radius, outer_boundary="absorbing")
+    params = PhotonNudgingParameters(outer_radius=args.outer_radius, outer_boundary="absorbing", f0=args.f0)
     start = time.perf_counter()
     result = simulate(params, n=args.n, dt=args.dt, seed=args.seed)
     result["wall_s"] = time.perf_counter() - start
