@@ -411,6 +411,35 @@ def _moments_of_survival(t: FloatArray, s: FloatArray, ds: FloatArray) -> tuple[
     return first, second
 
 
+def tail_continued_moments(mean_trunc: float, second_trunc: float, s_end: float, t_end: float,
+                           tail_rate: float) -> tuple[float, float]:
+    """First two moments with the unresolved mass S(t_end) continued by an exponential tail exp(-rate t)."""
+    if s_end > 0 and np.isfinite(tail_rate):
+        return (mean_trunc + s_end / tail_rate,
+                second_trunc + 2 * s_end * (t_end / tail_rate + 1 / tail_rate**2))
+    return mean_trunc, second_trunc
+
+
+def output_times(t_eval: Any, t: FloatArray, n_eval: int) -> FloatArray:
+    """Validated output times: ``t_eval``, or t = 0 and ``n_eval`` log-spaced times over the steps ``t``.
+
+    Runs of one step or none return the step times themselves.
+    """
+    if t_eval is None:
+        if t.size <= 2:
+            return np.asarray(t, dtype=float).copy()
+        return np.concatenate([[0.0], np.geomspace(t[1], t[-1], require_positive_int("n_eval", n_eval))])
+    te = np.asarray(t_eval, dtype=float).ravel()
+    if te.size == 0 or np.any(te < 0) or np.any(np.diff(te) <= 0) or not np.all(np.isfinite(te)):
+        raise ParameterError("t_eval", "array", "finite, non-negative, strictly increasing times")
+    return te
+
+
+def step_quantiles(levels: Sequence[float], cdf_steps: FloatArray, t: FloatArray) -> dict[float, float]:
+    """Quantiles t_q of a non-decreasing step-time CDF (NaN where it does not reach q)."""
+    return {float(q): float(np.interp(q, cdf_steps, t)) if cdf_steps[-1] >= q else float("nan") for q in levels}
+
+
 def arrival_time_distribution(
     generator: Generator,
     initial: Any,
@@ -455,20 +484,10 @@ def arrival_time_distribution(
     mean_trunc, second_trunc = _moments_of_survival(t, s, -f)
     s_end, f_end, t_end = float(s[-1]), float(f[-1]), float(t[-1])
     tail_rate = f_end / s_end if s_end > 0 and f_end > 0 else float("nan")
-    if s_end > 0 and np.isfinite(tail_rate):
-        mean = mean_trunc + s_end / tail_rate
-        second = second_trunc + 2 * s_end * (t_end / tail_rate + 1 / tail_rate**2)
-        shares = f_k[:, -1] / f_end
-    else:
-        mean, second, shares = mean_trunc, second_trunc, np.zeros(len(labels))
+    mean, second = tail_continued_moments(mean_trunc, second_trunc, s_end, t_end, tail_rate)
+    shares = f_k[:, -1] / f_end if s_end > 0 and np.isfinite(tail_rate) else np.zeros(len(labels))
     variance = second - mean**2
-    if t_eval is None:
-        first = t[1] if t.size > 1 else 1.0
-        te = np.concatenate([[0.0], np.geomspace(first, t_end, require_positive_int("n_eval", n_eval))])
-    else:
-        te = np.asarray(t_eval, dtype=float).ravel()
-        if te.size == 0 or np.any(te < 0) or np.any(np.diff(te) <= 0) or not np.all(np.isfinite(te)):
-            raise ParameterError("t_eval", "array", "finite, non-negative, strictly increasing times")
+    te = output_times(t_eval, t, n_eval)
     inside = te <= t_end
     beyond = ~inside
     dens_k = np.empty((len(labels), te.size))
@@ -487,10 +506,7 @@ def arrival_time_distribution(
             absb_k[i, beyond] = a_k[i, -1] + shares[i] * (s_end - surv[beyond])
     density = dens_k.sum(axis=0)
     cdf = absb_k.sum(axis=0)
-    cdf_steps = np.maximum.accumulate(a_k.sum(axis=0))
-    quantiles = {}
-    for q in quantile_levels:
-        quantiles[float(q)] = float(np.interp(q, cdf_steps, t)) if cdf_steps[-1] >= q else float("nan")
+    quantiles = step_quantiles(quantile_levels, np.maximum.accumulate(a_k.sum(axis=0)), t)
     splitting = {k: float(a_k[i, -1] + shares[i] * s_end) for i, k in enumerate(labels)}
     diagnostics = dict(sol.diagnostics)
     diagnostics.update({"extrapolated_points": int(beyond.sum()), "t_end": t_end, "steps_output": int(t.size)})

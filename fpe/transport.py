@@ -31,7 +31,7 @@ parts, a fraction of a cell at the front, and O(dt^2) from the splitting.
 from __future__ import annotations
 
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -40,8 +40,10 @@ from numpy.typing import NDArray
 from scipy.integrate import trapezoid
 
 from .assembly import Generator, assemble_generator
+from .backward import resolve_initial
 from .boundary import Absorbing, Reflecting
 from .errors import NonFiniteError, ParameterError
+from .forward import output_times, step_quantiles, tail_continued_moments
 from .model import DriftDiffusionModel
 from .results import ArrivalTimeDistribution, make_provenance
 from .validation import require_positive, require_positive_int
@@ -205,20 +207,15 @@ def split_arrival_time_distribution(
         raise ParameterError("generator", "no absorbing end on the first axis", "an Absorbing lower or upper end")
     labels = list(dict.fromkeys(b.sink for b in (lower, upper) if isinstance(b, Absorbing)))  # ends may share one
     vmax = float(np.abs(velocity).max(initial=0.0))
-    if dt is None:
-        if vmax == 0.0:
-            raise ParameterError("generator", "velocity 0 everywhere", "some transport along the first axis")
-        dt = require_positive("courant", courant) * dx / vmax
-    dt = require_positive("dt", dt)
-    if dt * vmax == 0.0:
+    if vmax == 0.0:
         raise ParameterError("generator", "velocity 0 everywhere", "some transport along the first axis")
+    dt = require_positive("dt", require_positive("courant", courant) * dx / vmax if dt is None else dt)
     if not (isinstance(t_max, (int, float)) and t_max > 0):  # inf allowed, NaN and <= 0 not
         raise ParameterError("t_max", t_max, "> 0 (inf for no limit)")
     survival_tol = require_positive("survival_tol", survival_tol)
     max_steps = require_positive_int("max_steps", max_steps)
     n_x = generator.grid.axes[0].n
-    p = generator.as_initial(generator.initial_distribution(initial) if isinstance(initial, Mapping)
-                             else initial).reshape(n_x, -1).copy()
+    p = resolve_initial(generator, initial).reshape(n_x, -1).copy()
     half = _other_axes_exponential(generator, 0.5 * dt)
     shift_cells = velocity * dt / dx
     times, survival = [0.0], [float(p.sum())]
@@ -267,21 +264,11 @@ def _distribution(generator: Generator, t: FloatArray, s: FloatArray, absorbed: 
     # exact for an exponential tail (the step-averaged flux / S would overestimate the rate)
     tail_rate = (float(np.log(s[-2] / s[-1]) / dt) if t.size > 2 and s_end > 0 and s[-2] > s[-1] and flux[-1] > 0
                  else float("nan"))
-    if s_end > 0 and np.isfinite(tail_rate):
-        mean = mean_trunc + s_end / tail_rate
-        second = second_trunc + 2 * s_end * (t_end / tail_rate + 1 / tail_rate**2)
-        shares = {k: float(flux_k[k][-1] / flux[-1]) for k in absorbed}
-    else:
-        mean, second, shares = mean_trunc, second_trunc, {k: 0.0 for k in absorbed}
+    mean, second = tail_continued_moments(mean_trunc, second_trunc, s_end, t_end, tail_rate)
+    tailed = s_end > 0 and np.isfinite(tail_rate)
+    shares = {k: float(flux_k[k][-1] / flux[-1]) if tailed else 0.0 for k in absorbed}
     variance = second - mean**2
-    if t_eval is None:
-        # log-spaced from the first step, or the step times themselves for very short runs
-        te = (np.concatenate([[0.0], np.geomspace(t[1], t_end, require_positive_int("n_eval", n_eval))])
-              if t.size > 2 else t.copy())
-    else:
-        te = np.asarray(t_eval, dtype=float).ravel()
-    if te.size == 0 or np.any(te < 0) or np.any(np.diff(te) <= 0) or not np.all(np.isfinite(te)):
-        raise ParameterError("t_eval", "array", "finite, non-negative, strictly increasing times")
+    te = output_times(t_eval, t, n_eval)
     beyond = te > t_end
     with np.errstate(under="ignore"):
         decay = np.exp(-tail_rate * np.maximum(te - t_end, 0.0)) if np.isfinite(tail_rate) else np.zeros(te.size)
@@ -293,7 +280,7 @@ def _distribution(generator: Generator, t: FloatArray, s: FloatArray, absorbed: 
     sink_density = {k: np.where(beyond, flux_k[k][-1] * decay, np.interp(te, mid, flux_k[k]))
                     for k in absorbed}
     cdf = sum(sink_absorbed.values())
-    quantiles = {float(q): float(np.interp(q, a, t)) if a[-1] >= q else float("nan") for q in quantile_levels}
+    quantiles = step_quantiles(quantile_levels, a, t)
     diagnostics = {**diagnostics, "extrapolated_points": int(beyond.sum()), "t_end": t_end,
                    "steps_output": int(t.size)}
     return ArrivalTimeDistribution(
