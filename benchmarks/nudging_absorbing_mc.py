@@ -1,21 +1,19 @@
 """Independent Monte Carlo of photon nudging (true orientation) with an absorbing outer circle.
 
-`langevin_check` has only the reflecting outer wall, so this short, separate
-Euler--Maruyama simulation provides the reference for the (rho, chi) and
+`langevin_check` has only the reflecting outer wall, so this script adds
+absorption at the outer circle to its nudged particles (true orientation) and
+runs them through langevin_check's own time loop: same parameters object,
+motility law, exact rotation, capture-disk crossing interpolation; start at
+(0, 0) with a uniform heading.  It is the reference for the (rho, chi) and
 (x, y, phi) solves with ``outer_boundary="absorbing"`` (docs/models.md).
-It reads the same :class:`~fpe.models.parameters.PhotonNudgingParameters`
-(motility law, D_R, L, R_c, R_out), starts at (0, 0) with a uniform heading,
-captures a particle when its step segment enters the disk of radius R_c
-around (L, 0), and absorbs it at the outer circle when a step ends beyond
-R_out (D_T = 0: no Brownian-bridge correction is needed).
 
 Run::
 
     python benchmarks/nudging_absorbing_mc.py --n 80000 --dt 0.05 --seed 2
     python benchmarks/nudging_absorbing_mc.py --n 40000 --dt 0.02 --seed 3
 
-Measured (2 cores, one process each): 249.79 +- 0.93 (dt = 0.05, N = 8e4, 124 s) and
-249.20 +- 1.31 (dt = 0.02, N = 4e4, 134 s) against (rho, chi) 249.17.
+Measured (2 cores, one process each): 248.38 +- 0.93 (dt = 0.05, N = 8e4, 35 s) and
+250.00 +- 1.32 (dt = 0.02, N = 4e4, 42 s) against (rho, chi) 249.17.
 """
 
 from __future__ import annotations
@@ -28,42 +26,70 @@ import time
 import numpy as np
 
 from fpe.models.parameters import PhotonNudgingParameters
+from langevin_check.engine import run_particles
+from langevin_check.nudging import NudgedParticles
+
+
+class _AbsorbingOuterCircle:
+    """langevin_check's nudged particles (no wall) plus absorption beyond R_out, for the shared time loop.
+
+    The capture disk, motility law, rotation and crossing interpolation are
+    langevin_check's own; a particle ending a step beyond R_out is absorbed
+    at the step's end (D_T = 0, so there is no Brownian bridge to correct).
+    ``captured`` is indexed by the original particle number.
+    """
+
+    def __init__(self, params: PhotonNudgingParameters, *, n: int, dt: float, seed: int) -> None:
+        free = params.replace(outer_radius=None, outer_boundary="reflecting")  # no wall: absorption is done here
+        self.inner = NudgedParticles(free, orientation="true", n=n, dt=dt, rng=np.random.default_rng(seed),
+                                     phi0=None)
+        self.centre, self.r_out = (params.L, 0.0), params.effective_outer_radius
+        self.ids = np.arange(n)
+        self.captured = np.zeros(n, dtype=bool)
+
+    @property
+    def active(self) -> np.ndarray:
+        return self.inner.active
+
+    @property
+    def clipped_steps(self) -> int:
+        return self.inner.clipped_steps
+
+    @property
+    def breakdown_steps(self) -> int:
+        return self.inner.breakdown_steps
+
+    def step(self) -> None:
+        self.inner.step()
+
+    def arrivals(self) -> tuple[np.ndarray, np.ndarray]:
+        rows, fraction = self.inner.arrivals()
+        self.captured[self.ids[rows]] = True
+        x, y = self.inner.positions()
+        out = self.inner.active & (np.hypot(x - self.centre[0], y - self.centre[1]) > self.r_out)
+        out[rows] = False
+        exits = np.flatnonzero(out)
+        return np.concatenate([rows, exits]), np.concatenate([fraction, np.ones(exits.size)])
+
+    def compact(self, keep: np.ndarray) -> None:
+        self.inner.compact(keep)
+        self.ids = self.ids[keep]
+
+    def positions(self) -> tuple[np.ndarray, np.ndarray]:
+        return self.inner.positions()
+
+    def angle(self, rows: np.ndarray) -> np.ndarray:
+        return self.inner.angle(rows)
 
 
 def simulate(params: PhotonNudgingParameters, *, n: int, dt: float, seed: int) -> dict[str, float]:
     """Exit times through the capture disk or the outer circle; returns mean, SE and the capture fraction."""
     if params.d_trans != 0.0:
         raise ValueError("this reference simulation is for D_T = 0 only")
-    rng = np.random.default_rng(seed)
-    L, r_c, r_out = params.L, params.capture_radius, params.effective_outer_radius
-    x, y = np.zeros(n), np.zeros(n)
-    phi = rng.uniform(0.0, 2.0 * np.pi, n)
-    exit_time = np.full(n, np.nan)
-    captured = np.zeros(n, dtype=bool)
-    alive = np.arange(n)
-    kick = math.sqrt(2.0 * params.d_rot * dt)
-    t = 0.0
-    while alive.size:
-        c, s = np.cos(phi[alive]), np.sin(phi[alive])
-        tx, ty = L - x[alive], -y[alive]
-        alpha = np.arccos(np.clip((c * tx + s * ty) / np.hypot(tx, ty), -1.0, 1.0))
-        step = params.motility(alpha) * dt
-        x0, y0 = x[alive], y[alive]
-        dx, dy = step * c, step * s
-        x[alive] = x0 + dx
-        y[alive] = y0 + dy
-        phi[alive] += kick * rng.standard_normal(alive.size)
-        t += dt
-        # closest approach of the step segment to the target: capture inside the step
-        u = np.clip(((L - x0) * dx - y0 * dy) / np.maximum(dx * dx + dy * dy, 1e-300), 0.0, 1.0)
-        cap = np.hypot(x0 + u * dx - L, y0 + u * dy) < r_c
-        out = ~cap & (np.hypot(x[alive] - L, y[alive]) > r_out)
-        done = cap | out
-        exit_time[alive[done]] = t
-        captured[alive[done]] = cap[done]
-        alive = alive[~done]
-    p = float(captured.mean())
-    return {"mfpt": float(exit_time.mean()), "sem": float(exit_time.std(ddof=1) / math.sqrt(n)),
+    model = _AbsorbingOuterCircle(params, n=n, dt=dt, seed=seed)
+    times = run_particles(model, n=n, dt=dt, t_max=None).arrival_times
+    p = float(model.captured.mean())
+    return {"mfpt": float(times.mean()), "sem": float(times.std(ddof=1) / math.sqrt(n)),
             "p_target": p, "p_target_se": math.sqrt(p * (1.0 - p) / n), "n": n, "dt": dt, "seed": seed}
 
 

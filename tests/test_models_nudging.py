@@ -159,8 +159,8 @@ def _absorbing_mc_module():
 def test_rho_chi_with_absorbing_circle_matches_independent_mc():
     """(rho, chi), sink "outer" at 25, against the independent Euler simulation of benchmarks/nudging_absorbing_mc.py.
 
-    N = 6000, dt = 0.05, seed 7: 248.98 +- 3.45, capture 0.261 +- 0.006 (measured).  The study run
-    (N = 8e4) gives 249.79 +- 0.93; (rho, chi) 249.17.  3.5 SE: false alarm 5e-4 for a fixed seed.
+    N = 6000, dt = 0.05, seed 7: 251.30 +- 3.46, capture 0.264 +- 0.006 (measured); (rho, chi) 249.17,
+    the study runs in docs/models.md.  3.5 SE: false alarm 5e-4 for a fixed seed.
     """
     mc = _absorbing_mc_module().simulate(_absorbing(), n=6000, dt=0.05, seed=7)
     r = photon_nudging_mfpt(_absorbing(), resolution=NudgingResolution(n_rho=256, n_angle=64, n_xy=16),
