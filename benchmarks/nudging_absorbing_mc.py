@@ -35,7 +35,9 @@ class _AbsorbingOuterCircle:
 
     The capture disk, motility law, rotation and crossing interpolation are
     langevin_check's own; a particle ending a step beyond R_out is absorbed
-    at the step's end (D_T = 0, so there is no Brownian bridge to correct).
+    at the step's end.  For D_T = 0 this is exact up to the step's kink; for
+    D_T > 0 neither boundary has a Brownian-bridge correction, so exits
+    inside a step are missed (a bias of order sqrt(D_T dt): check with two dt).
     ``captured`` is indexed by the original particle number.
     """
 
@@ -84,13 +86,12 @@ class _AbsorbingOuterCircle:
 
 def simulate(params: PhotonNudgingParameters, *, n: int, dt: float, seed: int) -> dict[str, float]:
     """Exit times through the capture disk or the outer circle; returns mean, SE and the capture fraction."""
-    if params.d_trans != 0.0:
-        raise ValueError("this reference simulation is for D_T = 0 only")
     model = _AbsorbingOuterCircle(params, n=n, dt=dt, seed=seed)
     times = run_particles(model, n=n, dt=dt, t_max=None).arrival_times
     p = float(model.captured.mean())
     return {"mfpt": float(times.mean()), "sem": float(times.std(ddof=1) / math.sqrt(n)),
-            "p_target": p, "p_target_se": math.sqrt(p * (1.0 - p) / n), "n": n, "dt": dt, "seed": seed}
+            "p_target": p, "p_target_se": math.sqrt(p * (1.0 - p) / n), "n": n, "dt": dt, "seed": seed,
+            "d_trans": params.d_trans}
 
 
 def main() -> None:
@@ -100,8 +101,10 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--outer-radius", type=float, default=25.0)
     ap.add_argument("--f0", type=float, default=7.0, help="motility boost (0: a plain ABP)")
+    ap.add_argument("--d-trans", type=float, default=0.0, help="translational diffusion D_T (sigma^2/delta)")
     args = ap.parse_args()
-    params = PhotonNudgingParameters(outer_radius=args.outer_radius, outer_boundary="absorbing", f0=args.f0)
+    params = PhotonNudgingParameters(outer_radius=args.outer_radius, outer_boundary="absorbing", f0=args.f0,
+                                     d_trans=args.d_trans)
     start = time.perf_counter()
     result = simulate(params, n=args.n, dt=args.dt, seed=args.seed)
     result["wall_s"] = time.perf_counter() - start

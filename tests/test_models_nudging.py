@@ -156,15 +156,50 @@ def _absorbing_mc_module():
     return module
 
 
-def test_rho_chi_with_absorbing_circle_matches_independent_mc():
+@pytest.mark.parametrize("d_trans", [0.0, 0.005])
+def test_rho_chi_with_absorbing_circle_matches_independent_mc(d_trans):
     """(rho, chi), sink "outer" at 25, against the independent Euler simulation of benchmarks/nudging_absorbing_mc.py.
 
-    N = 6000, dt = 0.05, seed 7: 251.30 +- 3.46, capture 0.264 +- 0.006 (measured); (rho, chi) 249.17,
-    the study runs in docs/models.md.  3.5 SE: false alarm 5e-4 for a fixed seed.
+    N = 6000, dt = 0.05, seed 7 (measured): D_T = 0: 251.30 +- 3.46, capture 0.264 +- 0.006 vs (rho, chi) 249.5;
+    D_T = 0.005: 236.18 +- 3.17, capture 0.263 +- 0.006 vs 236.09 / 0.266 (the D_T terms D_T/rho and
+    D_T/rho^2 of the reduction enter).  3.5 SE: false alarm 5e-4 for a fixed seed.  The MC has no Brownian
+    bridge at the circles; its bias at dt = 0.05 (capture -0.003, docs/models.md) is below 1 SE here.
     """
-    mc = _absorbing_mc_module().simulate(_absorbing(), n=6000, dt=0.05, seed=7)
-    r = photon_nudging_mfpt(_absorbing(), resolution=NudgingResolution(n_rho=256, n_angle=64, n_xy=16),
+    params = _absorbing(d_trans=d_trans)
+    mc = _absorbing_mc_module().simulate(params, n=6000, dt=0.05, seed=7)
+    r = photon_nudging_mfpt(params, resolution=NudgingResolution(n_rho=256, n_angle=64, n_xy=16),
                             extrapolate=False, moments=1).result
     assert abs(mc["mfpt"] - r.value) < 3.5 * mc["sem"]
     assert abs(mc["p_target"] - r.splitting["target"]) < 3.5 * mc["p_target_se"]
     assert 0.05 * r.value > 3.5 * mc["sem"]  # non-vacuity: a 5 % error would be detected
+
+
+def test_weak_translational_noise_shortens_capture_measurably():
+    """The D_T = 0 capture time is a singular limit: D_T = 0.001 (a fifth of the Stokes--Einstein value
+    sigma^2 D_R / 3 = 1/195) already lowers it by 1.7 % (measured 249.2 -> 244.9 at 512 x 128; the MC of
+    benchmarks/nudging_absorbing_mc.py, N = 8e4, sees 248.4 +- 0.9 -> 245.6 +- 0.9).  This is why first-order
+    upwinding in (x, y, phi), whose numerical diffusion is ~v dx/4, cannot reach 1 % at D_T = 0 (docs/models.md).
+    Bounds: the measured 0.983 with a margin that still fails if D_T were ignored (ratio 1) or doubled (0.966).
+    """
+    res = NudgingResolution(n_rho=256, n_angle=64, n_xy=16)
+    values = [photon_nudging_mfpt(_absorbing(d_trans=d), resolution=res, extrapolate=False, moments=1).mfpt
+              for d in (0.0, 0.001, 0.0025, 0.005, 0.01)]
+    assert 0.975 < values[1] / values[0] < 0.99
+    assert all(np.diff(values) < 0.0)  # monotone over the measured ladder
+
+
+def test_angular_error_estimate_predicts_the_error_of_the_angular_step():
+    """photon_nudging_mfpt adds |T(n_chi) - T(n_chi/2)|/3 (second order) to its error estimate.
+
+    Measured (absorbing circle): at n_rho = 512 T(32/64/128/256) = 250.78 / 249.48 / 249.17 / 249.08; at
+    n_rho = 128 and 64 angles the estimate is 0.43 against the error 0.39 w.r.t. 256 angles.
+    Bounds [0.5, 1.5] x estimate: a first-order or a vanishing estimate fails.
+    """
+    coarse = NudgingResolution(n_rho=128, n_angle=64, n_xy=16)
+    r = photon_nudging_mfpt(_absorbing(), resolution=coarse, moments=1)
+    fine_angles = photon_nudging_mfpt(_absorbing(), resolution=NudgingResolution(128, 256, 16), extrapolate=False,
+                                      moments=1).mfpt
+    error = abs(r.mfpt_grid - fine_angles)
+    assert 0.5 * r.angular_error_estimate < error < 1.5 * r.angular_error_estimate
+    assert r.grid_error_estimate >= r.angular_error_estimate
+    assert np.isnan(photon_nudging_mfpt(_absorbing(), resolution=coarse, extrapolate=False).angular_error_estimate)

@@ -160,10 +160,11 @@ def photon_nudging_generator(params: PhotonNudgingParameters, *, coords: str = "
                      uniform_axis("chi", -np.pi, np.pi, res.n_angle, periodic=True)))
         outer = Absorbing("outer") if params.outer_boundary == "absorbing" else Reflecting()
         return assemble_generator(grid, model, {"rho": (Absorbing("target"), outer)}, scheme=scheme)
-    # With the exact crossing point the disk needs no fine cells, and the
-    # bulk transport (first-order upwind) profits from uniform ones: measured
-    # at R_out = 25 (absorbing), n_angle = 32: uniform 100 x 100 gives 256.8,
-    # target-clustered (ratio 6.25) 192 x 192 still 264.1, vs (rho, chi) 249.2.
+    # With the exact crossing point the disk needs no fine cells: measured at
+    # R_out = 25 (absorbing), n_angle = 32, n = 100, clustering the cells at
+    # the target (ratio 3 / 6 / 12) moves the MFPT only from 229.5 to
+    # 231.1 / 231.5 / 231.0 with ~15 % more active cells, vs (rho, chi) 249.2;
+    # the error is the upwind numerical diffusion everywhere (docs/models.md).
     # The staircase disk needs cells clustered at the target.
     ratio = 1.0 if region_boundary == "crossing" else max(1.0, min(20.0, r_out / (4 * r_c)))
     grid = Grid((_clustered_axis("x", L - r_out, L + r_out, L, res.n_xy, ratio),
@@ -197,16 +198,26 @@ def photon_nudging_mfpt(params: PhotonNudgingParameters, *, coords: str = "rho,c
     """Mean capture time of nudging with the true orientation, start (0, 0) with uniform heading.
 
     On (rho, chi) three rho-spacings give a Richardson extrapolation (upwind
-    in rho when D_T = 0); on (x, y, phi) a single grid is solved.
+    in rho when D_T = 0), and one more solve with half the chi cells gives the
+    angular error (second order), added to ``grid_error_estimate``; on
+    (x, y, phi) a single grid is solved.
     """
     start = time.perf_counter()
     res = _resolve(resolution)
+    half_angles = None
+    if extrapolate and coords == "rho,chi" and res.n_angle >= 8:
+        half = NudgingResolution(res.n_rho, res.n_angle // 2, res.n_xy)
+
+        def half_angles() -> Generator:
+            return photon_nudging_generator(params, coords=coords, resolution=half, scheme=scheme)
+
     return refined_mfpt(
         lambda factor: photon_nudging_generator(params, coords=coords, resolution=res.coarsened(factor),
                                                 scheme=scheme),
         _start(coords, params), factors=[4, 2, 1] if extrapolate and coords == "rho,chi" else [1],
         moments=moments, method=method, paper_formula=float("nan"), closure="true-orientation",
-        coords=coords, resolution=resolution if isinstance(resolution, str) else "custom", started=start)
+        coords=coords, resolution=resolution if isinstance(resolution, str) else "custom", started=start,
+        build_half_angles=half_angles)
 
 
 def photon_nudging_arrival(params: PhotonNudgingParameters, *, coords: str = "rho,chi",

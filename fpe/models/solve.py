@@ -83,7 +83,8 @@ class ModelMFPT:
     observed_order : float
         Order of convergence in dx estimated from three grids (NaN with fewer).
     grid_error_estimate : float
-        |mfpt - mfpt_grid| (or the last refinement difference), an estimate of the discretisation error.
+        |mfpt - mfpt_grid| (or the last refinement difference), an estimate of the discretisation error;
+        plus ``angular_error_estimate`` where that was measured.
     refinement : list of dict
         One entry per grid: dx (largest cell width along the first axis), cells, shape, mfpt, seconds.
     std : float
@@ -96,6 +97,9 @@ class ModelMFPT:
         The finest grid's full backward result (field, moments, splitting, diagnostics, provenance).
     wall_seconds : float
         Wall time of all solves.
+    angular_error_estimate : float
+        |T(n) - T(n/2)|/3 from one extra solve with half the angular cells on the
+        finest grid (second-order angular error), or NaN where not measured.
     """
 
     mfpt: float
@@ -111,6 +115,7 @@ class ModelMFPT:
     resolution: str
     result: MFPTResult = field(repr=False)
     wall_seconds: float = 0.0
+    angular_error_estimate: float = float("nan")
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready summary (keys used by ``fpe mfpt --json``)."""
@@ -118,6 +123,7 @@ class ModelMFPT:
         return {
             "mfpt": self.mfpt, "mfpt_grid": self.mfpt_grid, "extrapolated": self.extrapolated,
             "observed_order": self.observed_order, "grid_error_estimate": self.grid_error_estimate,
+            "angular_error_estimate": self.angular_error_estimate,
             "std": self.std, "moments": list(r.moments), "splitting": r.splitting,
             "paper_formula": self.paper_formula, "closure": self.closure, "coords": self.coords,
             "resolution": self.resolution, "refinement": self.refinement,
@@ -212,12 +218,15 @@ def refined_mfpt(
     coords: str,
     resolution: str,
     started: float,
+    build_half_angles: Callable[[], Generator] | None = None,
 ) -> ModelMFPT:
     """Solve the MFPT on the grids ``build(factor)`` (coarsest first) and Richardson-extrapolate.
 
     Shared by every model: ``build(f)`` returns the generator on the grid coarsened
     ``f`` times along the axes with a first-order error; the finest grid (factor 1)
-    also gets the requested moments and the wall diagnostics.
+    also gets the requested moments and the wall diagnostics.  ``build_half_angles``,
+    if given, returns the finest grid with half the angular cells; its solve adds
+    the angular error estimate to ``grid_error_estimate``.
     """
     refinement: list[dict[str, Any]] = []
     result: MFPTResult | None = None
@@ -232,11 +241,19 @@ def refined_mfpt(
                            "seconds": time.perf_counter() - t0})
     assert result is not None
     best, order, extrapolated, error = richardson([r["mfpt"] for r in refinement])
+    angular = float("nan")
+    if build_half_angles is not None:
+        # Kept out of ``refinement``, whose records are one per spacing of the first axis.
+        half = mean_first_passage_time(build_half_angles(), start_spec, moments=1, method=method,
+                                       wall_diagnostics=False).value
+        # Second order in the angular step: the error of the fine value is a third of the difference.
+        angular = abs(result.value - half) / 3.0
     return ModelMFPT(
-        mfpt=float(best), mfpt_grid=float(refinement[-1]["mfpt"]), extrapolated=extrapolated,
-        observed_order=order, grid_error_estimate=float(error), refinement=refinement, std=result.std,
-        paper_formula=paper_formula, closure=closure, coords=coords, resolution=resolution, result=result,
-        wall_seconds=time.perf_counter() - started,
+        mfpt=float(best), mfpt_grid=float(result.value), extrapolated=extrapolated,
+        observed_order=order, grid_error_estimate=float(error) + (0.0 if np.isnan(angular) else angular),
+        refinement=refinement, std=result.std, paper_formula=paper_formula, closure=closure, coords=coords,
+        resolution=resolution, result=result, wall_seconds=time.perf_counter() - started,
+        angular_error_estimate=angular,
     )
 
 
