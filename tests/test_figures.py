@@ -19,6 +19,8 @@ TINY = {
     "validity_map": {"betas": [10.0], "tau_rs": [65.0], "L": 50.0, "n": 30},
     "channel_width": {"betas": [0.0, 10.0], "k": 4, "t_max": 150.0, "t_burn": 50.0},
     "grid_convergence": {"resolutions": ["coarse"]},
+    "translational_noise": {"alphas": [45.0], "L": 5.0, "d_curve": [0.0, 0.01], "d_mc": [0.0, 0.01], "n": 8,
+                            "t_max": 8000.0},
 }
 
 
@@ -77,6 +79,22 @@ def test_6et_fpe_curve_and_mc_symbols(tmp_path):
     for orientation in ("estimated", "true"):
         mc = result.data["mc"][orientation][45.0]
         np.testing.assert_allclose(result.artists[orientation][45.0].lines[0].get_ydata(), mc["mfpt"])
+
+
+def test_translational_noise_curve_mc_points_and_stokes_einstein_line(tmp_path):
+    from fpe.models.photon_nudging import photon_nudging_mfpt
+
+    result = build_figure("translational_noise", _ctx(tmp_path))
+    expected = [photon_nudging_mfpt(PhotonNudgingParameters(alpha0_deg=45.0, L=5.0, d_trans=d),
+                                    resolution="coarse").mfpt for d in (0.0, 0.01)]
+    np.testing.assert_allclose(result.artists["fpe"][45.0].get_ydata(), expected, rtol=1e-12)
+    mc = result.data["mc"][45.0]
+    np.testing.assert_allclose(result.artists["mc"][45.0].lines[0].get_ydata(), mc["mfpt"])
+    half, centre = _errorbar_halfwidths(result.artists["mc"][45.0])
+    np.testing.assert_allclose(half, mc["sem"])
+    np.testing.assert_allclose(centre, mc["mfpt"])
+    assert result.artists["stokes_einstein"].get_xdata()[0] == 1.0 / 195.0  # sigma^2 D_R / 3 at tau_R = 65
+    assert result.data["outer_radius"] == 20.0  # the MC got the FPE's circle 2L + 10 R_c explicitly
 
 
 def test_validity_map_cells_are_relative_errors(tmp_path):

@@ -37,12 +37,14 @@ def _registry() -> dict[str, tuple[Callable[[Context], FigureResult], str]]:
         "validity_map": (diagnostics.make_validity_map, "relative MFPT error of each closure vs delayed MC"),
         "grid_convergence": (diagnostics.make_grid_convergence, "FPE grid refinement of the MFPT"),
         "channel_width": (diagnostics.make_channel_width, "stationary <y^2> vs beta: FPE, MC, paper, OU"),
+        "translational_noise": (nudging.make_translational_noise,
+                                "nudging MFPT vs translational diffusion D_T: FPE curves, MC, Stokes-Einstein D_T"),
     }
 
 
 #: Figure names in build order (the paper's first).
 FIGURES = ("et", "2et", "3et", "3d", "5et", "6et", "arrival_densities", "validity_map", "grid_convergence",
-           "channel_width")
+           "channel_width", "translational_noise")
 
 
 def describe() -> dict[str, str]:

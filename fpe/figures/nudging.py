@@ -1,4 +1,5 @@
-"""The paper's photon-nudging figures: trajectories (``5et``) and mean arrival time vs distance (``6et``)."""
+"""Photon-nudging figures: the paper's trajectories (``5et``) and mean arrival time vs distance (``6et``), and the
+new capture time vs translational noise (``translational_noise``)."""
 
 from __future__ import annotations
 
@@ -9,7 +10,7 @@ import numpy as np
 from ..models.parameters import PhotonNudgingParameters
 from .core import Context, FigureResult, new_figure
 
-__all__ = ["ALPHA_COLORS", "make_5et", "make_6et", "nudging_mfpt_vs_distance"]
+__all__ = ["ALPHA_COLORS", "make_5et", "make_6et", "make_translational_noise", "nudging_mfpt_vs_distance"]
 
 #: The paper's colours for alpha0 = 15, 30, 45 (black, red, green) in Okabe--Ito.
 ALPHA_COLORS = {15.0: "#000000", 30.0: "#D55E00", 45.0: "#009E73"}
@@ -169,3 +170,81 @@ def make_6et(ctx: Context) -> FigureResult:
                f"circle at 2L + 10σ (the MC has none).  f0 = 7, τ_R = 65δ, v0 = 0.1σ/δ, capture radius 1σ.  "
                f"At L = {L:g}σ (δ): " + "; ".join(parts) + ".")
     return FigureResult("6et", fig, artists, data, caption, s)
+
+
+NOISE_FULL = {"alphas": [15.0, 30.0, 45.0], "L": 20.0,
+              "d_curve": [0.0, 2.5e-4, 5e-4, 1e-3, 2e-3, 3.5e-3, 5e-3, 7.5e-3, 1e-2, 1.5e-2, 2e-2],
+              "d_mc": [0.0, 1.0 / 195.0], "n": 1000, "dt": 0.05, "t_max": 40000.0, "seed": 17,
+              "resolution": "default"}
+NOISE_QUICK = {"d_curve": [0.0, 1e-3, 5e-3, 1e-2, 2e-2], "n": 40, "dt": 0.1, "t_max": 8000.0,
+               "resolution": "coarse"}
+
+
+def make_translational_noise(ctx: Context) -> FigureResult:
+    """New: nudging MFPT (true orientation) against the translational diffusion D_T, FPE curves and MC points.
+
+    The paper's eq. ``1p`` carries D_T but its nudging runs do not state it; D_T = 0
+    is a singular limit of the capture time (kinetic boundary layer at the capture
+    disk), so even the Stokes--Einstein value sigma^2 D_R / 3 of a sphere of
+    diameter sigma moves the MFPT by several per cent.
+    """
+    from ..models.photon_nudging import photon_nudging_mfpt
+    from ..plotting import ONE_COLUMN, plot_curve, plot_mc_points
+
+    s = ctx.settings("translational_noise", NOISE_QUICK, NOISE_FULL)
+    base = PhotonNudgingParameters(L=s["L"])
+    # The MC gets the FPE's reflecting circle explicitly (it has none by default).
+    r_out = base.effective_outer_radius
+    data: dict[str, Any] = {"alphas": list(s["alphas"]), "d_curve": list(s["d_curve"]), "d_mc": list(s["d_mc"]),
+                            "outer_radius": r_out, "fpe": {}, "fpe_error": {}, "mc": {}}
+    for alpha in s["alphas"]:
+        solves = [photon_nudging_mfpt(base.replace(alpha0_deg=alpha, d_trans=d), resolution=s["resolution"])
+                  for d in s["d_curve"]]
+        data["fpe"][alpha] = [r.mfpt for r in solves]
+        data["fpe_error"][alpha] = [r.grid_error_estimate for r in solves]
+        rows = []
+        for d in s["d_mc"]:
+            params = base.replace(alpha0_deg=alpha, d_trans=d, outer_radius=r_out)
+            mc = ctx.monte_carlo("translational_noise", params, dynamics="nudging", orientation="true", n=s["n"],
+                                 dt=s["dt"], seed=s["seed"], t_max=s["t_max"])
+            rows.append((mc.mfpt, mc.sem, mc.censored_fraction))
+        data["mc"][alpha] = {key: [r[i] for r in rows] for i, key in enumerate(("mfpt", "sem", "censored_fraction"))}
+    stokes_einstein = 1.0 / (3.0 * base.tau_r)
+    fig = new_figure(ONE_COLUMN, 2.8)
+    ax = fig.add_subplot()
+    artists: dict[str, Any] = {"fpe": {}, "mc": {}}
+    shift = 0.008 * max(data["d_curve"])  # keep the error bars of the alpha0 sets apart
+    for k, alpha in enumerate(data["alphas"]):
+        color = alpha_color(alpha)
+        (artists["fpe"][alpha],) = plot_curve(ax, data["d_curve"], data["fpe"][alpha], method="true-orientation",
+                                              color=color, label=rf"$\alpha_0={alpha:g}^\circ$")
+        mc = data["mc"][alpha]
+        x = np.asarray(data["d_mc"]) + (k - (len(data["alphas"]) - 1) / 2) * shift
+        artists["mc"][alpha] = plot_mc_points(ax, x, mc["mfpt"], mc["sem"], color=color, marker="*",
+                                              markersize=5.0, zorder=3)
+    artists["stokes_einstein"] = ax.axvline(stokes_einstein, color="0.5", linestyle=":", linewidth=0.8)
+    ax.annotate(r"$\sigma^2 D_R/3$", (stokes_einstein, 1.0), xycoords=("data", "axes fraction"),
+                xytext=(2, -8), textcoords="offset points", fontsize=6.0, color="0.35")
+    ax.set_xlabel(r"translational diffusion $D_T$ ($\sigma^2/\delta$)")
+    ax.set_ylabel(r"mean capture time ($\delta$)")
+    ax.set_ylim(0, None)
+    artists["legend"] = ax.legend(loc="lower left", fontsize=6.0, handlelength=1.6)
+    fig.tight_layout()
+    parts = []
+    for alpha in data["alphas"]:
+        fpe = data["fpe"][alpha]
+        parts.append(f"α0 = {alpha:g}°: FPE {fpe[0]:.0f} at D_T = 0 → {fpe[-1]:.0f} at {data['d_curve'][-1]:g} "
+                     f"({100 * (fpe[-1] / fpe[0] - 1):+.1f} %); MC " + ", ".join(
+                         f"{m:.0f} ± {e:.0f} at {d:.3g}" for m, e, d in
+                         zip(data["mc"][alpha]["mfpt"], data["mc"][alpha]["sem"], data["d_mc"], strict=True)))
+    censored = max(max(v["censored_fraction"]) for v in data["mc"].values())
+    caption = (f"Mean capture time of photon nudging with the true orientation against the translational diffusion "
+               f"D_T (eq. 1p), L = {s['L']:g}σ, α0 = {', '.join(f'{a:g}' for a in data['alphas'])}° (black, red, "
+               f"green).  Lines: Fokker-Planck MFPT on (ρ, χ), {s['resolution']} grid, reflecting outer circle at "
+               f"{r_out:g}σ; stars: Monte Carlo with the same circle, {s['n']} particles per point, dt = {s['dt']:g}δ, "
+               f"censored at {s['t_max']:g}δ (at most {100 * censored:.0f} %), one standard error (shifted by "
+               f"±{shift:.2g} in D_T for visibility).  Dotted: the "
+               f"Stokes-Einstein value σ²D_R/3 = {stokes_einstein:.4f} σ²/δ of a sphere of diameter σ with "
+               f"τ_R = {base.tau_r:g}δ.  D_T = 0 is a singular limit (the slope is steepest there): the capture "
+               f"disk's kinetic boundary layer.  f0 = 7, v0 = 0.1σ/δ, capture radius 1σ.  " + "; ".join(parts) + ".")
+    return FigureResult("translational_noise", fig, artists, data, caption, s)
