@@ -37,6 +37,7 @@ from . import __version__
 from .advection import add_upwind3, add_upwind3_outflow, crossing_distances
 from .advection import shape_along as _shape_along
 from .boundary import Absorbing, resolve_boundaries
+from .cutfaces import refit_diffusive_cut_faces
 from .errors import BoundaryError, GridError, NonFiniteError, ParameterError
 from .grid import Grid
 from .model import DriftDiffusionModel
@@ -287,16 +288,19 @@ def assemble_generator(
         pure-advection faces (second/third order, not an M-matrix; see
         :mod:`fpe.schemes`).
     region_boundary : {"staircase", "crossing"}
-        How pure-advection fluxes (D = 0 on the face) enter an absorbing
-        region.  ``"staircase"``: the upwind rate |V|/width of the face
-        between the cells, as if the region began there.  ``"crossing"``
-        (Shortley--Weller): the region's boundary is located by bisection of
-        its callable between the two centres, at distance s from the upwind
-        centre, and the absorption rate becomes |V|/s, which on uniform cells
-        makes the backward solution exact for T linear along the axis with
-        T = 0 on the curved boundary; s is bounded below by 1e-3 of the centre
-        distance.  The generator stays an M-matrix.  Mask (array) regions and
-        periodic axes keep the staircase.
+        How fluxes enter an absorbing region.  ``"staircase"``: the two-point
+        rate of the face between the cells, as if the region began at the
+        absorbing cell.  ``"crossing"`` (Shortley--Weller): the region's
+        boundary is located by bisection of its callable between the two
+        centres, at distance s from the active centre (bounded below by 1e-3
+        of the centre distance).  On pure-advection faces (D = 0) the
+        absorption rate becomes |V|/s, which on uniform cells makes the
+        backward solution exact for T linear along the axis with T = 0 on the
+        curved boundary.  On diffusive faces (schemes "sg", "sg-upwind3") the
+        cell's two rates along that axis become the exponentially fitted
+        three-point stencil of :mod:`fpe.cutfaces` (Shortley--Weller for
+        V = 0: exact for quadratic T).  The generator stays an M-matrix.  Mask
+        (array) regions and periodic axes keep the staircase.
 
     Returns
     -------
@@ -380,6 +384,14 @@ def assemble_generator(
                     if cut.any():
                         dist = crossing_distances(grid, k, regions_callable, region_of, up[cut], down[cut])
                         rate[cut] = np.abs(v_flat[cut]) / dist
+                if scheme in ("sg", "sg-upwind3"):
+                    refit_diffusive_cut_faces(
+                        grid, k, rate_lr=rate_lr, rate_rl=rate_rl, lcell=lcell, rcell=rcell, velocity=v_flat,
+                        diffusion=np.broadcast_to(dif_int, alpha.shape).ravel(),
+                        centre_distance=np.broadcast_to(dist_b, alpha.shape).ravel(),
+                        width=lambda cells, k=k, widths=widths: widths[np.unravel_index(cells, shape)[k]],
+                        regions=regions_callable, region_of=region_of, active_cells=active_cells,
+                        scheme_weights=lambda v, d, s: face_weights(v, d, s, "sg"))
             triplets.transfer(rcell, lcell, lcell, rate_lr)
             triplets.transfer(lcell, rcell, rcell, rate_rl)
             if scheme == "sg-upwind3":

@@ -1,4 +1,4 @@
-"""Pure-advection (D_T = 0) fluxes into curved absorbing regions, and the kappa reconstruction.
+"""Fluxes into curved absorbing regions (pure advection and diffusive cut faces), and the kappa reconstruction.
 
 ``region_boundary="crossing"`` (Shortley--Weller) and ``scheme="sg-upwind3"``
 of :func:`fpe.assemble_generator`; measured numbers in docs/numerics.md and
@@ -112,3 +112,87 @@ def test_upwind3_forward_point_start_undershoots():
                                  scheme="sg-upwind3")
     with pytest.raises(NegativeProbabilityError):
         fpe.propagate(gen, gen.initial_distribution(x=0.3), t_max=0.5)
+
+
+def _diffusion_1d(n, boundary, velocity, diffusion, b=0.537, axis=None):
+    grid = Grid((axis or uniform_axis("x", 0.0, 1.0, n),))
+    return fpe.assemble_generator(grid, drift_diffusion_1d(velocity, diffusion),
+                                  absorbing_regions={"target": lambda x: x > b}, region_boundary=boundary)
+
+
+@pytest.mark.parametrize("n", [7, 16, 33])
+def test_crossing_makes_pure_diffusion_exact_for_quadratic_t(n):
+    """D T'' = -1, reflecting at 0, T = 0 at b (between centres): T(x) = (b^2 - x^2)/(2D), a quadratic.
+
+    The Shortley--Weller rates 2D/(s(s + h)), 2D/(h(s + h)) make the three-point stencil exact for it
+    (round-off); the staircase puts the boundary at the absorbing cell's centre, an O(h) error.
+    """
+    b, d = 0.537, 0.3
+    crossing = _diffusion_1d(n, "crossing", 0.0, d, b)
+    staircase = _diffusion_1d(n, "staircase", 0.0, d, b)
+    x = crossing.grid.axes[0].centers[crossing.active]
+    t = fpe.mean_first_passage_time(crossing, {"x": 0.1}).field.ravel()[crossing.active]
+    # The reflecting wall at 0 is a zero-flux face: exact for T' = 0 there, i.e. for this even quadratic.
+    np.testing.assert_allclose(t, (b**2 - x**2) / (2 * d), rtol=1e-9)
+    ts = fpe.mean_first_passage_time(staircase, {"x": 0.1}).field.ravel()[staircase.active]
+    assert np.max(np.abs(ts - (b**2 - x**2) / (2 * d))) > 1e-3 / n
+    assert crossing.column_sum_residual() < COLUMN_TOL and crossing.is_m_matrix
+
+
+def _drift_diffusion_mfpt(x0, b, v, d):
+    """Exact MFPT to b > x0 with drift v towards b, diffusion d, reflecting at 0 (scipy quad)."""
+    from scipy.integrate import quad
+
+    def psi(y):
+        return np.exp(v * y / d)
+
+    inner = lambda y: quad(lambda z: psi(z), 0.0, y)[0] / (d * psi(y))  # noqa: E731
+    return quad(inner, x0, b)[0]
+
+
+def test_crossing_with_drift_converges_at_second_order():
+    """Drift + diffusion into a curved boundary: second order with crossing, first with the staircase.
+
+    v = 0.7, D = 0.05 (cell Peclet 0.4-3.5 over the grids): the fitted stencil is exact for linear T
+    and Shortley--Weller for V -> 0.  Measured orders ~2 (crossing) and ~1 (staircase).
+    """
+    b, v, d, x0 = 0.537, 0.7, 0.05, 0.2
+    exact = _drift_diffusion_mfpt(x0, b, v, d)
+    errors = {}
+    for boundary in ("crossing", "staircase"):
+        errors[boundary] = [abs(fpe.mean_first_passage_time(_diffusion_1d(n, boundary, v, d, b), {"x": x0}).value
+                                - exact) for n in (40, 80, 160, 320)]
+    order = np.log2(np.array(errors["crossing"][:-1]) / np.array(errors["crossing"][1:]))
+    assert np.all(order > 1.7), order  # second order up to the point-start interpolation
+    assert errors["crossing"][-1] < 0.2 * errors["staircase"][-1]
+
+
+def _annulus_errors(n, boundary, r1=0.3, r2=1.0, d=0.5):
+    """Max error of the backward field against the exact annulus MFPT (both circles absorbing), 2-D Cartesian."""
+    grid = Grid((uniform_axis("x", -1.1, 1.1, n), uniform_axis("y", -1.1, 1.1, n)))
+    model = fpe.DriftDiffusionModel(("x", "y"), lambda x, y: (0 * x * y, 0 * x * y),
+                                    lambda x, y: {(0, 0): d + 0 * x * y, (1, 1): d + 0 * x * y})
+    regions = {"inner": lambda x, y: x**2 + y**2 < r1**2, "outer": lambda x, y: x**2 + y**2 > r2**2}
+    gen = fpe.assemble_generator(grid, model, absorbing_regions=regions, region_boundary=boundary)
+    t = fpe.mean_first_passage_time(gen, {"x": 0.6, "y": 0.0}, moments=1).field.ravel()[gen.active]
+    x, y = (c.ravel()[gen.active] for c in np.meshgrid(*(a.centers for a in grid.axes), indexing="ij"))
+    r = np.hypot(x, y)
+    exact = ((r2**2 - r**2) - (r2**2 - r1**2) * np.log(r2 / r) / np.log(r2 / r1)) / (4 * d)
+    return gen, float(np.max(np.abs(t - exact)))
+
+
+def test_crossing_on_diffusive_faces_in_two_dimensions():
+    """Brownian MFPT in an annulus on a Cartesian grid: the fitted cut faces converge at second order.
+
+    T = [(R2^2 - r^2) - (R2^2 - R1^2) ln(R2/r)/ln(R2/R1)]/(4D).  Measured max errors, n = 22/44/88/176:
+    crossing 8.6e-4 / 2.1e-4 / 5.5e-5 / 1.4e-5 (orders 2.05, 1.93, 2.01); staircase 3.5e-2 / 2.5e-2 /
+    1.5e-2 / 7.3e-3 (first order at best), 270x larger at n = 88.
+    """
+    crossing = [_annulus_errors(n, "crossing") for n in (22, 44, 88)]
+    staircase = [_annulus_errors(n, "staircase")[1] for n in (22, 44, 88)]
+    gen = crossing[-1][0]
+    assert gen.column_sum_residual() < COLUMN_TOL and gen.is_m_matrix
+    errors = np.array([e for _, e in crossing])
+    order = np.log2(errors[:-1] / errors[1:])
+    assert np.all(order > 1.6), (errors, order)  # second order; the cut cells' local error is O(h) at one row
+    assert errors[-1] < 0.2 * staircase[-1], (errors, staircase)
