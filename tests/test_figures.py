@@ -73,8 +73,10 @@ def test_6et_fpe_curve_and_mc_symbols(tmp_path):
     from fpe.models.photon_nudging import photon_nudging_mfpt
 
     result = build_figure("6et", _ctx(tmp_path))
-    expected = [photon_nudging_mfpt(PhotonNudgingParameters(alpha0_deg=45.0, L=L), resolution="coarse").mfpt
-                for L in (3.0, 5.0)]
+    radius = result.settings["fpe_outer_radius"]
+    assert radius == 400.0  # the open plane of the MC, not the 2L + 10 wall (docs/figures.md)
+    expected = [photon_nudging_mfpt(PhotonNudgingParameters(alpha0_deg=45.0, L=L, outer_radius=radius),
+                                    resolution="coarse").mfpt for L in (3.0, 5.0)]
     np.testing.assert_allclose(result.artists["fpe"][45.0].get_ydata(), expected, rtol=1e-12)
     for orientation in ("estimated", "true"):
         mc = result.data["mc"][orientation][45.0]

@@ -86,9 +86,13 @@ def make_5et(ctx: Context) -> FigureResult:
     return FigureResult("5et", fig, artists, data, caption, s)
 
 
+# The MC runs in the open plane (the paper's set-up); the FPE needs an outer wall, placed at 400 sigma where
+# the MFPT no longer depends on it: measured (512 x 128) R_out = 200 / 400 / 800 give 3386 / 3389 / 3389
+# (alpha0 = 15, L = 5), 2004 / 2003 / 2004 (30, 20), 1576 / 1575 / 1576 (45, 10); the old 2L + 10 wall gave
+# 1561, 1780, 1311.
 MFPT_FULL = {"alphas": [15.0, 30.0, 45.0], "L_mc": [5.0, 10.0, 20.0, 30.0], "n": 1000, "dt": 0.05,
              "t_max": 20000.0, "seed": 13, "L_curve": [3.0, 5.0, 7.5, 10.0, 15.0, 20.0, 25.0, 30.0],
-             "resolution": "default"}
+             "resolution": "fine", "fpe_outer_radius": 400.0}
 MFPT_QUICK = {"L_mc": [10.0, 20.0], "n": 40, "dt": 0.1, "t_max": 3000.0, "L_curve": [3.0, 5.0, 10.0, 15.0, 20.0],
               "resolution": "coarse"}
 
@@ -98,7 +102,7 @@ def nudging_mfpt_vs_distance(ctx: Context, s: dict[str, Any]) -> dict[str, Any]:
     from ..models.photon_nudging import photon_nudging_mfpt
 
     data: dict[str, Any] = {"alphas": list(s["alphas"]), "L_mc": list(s["L_mc"]), "L_curve": list(s["L_curve"]),
-                            "mc": {"estimated": {}, "true": {}}, "fpe": {}}
+                            "mc": {"estimated": {}, "true": {}}, "fpe": {}, "fpe_error": {}}
     for alpha in s["alphas"]:
         for orientation in ("estimated", "true"):
             rows = []
@@ -108,8 +112,11 @@ def nudging_mfpt_vs_distance(ctx: Context, s: dict[str, Any]) -> dict[str, Any]:
                 rows.append((mc.mfpt, mc.sem, mc.censored_fraction, mc.restricted_mean))
             data["mc"][orientation][alpha] = {key: [r[i] for r in rows] for i, key in
                                               enumerate(("mfpt", "sem", "censored_fraction", "restricted_mean"))}
-        data["fpe"][alpha] = [photon_nudging_mfpt(PhotonNudgingParameters(alpha0_deg=alpha, L=L),
-                                                  resolution=s["resolution"]).mfpt for L in s["L_curve"]]
+        walled = [PhotonNudgingParameters(alpha0_deg=alpha, L=L, outer_radius=s["fpe_outer_radius"])
+                  for L in s["L_curve"]]
+        solves = [photon_nudging_mfpt(p, resolution=s["resolution"]) for p in walled]
+        data["fpe"][alpha] = [r.mfpt for r in solves]
+        data["fpe_error"][alpha] = [r.grid_error_estimate for r in solves]
     return data
 
 
@@ -167,7 +174,9 @@ def make_6et(ctx: Context) -> FigureResult:
                f"censored at t_max = {s['t_max']:g}δ (at most {100 * censored:.0f} % censored; the MFPT then adds an "
                f"exponential-tail extrapolation to the restricted mean), error bars one standard error.  Lines: "
                f"Fokker-Planck MFPT with the true orientation on (ρ, χ), {s['resolution']} grid, reflecting outer "
-               f"circle at 2L + 10σ (the MC has none).  f0 = 7, τ_R = 65δ, v0 = 0.1σ/δ, capture radius 1σ.  "
+               f"circle at {s['fpe_outer_radius']:g}σ, far enough to be the open plane of the MC (moving it from "
+               f"200σ to 800σ changes the MFPT by < 0.2 %; a wall at 2L + 10σ would lower it by up to 55 %).  "
+               f"f0 = 7, τ_R = 65δ, v0 = 0.1σ/δ, capture radius 1σ.  "
                f"At L = {L:g}σ (δ): " + "; ".join(parts) + ".")
     return FigureResult("6et", fig, artists, data, caption, s)
 
