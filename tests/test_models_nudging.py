@@ -145,6 +145,25 @@ def test_x_y_phi_converges_towards_rho_chi():
     assert gaps[1] < 0.8 * gaps[0]
 
 
+@pytest.mark.slow
+def test_x_y_phi_agrees_with_rho_chi_at_stokes_einstein_translational_noise():
+    """D_T = 0.005 (~ sigma^2 D_R / 3): the layers have a physical width, the circles are cut cells.
+
+    Measured (docs/models.md): n = 100 / 150 / 200 / 256 -> -3.35 / -2.09 / -1.33 / -0.88 % against
+    (rho, chi) 235.43, monotone from below.  The issue's 1 % at n = 256 (1.6 M cells, ~2 min); the
+    coarse grid must be farther off and below (the convergence is real, not a cancellation).
+    """
+    params = _absorbing(d_trans=0.005)
+    ref = mean_first_passage_time(photon_nudging_generator(params, resolution=NudgingResolution(512, 128, 16)),
+                                  {"rho": 20.0}, moments=1).value
+    values = []
+    for n in (100, 256):
+        gen = photon_nudging_generator(params, coords="x,y,phi", resolution=NudgingResolution(16, 32, n))
+        values.append(mean_first_passage_time(gen, {"x": 0.0, "y": 0.0}, moments=1, method="amg").value)
+    assert abs(values[1] / ref - 1.0) < 0.01
+    assert values[0] < values[1] < ref
+
+
 def _absorbing_mc_module():
     import importlib.util
     from pathlib import Path
