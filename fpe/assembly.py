@@ -40,6 +40,7 @@ from .boundary import Absorbing, resolve_boundaries
 from .cutfaces import refit_diffusive_cut_faces
 from .errors import BoundaryError, GridError, NonFiniteError, ParameterError
 from .grid import Grid
+from .lattice import lattice_transport
 from .model import DriftDiffusionModel
 from .schemes import SCHEMES, face_weights
 from .validation import require_choice
@@ -262,6 +263,7 @@ def assemble_generator(
     inactive: RegionMask | None = None,
     scheme: str = "sg",
     region_boundary: str = "staircase",
+    plane_transport: str = "faces",
 ) -> Generator:
     """Assemble the finite-volume generator Q and its sink rates.
 
@@ -301,6 +303,13 @@ def assemble_generator(
         three-point stencil of :mod:`fpe.cutfaces` (Shortley--Weller for
         V = 0: exact for quadratic T).  The generator stays an M-matrix.  Mask
         (array) regions and periodic axes keep the staircase.
+    plane_transport : {"faces", "lattice"}
+        How the drift along axes 0 and 1 is transported.  ``"faces"``: the
+        face fluxes of ``scheme``.  ``"lattice"`` (D = 0 on both axes):
+        jumps to the two of the eight nearest neighbours that bracket the
+        velocity, which removes most of the crosswind numerical diffusion
+        (see :mod:`fpe.lattice`); the other axes keep their face fluxes.
+        The generator's ``scheme`` then reads e.g. ``"sg+lattice"``.
 
     Returns
     -------
@@ -309,6 +318,10 @@ def assemble_generator(
     start = time.perf_counter()
     require_choice("scheme", scheme, SCHEMES)
     require_choice("region_boundary", region_boundary, ("staircase", "crossing"))
+    require_choice("plane_transport", plane_transport, ("faces", "lattice"))
+    if plane_transport == "lattice":
+        return _with_lattice_plane(grid, model, boundaries, absorbing_regions=absorbing_regions, inactive=inactive,
+                                   scheme=scheme, region_boundary=region_boundary, started=start)
     if not isinstance(grid, Grid):
         raise GridError("grid", type(grid).__name__, "an fpe.Grid")
     if tuple(model.coordinates) != grid.names:
@@ -463,3 +476,37 @@ def assemble_generator(
         matrix=matrix, sinks=sinks, grid=grid, active=active, model=model, boundaries=bcs,
         scheme=scheme, has_cross_diffusion=cross, assembly_seconds=time.perf_counter() - start,
     )
+
+
+def _with_lattice_plane(grid: Grid, model: DriftDiffusionModel, boundaries: Mapping[str, Any] | None, *,
+                        absorbing_regions: Mapping[str, RegionMask] | None, inactive: RegionMask | None,
+                        scheme: str, region_boundary: str, started: float) -> Generator:
+    """``plane_transport="lattice"``: the face assembly without the plane's drift, plus the lattice jumps."""
+    if not isinstance(grid, Grid) or grid.ndim < 2:
+        raise ParameterError("plane_transport", "lattice", "a grid with at least two axes",
+                             "the lattice jumps live in the plane of axes 0 and 1")
+    drift = model.drift
+
+    def drift_off_plane(*q: Any) -> tuple[Any, ...]:
+        values = tuple(drift(*q))
+        return (0.0, 0.0, *values[2:])
+
+    off_plane = DriftDiffusionModel(model.coordinates, drift_off_plane, model.diffusion, name=model.name,
+                                    parameters=model.parameters)
+    base = assemble_generator(grid, off_plane, boundaries, absorbing_regions=absorbing_regions, inactive=inactive,
+                              scheme=scheme, region_boundary=region_boundary)
+    masks = _resolve_regions(grid, absorbing_regions)
+    callables = {label: region for label, region in (absorbing_regions or {}).items() if callable(region)}
+    outside = _resolve_regions(grid, {"inactive": inactive})["inactive"].ravel() if inactive is not None else None
+    jumps, jump_sinks = lattice_transport(grid, model, base.boundaries, active=base.active, region_masks=masks,
+                                          region_callables=callables, inactive=outside)
+    sinks = {label: base.sinks.get(label, np.zeros(base.size)) + jump_sinks.get(label, 0.0)
+             for label in (*base.sinks, *(k for k in jump_sinks if k not in base.sinks))}
+    matrix = (base.matrix + jumps).tocsr()
+    matrix.sum_duplicates()
+    matrix.eliminate_zeros()
+    if not np.all(np.isfinite(matrix.data)):
+        raise NonFiniteError("the assembled generator contains NaN or infinity")
+    return Generator(matrix=matrix, sinks=sinks, grid=grid, active=base.active, model=model,
+                     boundaries=base.boundaries, scheme=f"{scheme}+lattice",
+                     has_cross_diffusion=base.has_cross_diffusion, assembly_seconds=time.perf_counter() - started)

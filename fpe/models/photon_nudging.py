@@ -140,14 +140,17 @@ def _clustered_axis(name: str, lower: float, upper: float, center: float, n: int
 
 def photon_nudging_generator(params: PhotonNudgingParameters, *, coords: str = "rho,chi",
                              resolution: str | NudgingResolution = "default", scheme: str = "sg",
-                             region_boundary: str = "crossing") -> Generator:
+                             region_boundary: str = "crossing", plane_transport: str = "faces") -> Generator:
     """Assemble the nudging generator on (rho, chi) or (x, y, phi).
 
     On (x, y, phi) the capture disk (and an absorbing outer circle) are
     absorbing regions whose curved boundary enters the upwind fluxes at its
     exact crossing point (``region_boundary="crossing"``, see
     :func:`fpe.assemble_generator`); a reflecting outer circle is a staircase
-    of inactive cells.
+    of inactive cells.  ``plane_transport="lattice"`` (D_T = 0 only) moves the
+    (x, y) transport to lattice jumps with little crosswind diffusion (see
+    :mod:`fpe.lattice`); measured against (rho, chi) it halves to thirds the
+    error at equal n (docs/models.md).
     """
     res = _resolve(resolution)
     model = photon_nudging_model(params, coords=coords)
@@ -183,9 +186,9 @@ def photon_nudging_generator(params: PhotonNudgingParameters, *, coords: str = "
         # absorb too (reflecting, a D_T = 0 particle would stick there).
         square = {"x": (Absorbing("outer"), Absorbing("outer")), "y": (Absorbing("outer"), Absorbing("outer"))}
         return assemble_generator(grid, model, square, absorbing_regions={"target": disk, "outer": outside},
-                                  scheme=scheme, region_boundary=region_boundary)
+                                  scheme=scheme, region_boundary=region_boundary, plane_transport=plane_transport)
     return assemble_generator(grid, model, {}, absorbing_regions={"target": disk}, inactive=outside, scheme=scheme,
-                              region_boundary=region_boundary)
+                              region_boundary=region_boundary, plane_transport=plane_transport)
 
 
 def _start(coords: str, params: PhotonNudgingParameters) -> dict[str, float]:

@@ -1,0 +1,139 @@
+"""``plane_transport="lattice"``: pure advection in the plane by jumps to bracketing lattice neighbours.
+
+Structure (M-matrix, column sums), exact drift, exact straight-line hitting times into a curved or
+flat absorbing region, the refusals, and the gain over face fluxes on photon nudging (docs/models.md).
+"""
+
+import numpy as np
+import pytest
+
+import fpe
+from fpe.errors import ParameterError
+from fpe.grid import Grid, uniform_axis
+from fpe.lattice import LATTICE_OFFSETS
+
+COLUMN_TOL = 1e-12  # a few hundred ulp of the largest rate, as in tests/test_assembly.py
+
+
+def _plane_model(speed=0.8, d_rot=0.05, d_plane=0.0):
+    def drift(x, y, phi):
+        return speed * np.cos(phi) + 0 * x * y, speed * np.sin(phi) + 0 * x * y, 0 * phi
+
+    def diffusion(x, y, phi):
+        out = {(2, 2): d_rot + 0 * x * y * phi}
+        if d_plane:
+            out[(0, 0)] = d_plane + 0 * x
+        return out
+
+    return fpe.DriftDiffusionModel(("x", "y", "phi"), drift, diffusion)
+
+
+def _grid(n=16, n_phi=8, periodic_x=False):
+    return Grid((uniform_axis("x", -2, 2, n, periodic=periodic_x), uniform_axis("y", -2, 2, n),
+                 uniform_axis("phi", 0, 2 * np.pi, n_phi, periodic=True)))
+
+
+def _disk(x, y, phi):
+    return (x - 0.3) ** 2 + y**2 < 0.49 + 0 * phi
+
+
+def _square(label="edge"):
+    return {"x": (fpe.Absorbing(label), fpe.Absorbing(label)), "y": (fpe.Absorbing(label), fpe.Absorbing(label))}
+
+
+def test_lattice_generator_is_a_conservative_m_matrix():
+    gen = fpe.assemble_generator(_grid(), _plane_model(), _square(), absorbing_regions={"disk": _disk},
+                                 region_boundary="crossing", plane_transport="lattice")
+    assert gen.scheme == "sg+lattice"
+    assert gen.is_m_matrix
+    assert gen.column_sum_residual() < COLUMN_TOL
+    assert set(gen.sinks) == {"edge", "disk"}
+    assert all(np.all(r >= 0.0) for r in gen.sinks.values())
+    assert gen.sinks["disk"].max() > 0.0 and gen.sinks["edge"].max() > 0.0
+
+
+def test_lattice_drift_is_exact_in_the_interior():
+    """The backward operator applied to x and y gives the drift: a E1 + b E2 = V in every interior cell."""
+    model = _plane_model(speed=0.8)
+    gen = fpe.assemble_generator(_grid(n=12, n_phi=12), model, _square(), plane_transport="lattice")
+    x, y, phi = (np.broadcast_to(c, gen.grid.shape).ravel()[gen.active] for c in gen.grid.center_coordinates())
+    interior = (np.abs(x) < 1.5) & (np.abs(y) < 1.5)
+    q_t = gen.matrix.T.tocsr()
+    np.testing.assert_allclose((q_t @ x)[interior], 0.8 * np.cos(phi[interior]), atol=1e-12)
+    np.testing.assert_allclose((q_t @ y)[interior], 0.8 * np.sin(phi[interior]), atol=1e-12)
+
+
+@pytest.mark.parametrize("angle", [0.0, 0.3, np.pi / 4, 1.1, 2.0, 3.5])
+def test_lattice_hitting_time_of_a_half_plane_is_exact(angle):
+    """Constant velocity V at any angle into the region n.x > c: T = (c - n.x)/(n.V), the crossing included.
+
+    Linear T is exact for the lattice generator (exact drift) and for the cut jumps (rate/lambda); no
+    rotation (phi frozen, 1 angle).  Round-off and the 2^-40 bisection only.
+    """
+    v = 0.7 * np.array([np.cos(angle), np.sin(angle)])
+    normal = v / np.linalg.norm(v)
+    c = 1.37
+
+    def drift(x, y, phi):
+        return v[0] + 0 * x * y, v[1] + 0 * x * y, 0 * phi
+
+    model = fpe.DriftDiffusionModel(("x", "y", "phi"), drift, lambda x, y, phi: {(2, 2): 0 * phi})
+    grid = Grid((uniform_axis("x", -6, 6, 41), uniform_axis("y", -6, 6, 37),
+                 uniform_axis("phi", 0.0, 1.0, 1)))  # one frozen heading: no rotation
+
+    def beyond(x, y, phi):
+        return normal[0] * x + normal[1] * y > c + 0 * phi
+
+    gen = fpe.assemble_generator(grid, model, _square(), absorbing_regions={"line": beyond},
+                                 region_boundary="crossing", plane_transport="lattice")
+    t = fpe.mean_first_passage_time(gen, {"x": 0.0, "y": 0.0}, moments=1).field.ravel()[gen.active]
+    x, y = (np.broadcast_to(g, grid.shape).ravel()[gen.active] for g in grid.center_coordinates()[:2])
+    exact = (c - normal[0] * x - normal[1] * y) / (normal @ v)
+    # A lattice path deviates from the straight line by at most its length, so from these cells it cannot
+    # reach the square's absorbing faces (|x|, |y| = 6) before the line.
+    near = (np.abs(x) < 1.5) & (np.abs(y) < 1.5) & (exact * 0.7 < 3.0)
+    assert near.sum() > 20
+    np.testing.assert_allclose(t[near], exact[near], rtol=1e-9, atol=1e-9)
+
+
+def test_lattice_refuses_plane_diffusion_periodic_plane_and_one_axis():
+    with pytest.raises(ParameterError, match="plane_transport"):
+        fpe.assemble_generator(_grid(), _plane_model(d_plane=0.01), _square(), plane_transport="lattice")
+    with pytest.raises(ParameterError, match="plane_transport"):
+        fpe.assemble_generator(_grid(periodic_x=True), _plane_model(), {"y": fpe.Absorbing("edge")},
+                               plane_transport="lattice")
+    one = Grid((uniform_axis("x", 0, 1, 8),))
+    model = fpe.DriftDiffusionModel(("x",), lambda x: (1.0 + 0 * x,), lambda x: {})
+    with pytest.raises(ParameterError, match="plane_transport"):
+        fpe.assemble_generator(one, model, {"x": fpe.Absorbing("end")}, plane_transport="lattice")
+    with pytest.raises(ParameterError, match="plane_transport"):
+        fpe.assemble_generator(_grid(), _plane_model(), _square(), plane_transport="diagonal")
+
+
+def test_reflecting_faces_block_lattice_jumps():
+    """Jumps through a reflecting face are cancelled: no sink, and the mass stays (column sums still zero)."""
+    gen = fpe.assemble_generator(_grid(), _plane_model(), {"x": (fpe.Reflecting(), fpe.Absorbing("right"))},
+                                 plane_transport="lattice")
+    assert set(gen.sinks) == {"right"}
+    assert gen.column_sum_residual() < COLUMN_TOL and gen.is_m_matrix
+    assert len(LATTICE_OFFSETS) == 8
+
+
+def test_lattice_beats_faces_on_photon_nudging():
+    """(x, y, phi) nudging, absorbing circle at 25, n = 50 x 50 x 16, vs (rho, chi) 249.17.
+
+    Measured at 16 angles: faces -10.9 %, lattice -4.3 % (at 32 angles -11.4 / -5.7 %, docs/models.md);
+    asserted: the lattice error is below 0.7 of the faces' error on the same cells.
+    """
+    from fpe.models.parameters import PhotonNudgingParameters
+    from fpe.models.photon_nudging import NudgingResolution, photon_nudging_generator
+
+    params = PhotonNudgingParameters(outer_radius=25.0, outer_boundary="absorbing")
+    ref = 249.17
+    errors = {}
+    for transport in ("faces", "lattice"):
+        gen = photon_nudging_generator(params, coords="x,y,phi", resolution=NudgingResolution(16, 16, 50),
+                                       plane_transport=transport)
+        errors[transport] = abs(fpe.mean_first_passage_time(gen, {"x": 0.0, "y": 0.0}, moments=1,
+                                                            method="amg").value / ref - 1.0)
+    assert errors["lattice"] < 0.7 * errors["faces"], errors
