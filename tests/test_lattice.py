@@ -137,3 +137,16 @@ def test_lattice_beats_faces_on_photon_nudging():
         errors[transport] = abs(fpe.mean_first_passage_time(gen, {"x": 0.0, "y": 0.0}, moments=1,
                                                             method="amg").value / ref - 1.0)
     assert errors["lattice"] < 0.7 * errors["faces"], errors
+
+
+def test_photon_nudging_refuses_lattice_on_rho_chi():
+    from fpe.models.parameters import PhotonNudgingParameters
+    from fpe.models.photon_nudging import photon_nudging_generator
+
+    with pytest.raises(ParameterError, match="plane_transport"):
+        photon_nudging_generator(PhotonNudgingParameters(), coords="rho,chi", plane_transport="lattice")
+    with pytest.raises(ParameterError, match="plane_transport"):
+        photon_nudging_generator(PhotonNudgingParameters(), coords="x,y,phi", plane_transport="diagonal")
+    with pytest.raises(ParameterError, match="plane_transport"):  # D_T > 0: the lattice is for D = 0
+        photon_nudging_generator(PhotonNudgingParameters(d_trans=0.01), coords="x,y,phi",
+                                 resolution="coarse", plane_transport="lattice")

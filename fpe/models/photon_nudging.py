@@ -37,6 +37,7 @@ import numpy as np
 
 from ..assembly import Generator, assemble_generator
 from ..boundary import Absorbing, Reflecting
+from ..errors import ParameterError
 from ..forward import arrival_time_distribution
 from ..grid import Axis, Grid, stretched_axis, uniform_axis
 from ..model import DriftDiffusionModel
@@ -155,6 +156,10 @@ def photon_nudging_generator(params: PhotonNudgingParameters, *, coords: str = "
     res = _resolve(resolution)
     model = photon_nudging_model(params, coords=coords)
     r_c, r_out, L = params.capture_radius, params.effective_outer_radius, params.L
+    require_choice("plane_transport", plane_transport, ("faces", "lattice"))
+    if coords == "rho,chi" and plane_transport != "faces":
+        raise ParameterError("plane_transport", plane_transport, "'faces' on (rho, chi)",
+                             "the lattice jumps are for the (x, y) plane: coords='x,y,phi'")
     if coords == "rho,chi":
         # Cells shrink 16-fold towards the capture radius, where the 1/rho
         # turning of the target direction is fastest; measured: the rho-error
@@ -197,13 +202,15 @@ def _start(coords: str, params: PhotonNudgingParameters) -> dict[str, float]:
 
 def photon_nudging_mfpt(params: PhotonNudgingParameters, *, coords: str = "rho,chi",
                         resolution: str | NudgingResolution = "default", extrapolate: bool = True,
-                        method: str = "auto", moments: int = 2, scheme: str = "sg") -> ModelMFPT:
+                        method: str = "auto", moments: int = 2, scheme: str = "sg",
+                        plane_transport: str = "faces") -> ModelMFPT:
     """Mean capture time of nudging with the true orientation, start (0, 0) with uniform heading.
 
     On (rho, chi) three rho-spacings give a Richardson extrapolation (upwind
     in rho when D_T = 0), and one more solve with half the chi cells gives the
     angular error (second order), added to ``grid_error_estimate``; on
-    (x, y, phi) a single grid is solved.
+    (x, y, phi) a single grid is solved (``plane_transport`` as in
+    :func:`photon_nudging_generator`).
     """
     start = time.perf_counter()
     res = _resolve(resolution)
@@ -216,7 +223,7 @@ def photon_nudging_mfpt(params: PhotonNudgingParameters, *, coords: str = "rho,c
 
     return refined_mfpt(
         lambda factor: photon_nudging_generator(params, coords=coords, resolution=res.coarsened(factor),
-                                                scheme=scheme),
+                                                scheme=scheme, plane_transport=plane_transport),
         _start(coords, params), factors=[4, 2, 1] if extrapolate and coords == "rho,chi" else [1],
         moments=moments, method=method, paper_formula=float("nan"), closure="true-orientation",
         coords=coords, resolution=resolution if isinstance(resolution, str) else "custom", started=start,
