@@ -497,9 +497,8 @@ def _with_lattice_plane(grid: Grid, model: DriftDiffusionModel, boundaries: Mapp
                               scheme=scheme, region_boundary=region_boundary)
     masks = _resolve_regions(grid, absorbing_regions)
     callables = {label: region for label, region in (absorbing_regions or {}).items() if callable(region)}
-    outside = _resolve_regions(grid, {"inactive": inactive})["inactive"].ravel() if inactive is not None else None
     jumps, jump_sinks = lattice_transport(grid, model, base.boundaries, active=base.active, region_masks=masks,
-                                          region_callables=callables, inactive=outside)
+                                          region_callables=callables)
     sinks = {label: base.sinks.get(label, np.zeros(base.size)) + jump_sinks.get(label, 0.0)
              for label in (*base.sinks, *(k for k in jump_sinks if k not in base.sinks))}
     matrix = (base.matrix + jumps).tocsr()

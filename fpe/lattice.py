@@ -25,9 +25,17 @@ rate/lambda, lambda the fraction of the segment before the curve: on a
 straight path the time to the curve is then exact, as for
 ``region_boundary="crossing"``.  Jumps leaving the grid through an absorbing
 face go to its sink the same way (lambda exact).  Jumps into a masked (array)
-region's cell are absorbed at the full rate.  Jumps into inactive cells or
-through a reflecting face are cancelled: the particle waits there, a
-staircase wall.
+region's cell are absorbed at the full rate.  Callable regions always get the
+crossing rule, whatever ``region_boundary`` says; a region thinner than a tenth
+of a jump can slip between the samples.
+
+A jump into an inactive cell, through a reflecting face, or diagonally through
+the corner between two inactive cells is blocked.  A blocked diagonal slides
+along the wall instead: it becomes its two axis components at the same rate
+(their drift is the diagonal's), and a component that is blocked too (the
+wall's normal reaction) is dropped.  Next to a straight wall the sliding speed
+is then the tangential velocity; a curved wall of inactive cells is still a
+staircase.
 """
 
 from __future__ import annotations
@@ -63,6 +71,16 @@ def _extended_centres(centres: FloatArray, index: IntArray) -> FloatArray:
                                                                       inside))
 
 
+def _flat_neighbour(shape: tuple[int, ...], index: tuple[IntArray, ...], cells: IntArray, p: int, q: int) -> IntArray:
+    """Flat index of the cell offset by (p, q) in the plane from each of ``cells``, -1 outside the grid."""
+    t0, t1 = index[0][cells] + p, index[1][cells] + q
+    inside = (t0 >= 0) & (t0 < shape[0]) & (t1 >= 0) & (t1 < shape[1])
+    out = np.full(cells.size, -1)
+    if inside.any():
+        out[inside] = np.ravel_multi_index((t0[inside], t1[inside], *(ix[cells][inside] for ix in index[2:])), shape)
+    return out
+
+
 def _bracketing_rates(u: FloatArray, w: FloatArray, ex: FloatArray, ey: FloatArray) -> tuple[IntArray, IntArray,
                                                                                                 FloatArray, FloatArray]:
     """The two offsets bracketing (u, w) per cell and their rates a, b >= 0 with a E1 + b E2 = (u, w)."""
@@ -82,7 +100,7 @@ def _bracketing_rates(u: FloatArray, w: FloatArray, ex: FloatArray, ey: FloatArr
 
 def lattice_transport(
     grid: Any, model: Any, boundaries: tuple[Any, ...], *, active: IntArray, region_masks: Mapping[str, NDArray],
-    region_callables: Mapping[str, Callable[..., Any]], inactive: NDArray[np.bool_] | None,
+    region_callables: Mapping[str, Callable[..., Any]],
 ) -> tuple[sp.csr_matrix, dict[str, FloatArray]]:
     """The plane-transport part of the generator on the active cells, and its sink rates.
 
@@ -98,8 +116,7 @@ def lattice_transport(
         Flat indices of the active cells (the generator's order).
     region_masks, region_callables : mapping
         Absorbing regions by sink label: every region's cell mask, and the callables of those given as functions.
-    inactive : ndarray of bool or None
-        Flat mask of inactive cells.
+        Cells that are neither active nor in a region are inactive: jumps into them are blocked.
 
     Returns
     -------
@@ -109,6 +126,11 @@ def lattice_transport(
         Absorption rates of the jumps that end in a region or leave through an absorbing face.
     """
     for k in (0, 1):
+        axis = grid.axes[k]
+        if axis.n < 2 or axis.measure != "uniform":
+            raise ParameterError("plane_transport", "lattice",
+                                 f"at least 2 cells and the uniform measure along {axis.name!r}",
+                                 f"{axis.name!r} has {axis.n} cell(s) and measure {axis.measure!r}")
         if any(isinstance(c, Periodic) for c in boundaries[k]):
             raise ParameterError("plane_transport", "lattice", "non-periodic axes 0 and 1",
                                  "the lattice jumps need walls or absorbing faces on the plane's axes")
@@ -141,12 +163,10 @@ def lattice_transport(
     cols: list[IntArray] = []
     vals: list[FloatArray] = []
     n0, n1 = shape[0], shape[1]
-    for d, (p, q) in enumerate(LATTICE_OFFSETS):
-        rate = np.where(first == d, a, 0.0) + np.where(second == d, b, 0.0)
-        cells = np.flatnonzero(rate > 0.0)
-        if cells.size == 0:
-            continue
-        rate = rate[cells]
+
+    def emit(d: int, cells: IntArray, rate: FloatArray) -> NDArray[np.bool_]:
+        """Add the jumps of offset d from ``cells`` at ``rate``; returns which were blocked."""
+        p, q = LATTICE_OFFSETS[d]
         t0, t1 = i0[cells] + p, i1[cells] + q
         dx, dy = ex[d, cells], ey[d, cells]
         point = [c[cells] for c in coords]
@@ -209,11 +229,20 @@ def lattice_transport(
         masked = ~to_region & inside & (dest >= 0)
         masked &= region_of[np.maximum(dest, 0)] >= 0
         leaves = ~to_region & ~inside
-        blocked = ~to_region & inside & ~masked & (position[np.maximum(dest, 0)] < 0)
+        if p != 0 and q != 0:
+            # a diagonal jump through the corner shared by two blocked (or two absorbing) side cells
+            side_a = _flat_neighbour(shape, index, cells, p, 0)
+            side_b = _flat_neighbour(shape, index, cells, 0, q)
+            thin = ~to_region & ~masked & inside & (side_a >= 0) & (side_b >= 0)
+            both_region = thin & (region_of[np.maximum(side_a, 0)] >= 0) & (region_of[np.maximum(side_b, 0)] >= 0)
+            masked |= both_region
+            dest = np.where(both_region, side_a, dest)
+            wall = thin & ~both_region & (position[np.maximum(side_a, 0)] < 0) & (position[np.maximum(side_b, 0)] < 0)
+        else:
+            wall = np.zeros(cells.size, dtype=bool)
+        blocked = ~to_region & inside & ~masked & ((position[np.maximum(dest, 0)] < 0) | wall)
         moving = ~to_region & inside & ~masked & ~blocked
-        if inactive is not None:
-            blocked |= moving & inactive[np.maximum(dest, 0)]
-            moving &= ~blocked
+        blocked |= leaves & ~np.isin(face_sink, [j for j, c in enumerate(face_labels) if isinstance(c, Absorbing)])
         rows.append(position[dest[moving]])
         cols.append(src[moving])
         vals.append(rate[moving])
@@ -236,6 +265,32 @@ def lattice_transport(
         rows.append(src)
         cols.append(src)
         vals.append(-(np.where(moving, rate, 0.0) + out_rate))
+        return blocked
+
+    # Diagonals first: a blocked diagonal jump (a wall, a reflecting face) slides along the wall instead,
+    # as its two axis components at the same rate (their sum is the diagonal's drift); a component that
+    # is blocked too is the wall's normal reaction and is dropped.
+    extra = {d: [] for d in range(len(LATTICE_OFFSETS))}
+    axis_of = {(int(p), int(q)): d for d, (p, q) in enumerate(LATTICE_OFFSETS)}
+    for d, (p, q) in enumerate(LATTICE_OFFSETS):
+        if p == 0 or q == 0:
+            continue
+        rate = np.where(first == d, a, 0.0) + np.where(second == d, b, 0.0)
+        cells = np.flatnonzero(rate > 0.0)
+        if cells.size == 0:
+            continue
+        blocked = emit(d, cells, rate[cells])
+        for component in ((int(p), 0), (0, int(q))):
+            extra[axis_of[component]].append((cells[blocked], rate[cells][blocked]))
+    for d, (p, q) in enumerate(LATTICE_OFFSETS):
+        if p != 0 and q != 0:
+            continue
+        rate = np.where(first == d, a, 0.0) + np.where(second == d, b, 0.0)
+        for cells_x, rate_x in extra[d]:
+            np.add.at(rate, cells_x, rate_x)
+        cells = np.flatnonzero(rate > 0.0)
+        if cells.size:
+            emit(d, cells, rate[cells])
     n = active.size
     matrix = sp.coo_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(n, n)).tocsr()
     return matrix, sinks

@@ -10,7 +10,6 @@ import pytest
 import fpe
 from fpe.errors import ParameterError
 from fpe.grid import Grid, uniform_axis
-from fpe.lattice import LATTICE_OFFSETS
 
 COLUMN_TOL = 1e-12  # a few hundred ulp of the largest rate, as in tests/test_assembly.py
 
@@ -110,13 +109,47 @@ def test_lattice_refuses_plane_diffusion_periodic_plane_and_one_axis():
         fpe.assemble_generator(_grid(), _plane_model(), _square(), plane_transport="diagonal")
 
 
-def test_reflecting_faces_block_lattice_jumps():
-    """Jumps through a reflecting face are cancelled: no sink, and the mass stays (column sums still zero)."""
-    gen = fpe.assemble_generator(_grid(), _plane_model(), {"x": (fpe.Reflecting(), fpe.Absorbing("right"))},
-                                 plane_transport="lattice")
-    assert set(gen.sinks) == {"right"}
+@pytest.mark.parametrize("degrees", [20.0, 40.0, 45.0, 70.0])
+def test_blocked_diagonals_slide_along_a_reflecting_wall(degrees):
+    """Channel 0 < y < 2 with reflecting y faces, velocity at an angle, absorbing at x = 10: T = (10 - x)/V_x.
+
+    A diagonal jump into the wall becomes its two axis components and the normal one is dropped, so the
+    particle slides at the tangential velocity: exact from the start cell (centre x = 0.125).  (Dropping
+    the blocked jump instead gave 13.5 at 20 deg, 65 at 40 deg and a singular generator at 45 deg.)
+    """
+    theta = np.radians(degrees)
+    v = np.array([np.cos(theta), np.sin(theta)])
+    model = fpe.DriftDiffusionModel(("x", "y", "phi"), lambda x, y, phi: (v[0] + 0 * x * y, v[1] + 0 * x * y, 0 * phi),
+                                    lambda x, y, phi: {(2, 2): 0 * phi})
+    grid = Grid((uniform_axis("x", 0, 10, 40), uniform_axis("y", 0, 2, 8), uniform_axis("phi", 0.0, 1.0, 1)))
+    gen = fpe.assemble_generator(grid, model, {"x": (fpe.Reflecting(), fpe.Absorbing("end")),
+                                               "y": (fpe.Reflecting(), fpe.Reflecting())}, plane_transport="lattice")
+    assert set(gen.sinks) == {"end"}
     assert gen.column_sum_residual() < COLUMN_TOL and gen.is_m_matrix
-    assert len(LATTICE_OFFSETS) == 8
+    value = fpe.mean_first_passage_time(gen, {"x": 0.1, "y": 0.1}, moments=1).value
+    assert value == pytest.approx((10.0 - 0.125) / v[0], rel=1e-10)
+
+
+def test_diagonal_jumps_do_not_cross_a_thin_diagonal_wall():
+    """Inactive cells on the anti-diagonal i + j = 9 of a 10 x 10 plane: no rate links its two sides."""
+    model = fpe.DriftDiffusionModel(("x", "y", "phi"), lambda x, y, phi: (1.0 + 0 * x * y, 0.9 + 0 * x * y, 0 * phi),
+                                    lambda x, y, phi: {(2, 2): 0 * phi})
+    grid = Grid((uniform_axis("x", 0, 10, 10), uniform_axis("y", 0, 10, 10), uniform_axis("phi", 0.0, 1.0, 1)))
+    i, j = np.meshgrid(np.arange(10), np.arange(10), indexing="ij")
+    wall = (i + j == 9)[:, :, None]
+    gen = fpe.assemble_generator(grid, model, _square(), inactive=wall, plane_transport="lattice")
+    ii, jj, _ = np.unravel_index(gen.active, grid.shape)
+    below = (ii + jj < 9)
+    coo = gen.matrix.tocoo()
+    off = coo.row != coo.col
+    assert not np.any(below[coo.row[off]] != below[coo.col[off]])
+    assert gen.column_sum_residual() < COLUMN_TOL and gen.is_m_matrix
+
+
+def test_lattice_refuses_a_one_cell_plane_axis():
+    grid = Grid((uniform_axis("x", 0, 1, 10), uniform_axis("y", 0, 1, 1), uniform_axis("phi", 0.0, 1.0, 1)))
+    with pytest.raises(ParameterError, match="at least 2 cells"):
+        fpe.assemble_generator(grid, _plane_model(), _square(), plane_transport="lattice")
 
 
 def test_lattice_beats_faces_on_photon_nudging():

@@ -228,7 +228,7 @@ def make_translational_noise(ctx: Context) -> FigureResult:
         (artists["fpe"][alpha],) = plot_curve(ax, data["d_curve"], data["fpe"][alpha], method="true-orientation",
                                               color=color, label=rf"$\alpha_0={alpha:g}^\circ$")
         mc = data["mc"][alpha]
-        x = np.asarray(data["d_mc"]) + (k - (len(data["alphas"]) - 1) / 2) * shift
+        x = np.asarray(data["d_mc"]) + k * shift  # to the right only: no point at a negative D_T
         artists["mc"][alpha] = plot_mc_points(ax, x, mc["mfpt"], mc["sem"], color=color, marker="*",
                                               markersize=5.0, zorder=3)
     artists["stokes_einstein"] = ax.axvline(stokes_einstein, color="0.5", linestyle=":", linewidth=0.8)
@@ -242,7 +242,8 @@ def make_translational_noise(ctx: Context) -> FigureResult:
     parts = []
     for alpha in data["alphas"]:
         fpe = data["fpe"][alpha]
-        parts.append(f"α0 = {alpha:g}°: FPE {fpe[0]:.0f} at D_T = 0 → {fpe[-1]:.0f} at {data['d_curve'][-1]:g} "
+        parts.append(f"α0 = {alpha:g}°: FPE {fpe[0]:.0f} at D_T = {data['d_curve'][0]:g} → {fpe[-1]:.0f} at "
+                     f"{data['d_curve'][-1]:g} "
                      f"({100 * (fpe[-1] / fpe[0] - 1):+.1f} %); MC " + ", ".join(
                          f"{m:.0f} ± {e:.0f} at {d:.3g}" for m, e, d in
                          zip(data["mc"][alpha]["mfpt"], data["mc"][alpha]["sem"], data["d_mc"], strict=True)))
@@ -251,8 +252,8 @@ def make_translational_noise(ctx: Context) -> FigureResult:
                f"D_T (eq. 1p), L = {s['L']:g}σ, α0 = {', '.join(f'{a:g}' for a in data['alphas'])}° (black, red, "
                f"green).  Lines: Fokker-Planck MFPT on (ρ, χ), {s['resolution']} grid, reflecting outer circle at "
                f"{r_out:g}σ; stars: Monte Carlo with the same circle, {s['n']} particles per point, dt = {s['dt']:g}δ, "
-               f"censored at {s['t_max']:g}δ (at most {100 * censored:.0f} %), one standard error (shifted by "
-               f"±{shift:.2g} in D_T for visibility).  Dotted: the "
+               f"censored at {s['t_max']:g}δ (at most {100 * censored:.0f} %), one standard error (the α0 sets "
+               f"shifted right by {shift:.2g} in D_T for visibility).  Dotted: the "
                f"Stokes-Einstein value σ²D_R/3 = {stokes_einstein:.4f} σ²/δ of a sphere of diameter σ with "
                f"τ_R = {base.tau_r:g}δ.  D_T = 0 is a singular limit (the slope is steepest there): the capture "
                f"disk's kinetic boundary layer.  f0 = 7, v0 = 0.1σ/δ, capture radius 1σ.  " + "; ".join(parts) + ".")
