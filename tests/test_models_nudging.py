@@ -164,6 +164,27 @@ def test_x_y_phi_agrees_with_rho_chi_at_stokes_einstein_translational_noise():
     assert values[0] < values[1] < ref
 
 
+@pytest.mark.slow
+def test_lattice_plane_transport_closes_most_of_the_gap_at_d_t_zero():
+    """D_T = 0, absorbing circle at 25, n = 200^2 x 32: faces -5.2 %, lattice jumps -1.70 % (measured).
+
+    The lattice removes most of the crosswind numerical diffusion in the kinetic layers
+    (docs/models.md: n = 300 / 400 / 500 -> -1.29 / -1.03 / -0.85 %).  Asserted: lattice within 2 %,
+    below 0.4 of the faces' error.
+    """
+    params = _absorbing()
+    ref = mean_first_passage_time(photon_nudging_generator(params, resolution=NudgingResolution(512, 128, 16)),
+                                  {"rho": 20.0}, moments=1).value
+    errors = {}
+    for transport in ("faces", "lattice"):
+        gen = photon_nudging_generator(params, coords="x,y,phi", resolution=NudgingResolution(16, 32, 200),
+                                       plane_transport=transport)
+        value = mean_first_passage_time(gen, {"x": 0.0, "y": 0.0}, moments=1, method="amg").value
+        errors[transport] = abs(value / ref - 1.0)
+    assert errors["lattice"] < 0.02
+    assert errors["lattice"] < 0.4 * errors["faces"]
+
+
 def _absorbing_mc_module():
     import importlib.util
     from pathlib import Path

@@ -150,8 +150,8 @@ def photon_nudging_generator(params: PhotonNudgingParameters, *, coords: str = "
     :func:`fpe.assemble_generator`); a reflecting outer circle is a staircase
     of inactive cells.  ``plane_transport="lattice"`` (D_T = 0 only) moves the
     (x, y) transport to lattice jumps with little crosswind diffusion (see
-    :mod:`fpe.lattice`); measured against (rho, chi) it halves to thirds the
-    error at equal n (docs/models.md).
+    :mod:`fpe.lattice`); measured against (rho, chi) it cuts the error 2-3x
+    at equal n and reaches -0.85 % at n = 500 (docs/models.md).
     """
     res = _resolve(resolution)
     model = photon_nudging_model(params, coords=coords)
