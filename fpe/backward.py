@@ -40,6 +40,19 @@ __all__ = [
 FloatArray = NDArray[np.float64]
 
 
+#: Above this many cells a generator coupling three axes is solved with AMG under ``method="auto"``:
+#: SuperLU's fill grows like n^(4/3) there (measured: photon nudging (x, y, phi) 64^2 x 64 = 2.6e5
+#: cells took > 5 min with SuperLU, AMG-BiCGSTAB seconds).
+DIRECT_LIMIT_3D = 50_000
+
+
+def solver_method(generator: Generator, method: str) -> str:
+    """``method`` with ``"auto"`` resolved for this generator (3-axis problems go to AMG sooner)."""
+    if method == "auto" and sum(n > 1 for n in generator.grid.shape) >= 3 and generator.size > DIRECT_LIMIT_3D:
+        return "amg"
+    return method
+
+
 def resolve_initial(generator: Generator, initial: Any) -> FloatArray:
     """Start probabilities from an array or a coordinate mapping such as ``{"x": 0.0}``."""
     if initial is None:
@@ -90,8 +103,9 @@ def mean_first_passage_time(
     moments : int
         Number of raw moments <tau^n>, n = 1..moments (>= 1).
     method : {"auto", "direct", "iterative", "gmres", "bicgstab", "amg"}
-        Linear solver; ``"auto"`` is SuperLU up to 4e5 cells and AMG-preconditioned
-        BiCGSTAB above; ``"iterative"``/``"gmres"``/``"bicgstab"`` use an ILU preconditioner.
+        Linear solver; ``"auto"`` is SuperLU up to 4e5 cells (5e4 when three axes
+        are coupled) and AMG-preconditioned BiCGSTAB above;
+        ``"iterative"``/``"gmres"``/``"bicgstab"`` use an ILU preconditioner.
     rtol : float
         Required relative residual of every solve (checked; ConvergenceError otherwise).
     wall_diagnostics : bool
@@ -110,7 +124,7 @@ def mean_first_passage_time(
         raise ParameterError("generator", "no sinks", "a generator with an absorbing boundary or region",
                              "the mean first-passage time is infinite without a sink")
     p0 = resolve_initial(generator, initial)
-    solver = make_solver(generator.matrix, method=method, rtol=rtol, **solver_options)
+    solver = make_solver(generator.matrix, method=solver_method(generator, method), rtol=rtol, **solver_options)
     n = generator.size
     fields_: list[FloatArray] = []
     previous = np.ones(n)
@@ -175,5 +189,5 @@ def splitting_probabilities(generator: Generator, initial: Any, **options: Any) 
 def occupation_density(generator: Generator, initial: Any, *, method: str = "auto", rtol: float = 1e-10) -> FloatArray:
     """Expected time spent in each cell before absorption, G = -Q^{-1} P0 (grid shape; NaN in absorbing regions)."""
     p0 = resolve_initial(generator, initial)
-    solver = make_solver(generator.matrix, method=method, rtol=rtol)
+    solver = make_solver(generator.matrix, method=solver_method(generator, method), rtol=rtol)
     return generator.expand(solver.solve(-p0))

@@ -100,6 +100,9 @@ def build_parser() -> argparse.ArgumentParser:
     _add_model_flags(p)
     p.add_argument("--no-extrapolate", dest="extrapolate", action="store_false", default=None,
                    help="solve on the finest grid only")
+    p.add_argument("--plane-transport", dest="plane_transport", choices=("faces", "lattice"),
+                   help="photon nudging on x,y,phi: (x, y) transport by face fluxes (default) or by lattice jumps "
+                        "with little crosswind diffusion (D_T = 0 only)")
     _add_output_flags(p)
 
     p = sub.add_parser("arrival", help="arrival-time distribution (density, survival, CDF) by forward propagation")
@@ -228,7 +231,7 @@ def _finish(args: argparse.Namespace, settings: dict[str, Any], summary: dict[st
 
 def _cmd_mfpt(args: argparse.Namespace) -> int:
     start = time.perf_counter()
-    settings = _settings(args, (*MODEL_DEST, "extrapolate", "out", "force", "json"))
+    settings = _settings(args, (*MODEL_DEST, "extrapolate", "plane_transport", "out", "force", "json"))
     from .models.api import solve_mfpt
 
     result = solve_mfpt(settings)

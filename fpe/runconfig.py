@@ -47,7 +47,7 @@ KEY_TYPES: dict[str, type | tuple[type, ...]] = {
     "dynamics": str, "orientation": str, "clip": str, "n": int, "dt": float, "seed": int,
     "t_max": float, "workers": int, "checkpoint": str,
     "out": str, "force": bool, "json": bool, "quiet": bool, "survival_tol": float, "forward": str,
-    "extrapolate": bool, "strict": bool, "scheduler": str, "kind": str,
+    "extrapolate": bool, "strict": bool, "scheduler": str, "kind": str, "plane_transport": str,
 }
 MODEL_KEYS = ("model", "rotation", "closure", "coords", "resolution", "beta", "v0", "eta0", "tau_r",
               "delay", "d_trans", "L", "x_min", "f0", "alpha0", "capture_radius", "outer_radius",

@@ -21,6 +21,10 @@ from fpe.cli import main
         (["mfpt", "--outer-boundary", "absorbing"], "outer_boundary"),
         (["mc", "--model", "photon-nudging", "--orientation", "true", "--outer-radius", "25",
           "--outer-boundary", "absorbing", "--n", "10"], "outer_boundary"),
+        (["mfpt", "--plane-transport", "lattice"], "plane_transport"),
+        (["mfpt", "--model", "photon-nudging", "--plane-transport", "lattice"], "plane_transport"),
+        (["mfpt", "--model", "photon-nudging", "--coords", "x,y,phi", "--d-trans", "0.01", "--resolution",
+          "coarse", "--plane-transport", "lattice"], "plane_transport"),
     ],
 )
 def test_bad_input_exits_2_naming_the_parameter(argv, name, capsys):

@@ -51,7 +51,11 @@ def solve_mfpt(settings: Mapping[str, Any]) -> Any:
                                  "the nudging solves start with a uniform heading")
         return photon_nudging_mfpt(params, coords=settings.get("coords") or "rho,chi",
                                    resolution=settings.get("resolution") or "default",
-                                   extrapolate=settings.get("extrapolate", True) is not False)
+                                   extrapolate=settings.get("extrapolate", True) is not False,
+                                   plane_transport=settings.get("plane_transport") or "faces")
+    if settings.get("plane_transport") not in (None, "faces"):
+        raise ParameterError("plane_transport", settings["plane_transport"], "'faces' for the optical trap",
+                             "the lattice jumps are for photon nudging on coords x,y,phi")
     from .solve import optical_trap_mfpt
 
     return optical_trap_mfpt(params, closure=settings.get("closure") or "linear", coords=settings.get("coords"),
