@@ -13,7 +13,7 @@ nearest, offsets (p, q) with |p|, |q| <= 1) whose displacements E1, E2 bracket
 V, at rates a, b >= 0 with a E1 + b E2 = V: the drift is exact and the
 generator is an M-matrix.  On square cells the crosswind diffusion becomes
 h |V| sin(2 theta) ||cos theta| - |sin theta||/4: zero along the axes and the
-diagonals, and at most 0.094 h |V| against 0.354 h |V| for the faces (at 45
+diagonals, and at most 0.096 h |V| against 0.354 h |V| for the faces (at 45
 degrees).  The streamwise diffusion grows instead, which matters less where
 the layers are set by grazing paths.  (Reach 2, sixteen directions, was
 measured worse on photon nudging: longer jumps add streamwise diffusion and
