@@ -3,7 +3,9 @@
 * :func:`add_upwind3` / :func:`add_upwind3_outflow` -- the kappa reconstruction of
   ``scheme="sg-upwind3"`` on interior faces and absorbing domain faces;
 * :func:`crossing_distances` -- the distance from an upwind cell centre to the
-  curved boundary of a callable absorbing region, for ``region_boundary="crossing"``.
+  curved boundary of a callable absorbing region, for ``region_boundary="crossing"``;
+* :func:`entry_fraction` -- the bisection behind it, on any segment (also used by
+  :mod:`fpe.lattice`).
 
 Both only *add to* or *rescale* the conservative two-point transfers of the
 assembly, so column sums plus sinks stay zero (see :mod:`fpe.assembly`).
@@ -20,7 +22,7 @@ from numpy.typing import NDArray
 from .grid import Grid
 from .schemes import upwind3_weights
 
-__all__ = ["add_upwind3", "add_upwind3_outflow", "crossing_distances", "shape_along"]
+__all__ = ["add_upwind3", "add_upwind3_outflow", "crossing_distances", "entry_fraction", "shape_along"]
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -103,29 +105,38 @@ def add_upwind3_outflow(triplets: Any, sink: FloatArray, axis: Any, k: int, idx:
         triplets.add(cells_up[use], cells, -rate)
 
 
+def entry_fraction(regions: list[Callable[..., Any] | None], label: IntArray, start: list[FloatArray],
+                   step: list[FloatArray], lo: FloatArray, hi: FloatArray) -> FloatArray:
+    """Fraction along ``start + f * step`` where each point enters region ``regions[label]`` (40 bisections).
+
+    ``start``/``step`` hold one array per grid axis (zeros where the segment does not move); the entry
+    must lie in (lo, hi], with ``hi`` inside the region.  Returns the upper bracket, bounded below by 1e-3.
+    """
+    lo, hi = np.array(lo, dtype=float), np.array(hi, dtype=float)
+    for _ in range(40):
+        mid = 0.5 * (lo + hi)
+        point = [q + mid * dq for q, dq in zip(start, step, strict=True)]
+        inside = np.zeros(label.size, dtype=bool)
+        for i, region in enumerate(regions):
+            sel = label == i
+            if region is not None and sel.any():
+                inside[sel] = np.broadcast_to(region(*[c[sel] for c in point]), (int(sel.sum()),))
+        hi = np.where(inside, mid, hi)
+        lo = np.where(inside, lo, mid)
+    return np.maximum(hi, 1e-3)
+
+
 def crossing_distances(grid: Grid, k: int, regions: list[Callable[..., Any]], region_of: IntArray,
                         up: IntArray, down: IntArray) -> FloatArray:
     """Distance along axis k from each upwind centre to the boundary of the downwind cell's region.
 
-    Bisection (40 halvings) of the region's callable on the segment between
-    the two cell centres, which are outside (up) and inside (down) the region.
+    Bisection of the region's callable on the segment between the two cell
+    centres, which are outside (up) and inside (down) the region.
     """
     axis = grid.axes[k]
     up_index = np.unravel_index(up, grid.shape)
-    coords = [grid.axes[l].centers[up_index[l]] for l in range(grid.ndim)]
-    q_up = axis.centers[up_index[k]]
-    q_down = axis.centers[np.unravel_index(down, grid.shape)[k]]
-    label = region_of[down]
-    lo, hi = np.zeros(up.size), np.ones(up.size)
-    for _ in range(40):
-        mid = 0.5 * (lo + hi)
-        point = list(coords)
-        point[k] = q_up + mid * (q_down - q_up)
-        inside = np.zeros(up.size, dtype=bool)
-        for i, region in enumerate(regions):
-            sel = label == i
-            if sel.any():
-                inside[sel] = np.broadcast_to(region(*[c[sel] for c in point]), (int(sel.sum()),))
-        hi = np.where(inside, mid, hi)
-        lo = np.where(inside, lo, mid)
-    return np.maximum(hi, 1e-3) * np.abs(q_down - q_up)
+    start = [grid.axes[l].centers[up_index[l]] for l in range(grid.ndim)]
+    span = axis.centers[np.unravel_index(down, grid.shape)[k]] - start[k]
+    step = [span if l == k else np.zeros(up.size) for l in range(grid.ndim)]
+    fraction = entry_fraction(regions, region_of[down], start, step, np.zeros(up.size), np.ones(up.size))
+    return fraction * np.abs(span)

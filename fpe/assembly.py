@@ -402,9 +402,7 @@ def assemble_generator(
                         grid, k, rate_lr=rate_lr, rate_rl=rate_rl, lcell=lcell, rcell=rcell, velocity=v_flat,
                         diffusion=np.broadcast_to(dif_int, alpha.shape).ravel(),
                         centre_distance=np.broadcast_to(dist_b, alpha.shape).ravel(),
-                        width=lambda cells, k=k, widths=widths: widths[np.unravel_index(cells, shape)[k]],
-                        regions=regions_callable, region_of=region_of, active_cells=active_cells,
-                        scheme_weights=lambda v, d, s: face_weights(v, d, s, "sg"))
+                        regions=regions_callable, region_of=region_of, active_cells=active_cells)
             triplets.transfer(rcell, lcell, lcell, rate_lr)
             triplets.transfer(lcell, rcell, rcell, rate_rl)
             if scheme == "sg-upwind3":
@@ -499,8 +497,8 @@ def _with_lattice_plane(grid: Grid, model: DriftDiffusionModel, boundaries: Mapp
     callables = {label: region for label, region in (absorbing_regions or {}).items() if callable(region)}
     jumps, jump_sinks = lattice_transport(grid, model, base.boundaries, active=base.active, region_masks=masks,
                                           region_callables=callables)
-    sinks = {label: base.sinks.get(label, np.zeros(base.size)) + jump_sinks.get(label, 0.0)
-             for label in (*base.sinks, *(k for k in jump_sinks if k not in base.sinks))}
+    # The face assembly already has a sink for every region and absorbing face, the jumps' only targets.
+    sinks = {label: rates + jump_sinks.get(label, 0.0) for label, rates in base.sinks.items()}
     matrix = (base.matrix + jumps).tocsr()
     matrix.sum_duplicates()
     matrix.eliminate_zeros()

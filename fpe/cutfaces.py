@@ -33,7 +33,7 @@ from numpy.typing import NDArray
 
 from .advection import crossing_distances
 from .grid import Grid
-from .schemes import bernoulli
+from .schemes import bernoulli, face_weights
 
 __all__ = ["fitted_half_width", "refit_diffusive_cut_faces"]
 
@@ -59,8 +59,8 @@ def fitted_half_width(velocity: FloatArray, diffusion: FloatArray, s: FloatArray
 
 def refit_diffusive_cut_faces(
     grid: Grid, k: int, *, rate_lr: FloatArray, rate_rl: FloatArray, lcell: IntArray, rcell: IntArray,
-    velocity: FloatArray, diffusion: FloatArray, centre_distance: FloatArray, width: Callable[[IntArray], FloatArray],
-    regions: list[Callable[..., Any]], region_of: IntArray, active_cells: NDArray[np.bool_], scheme_weights: Any,
+    velocity: FloatArray, diffusion: FloatArray, centre_distance: FloatArray,
+    regions: list[Callable[..., Any]], region_of: IntArray, active_cells: NDArray[np.bool_],
 ) -> None:
     """Rescale, in place, the rates of cells whose D > 0 face along axis k leads into a callable region.
 
@@ -68,9 +68,8 @@ def refit_diffusive_cut_faces(
     and right -> left, already divided by the upwind cell's width) in the face
     array's C order; ``lcell``/``rcell`` the flat cell indices on each face;
     ``velocity``/``diffusion`` the face values (flattened); ``centre_distance``
-    the centre spacing of each face (flattened); ``width(cells)`` the cells'
-    widths along k; ``scheme_weights(v, d, dist)`` returns the (alpha, gamma)
-    two-point weights.  Cells cut on both sides along k, or whose other
+    the centre spacing of each face (flattened).  The two-point weights are
+    Scharfetter--Gummel's.  Cells cut on both sides along k, or whose other
     neighbour is absorbing or inactive, keep the staircase rates.
     """
     n = grid.axes[k].n
@@ -99,7 +98,7 @@ def refit_diffusive_cut_faces(
         v_towards = sign * velocity[faces]
         d = diffusion[faces]
         m = fitted_half_width(v_towards, d, s, h)
-        alpha, _ = scheme_weights(v_towards, d, s)
-        w = width(up[faces])
+        alpha, _ = face_weights(v_towards, d, s, "sg")
+        w = grid.axes[k].widths[np.unravel_index(up[faces], grid.shape)[k]]
         rate[faces] = alpha / m
         other[opposite] *= w / m

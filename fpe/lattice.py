@@ -47,6 +47,7 @@ import numpy as np
 import scipy.sparse as sp
 from numpy.typing import NDArray
 
+from .advection import entry_fraction
 from .boundary import Absorbing, Periodic
 from .errors import ParameterError
 
@@ -59,7 +60,6 @@ IntArray = NDArray[np.int64]
 LATTICE_OFFSETS = np.array([(1, 0), (1, 1), (0, 1), (-1, 1), (-1, 0), (-1, -1), (0, -1), (1, -1)])
 
 _SAMPLES = np.linspace(0.1, 1.0, 10)  # points tested along a jump for entering a region
-_BISECTIONS = 40
 
 
 def _extended_centres(centres: FloatArray, index: IntArray) -> FloatArray:
@@ -162,7 +162,6 @@ def lattice_transport(
     rows: list[IntArray] = []
     cols: list[IntArray] = []
     vals: list[FloatArray] = []
-    n0, n1 = shape[0], shape[1]
 
     def emit(d: int, cells: IntArray, rate: FloatArray) -> NDArray[np.bool_]:
         """Add the jumps of offset d from ``cells`` at ``rate``; returns which were blocked."""
@@ -186,16 +185,14 @@ def lattice_transport(
                 lam_face[idx] = frac[closer]
                 face_labels.append(boundaries[axis][side])
                 face_sink[idx] = len(face_labels) - 1
-        inside = (t0 >= 0) & (t0 < n0) & (t1 >= 0) & (t1 < n1)
-        dest = np.full(cells.size, -1)
-        dest_index = (np.clip(t0, 0, n0 - 1), np.clip(t1, 0, n1 - 1), *(ix[cells] for ix in index[2:]))
-        dest[inside] = np.ravel_multi_index(tuple(ix[inside] for ix in dest_index), shape)
+        dest = _flat_neighbour(shape, index, cells, p, q)
+        inside = dest >= 0
         # the first callable region met along the segment (sampled), before any face
         lam_region = np.full(cells.size, np.inf)
         region_hit = np.full(cells.size, -1)
         for f in _SAMPLES:
             pending = region_hit < 0
-            if not pending.any() or f > 1.0:
+            if not pending.any():
                 break
             probe = list(point)
             probe[0] = point[0] + f * dx
@@ -209,25 +206,14 @@ def lattice_transport(
                 pending &= ~hit
         bisect = np.flatnonzero(region_hit >= 0)
         if bisect.size:
-            lo = np.maximum(lam_region[bisect] - (_SAMPLES[1] - _SAMPLES[0]), 0.0)
-            hi = lam_region[bisect].copy()
-            for _ in range(_BISECTIONS):
-                mid = 0.5 * (lo + hi)
-                probe = [c[bisect] for c in point]
-                probe[0] = point[0][bisect] + mid * dx[bisect]
-                probe[1] = point[1][bisect] + mid * dy[bisect]
-                inside_region = np.zeros(bisect.size, dtype=bool)
-                for r, region in enumerate(callables):
-                    sel = region_hit[bisect] == r
-                    if region is not None and sel.any():
-                        inside_region[sel] = np.broadcast_to(region(*[c[sel] for c in probe]), (int(sel.sum()),))
-                hi = np.where(inside_region, mid, hi)
-                lo = np.where(inside_region, lo, mid)
-            lam_region[bisect] = np.maximum(hi, 1e-3)
-        src = position[active[cells]]
+            step = [np.zeros(bisect.size) for _ in point]
+            step[0], step[1] = dx[bisect], dy[bisect]
+            lam_region[bisect] = entry_fraction(
+                callables, region_hit[bisect], [c[bisect] for c in point], step,
+                np.maximum(lam_region[bisect] - (_SAMPLES[1] - _SAMPLES[0]), 0.0), lam_region[bisect])
+        src = cells  # cells index the active cells, i.e. the generator rows
         to_region = region_hit >= 0
-        masked = ~to_region & inside & (dest >= 0)
-        masked &= region_of[np.maximum(dest, 0)] >= 0
+        masked = ~to_region & inside & (region_of[np.maximum(dest, 0)] >= 0)
         leaves = ~to_region & ~inside
         if p != 0 and q != 0:
             # a diagonal jump through the corner shared by two blocked (or two absorbing) side cells
