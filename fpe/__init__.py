@@ -36,6 +36,7 @@ _PUBLIC = {
     "first_passage_moments": "fpe.backward",
     "splitting_probabilities": "fpe.backward",
     "occupation_density": "fpe.backward",
+    "finite_difference_mfpt": "fpe.finite_difference",
     "slowest_relaxation_rate": "fpe.spectrum",
     "stationary_distribution": "fpe.spectrum",
     # results
