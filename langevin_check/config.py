@@ -32,6 +32,7 @@ from fpe.validation import (
 
 __all__ = [
     "CLIP_POLICIES",
+    "DEFAULT_CHUNK_SIZE",
     "DYNAMICS",
     "NUDGING_ORIENTATIONS",
     "SimulationConfig",
@@ -47,6 +48,10 @@ CLIP_POLICIES = ("zero", "raise")
 NUDGING_ORIENTATIONS = ("estimated", "true")
 #: Closure law of :mod:`fpe.models.closures` behind each Markov dynamics name.
 CLOSURE_OF_DYNAMICS = {"small-delay": "linear", "self-consistent": "self-consistent"}
+
+#: Default particles per chunk: small enough that n = 1e4 splits into 10 chunks that balance
+#: over 1, 2 or 5 workers; a worker runs all its chunks side by side (langevin_check.engine).
+DEFAULT_CHUNK_SIZE = 1024
 
 # Relative tolerance on delay/dt being an integer: generous enough for decimal
 # step sizes such as 0.01 (1/0.01 = 100.00000000000001), far below one step.
@@ -113,6 +118,9 @@ class SimulationConfig:
         Reflecting wall position (sigma) for the trap dynamics; ``None`` = no wall.
     chunk_size : int
         Particles per independent chunk (fixes the random streams).
+    slots : int
+        Working-set slots per chunk (<= chunk_size); arrived particles' slots are
+        refilled from the chunk's queue.  Part of the streams' layout.
     phi0 : float or None
         Initial in-plane orientation angle (rad); ``None`` = uniform.
     record : int
@@ -131,6 +139,7 @@ class SimulationConfig:
     t_max: float | None
     x_min: float | None
     chunk_size: int
+    slots: int
     phi0: float | None
     record: int
     stride: int
@@ -144,6 +153,10 @@ class SimulationConfig:
         """First particle index and particle count of chunk ``index``."""
         start = index * self.chunk_size
         return start, min(self.chunk_size, self.n - start)
+
+    def chunk_width(self, index: int) -> int:
+        """Working-set slots of chunk ``index``: min(slots, its particle count)."""
+        return min(self.slots, self.chunk_bounds(index)[1])
 
     @property
     def history_steps(self) -> int | None:
@@ -184,7 +197,8 @@ def make_config(
     seed: int,
     t_max: float | None = None,
     x_min: float | None = None,
-    chunk_size: int = 4096,
+    chunk_size: int = DEFAULT_CHUNK_SIZE,
+    slots: int | None = None,
     phi0: float | None = None,
     record: int = 0,
     stride: int = 1,
@@ -222,16 +236,20 @@ def make_config(
             raise ParameterError("x_min", x_min, "< 0 or None",
                                  "the start x = 0 must lie inside the wall")
     chunk_size = require_positive_int("chunk_size", chunk_size)
+    slots = chunk_size if slots is None else require_positive_int("slots", slots)
+    if slots > chunk_size:
+        raise ParameterError("slots", slots, f"<= chunk_size = {chunk_size}",
+                             "a chunk cannot run more slots than it has particles")
     if phi0 is not None:
         phi0 = require_real("phi0", phi0)
     record = require_positive_int("record", record, minimum=0)
-    if record > min(n, chunk_size):
-        raise ParameterError("record", record, f"<= min(n, chunk_size) = {min(n, chunk_size)}",
-                             "trajectories are recorded from the first chunk only")
+    if record > min(n, slots):
+        raise ParameterError("record", record, f"<= min(n, slots) = {min(n, slots)}",
+                             "trajectories are recorded from the first slots of the first chunk only")
     stride = require_positive_int("stride", stride)
     config = SimulationConfig(
         params=params, dynamics=dynamics, orientation=orientation, clip=clip, n=n, dt=dt,
-        seed=seed, t_max=t_max, x_min=x_min, chunk_size=chunk_size, phi0=phi0,
+        seed=seed, t_max=t_max, x_min=x_min, chunk_size=chunk_size, slots=slots, phi0=phi0,
         record=record, stride=stride,
     )
     # Evaluated now so that a non-integral delay/dt fails before any work is scheduled.

@@ -11,10 +11,13 @@ spherical rotation (D_R = ``params.d_rot``).  The start is (0, 0) with the
 history x(t <= 0) = 0, so Delta x(0) = 0 and I(0) = 1.
 
 The delayed position is read from an exact ring buffer of m = delta/dt past
-positions (shape (m, n), one contiguous row per time level): at step k the
-row ``k mod m`` holds x_{k-m}; it is read and then overwritten by x_k.  All
-updates are in place on preallocated arrays and the normals come in blocks,
-so a step allocates nothing (the throughput target is 2e7 particle-steps/s).
+positions (shape (m, W), one contiguous row per time level): at step k the
+row ``k mod m`` holds x_{k-m} of every slot; it is read and then overwritten
+by x_k.  A particle that enters a slot gets a zero column (its history
+x(t <= 0) = 0).  The formulas of a step are
+:func:`~langevin_check.physics.trap_intensity` and
+:func:`~langevin_check.physics.delayed_trap_move`, shared with the compiled
+kernel (:func:`langevin_check.kernels.delayed_trap_kernel`).
 
 Positivity: I < 0 is unphysical (the laser intensity cannot be negative) and
 makes the trap repulsive, after which the delayed equations run away.  With
@@ -31,7 +34,7 @@ from fpe.models.parameters import OpticalTrapParameters
 from .config import steps_per_delay
 from .line_target import LineTargetModel
 from .orientation import make_orientation
-from .streams import NormalBlocks
+from .physics import delayed_trap_move, trap_intensity
 
 __all__ = ["DelayedTrap"]
 
@@ -43,83 +46,75 @@ class DelayedTrap(LineTargetModel):
     ----------
     params : OpticalTrapParameters
         Physical parameters (``rotation`` selects eq. ``bl`` or ``bio1``).
-    n : int
-        Number of particles.
+    width : int
+        Working-set slots.
     dt : float
         Time step (delta); delay/dt must be an integer.
-    rng : numpy.random.Generator
-        The chunk's random stream.
     clip : {"zero", "raise"}
         Negative intensity policy.
     x_min : float or None
         Reflecting wall (sigma).
-    phi0 : float or None
-        Initial orientation angle, None = uniform.
+    initial : ndarray
+        Initial orientations of the group's particles, (1, P) in 2d or (3, P) in 3d.
     """
 
-    def __init__(self, params: OpticalTrapParameters, *, n: int, dt: float,
-                 rng: np.random.Generator, clip: str, x_min: float | None,
-                 phi0: float | None) -> None:
-        orientation = make_orientation(rng, n, params.rotation, params.d_rot, dt, phi0)
-        super().__init__(n=n, dt=dt, target=params.L, rng=rng, clip=clip, x_min=x_min,
-                         orientation=orientation)
+    def __init__(self, params: OpticalTrapParameters, *, width: int, dt: float, clip: str,
+                 x_min: float | None, initial: np.ndarray) -> None:
+        orientation = make_orientation(params.rotation, width, params.d_rot, dt)
+        super().__init__(width=width, dt=dt, target=params.L, clip=clip, x_min=x_min,
+                         orientation=orientation, initial=initial)
         self.m = steps_per_delay(params.delay, dt)
         self.beta = params.beta
         self.v0_dt = params.v0 * dt
         self.eta0_dt = params.eta0 * dt
-        self.noise_amplitude = np.sqrt(2.0 * params.d_trans * dt)
+        self.noise_amplitude = float(np.sqrt(2.0 * params.d_trans * dt))
         self.noisy = params.d_trans > 0.0
         self.rotation_rows = orientation.noise_rows
-        rows = self.rotation_rows + (2 if self.noisy else 0)
-        self.noise = NormalBlocks(rng, rows, n)
-        self.history = np.zeros((self.m, n))
-        self.slot = 0
-        self._allocate_work(n)
+        self.noise_rows = self.rotation_rows + (2 if self.noisy else 0)
+        self.variance = self.noise_amplitude**2
+        self.history = np.zeros((self.m, width))
 
-    def _allocate_work(self, n: int) -> None:
-        self.dx = np.empty(n)
-        self.intensity = np.empty(n)
-        self.tmp = np.empty(n)
+    def _fresh_extra(self, rows: np.ndarray) -> None:
+        self.history[:, rows] = 0.0
 
-    def step_variance(self) -> float:
-        """Variance 2 D_T dt of the x increment (bridge correction)."""
-        return float(self.noise_amplitude**2)
-
-    def step(self) -> None:
+    def step(self, z: np.ndarray, step: int, table) -> None:
         """One Euler--Maruyama step of eq. ``bl`` / ``bio1`` for the whole working set."""
-        z = self.noise.draw()
-        x, y, dx, intensity, tmp = self.x, self.y, self.dx, self.intensity, self.tmp
-        np.copyto(self.x_old, x)
-        delayed = self.history[self.slot]
-        np.subtract(x, delayed, out=dx)
-        np.copyto(delayed, x)
-        self.slot = (self.slot + 1) % self.m
-        np.multiply(dx, self.beta, out=intensity)
-        intensity += 1.0
-        self.clip_intensity(intensity)
+        x = self.x
+        self.x_old = x
+        delayed = self.history[step % self.m]
+        lag = x - delayed
+        delayed[:] = x
+        intensity = self.clip_intensity(trap_intensity(lag, self.beta), table)
+        r = self.rotation_rows
+        zx, zy = (z[r], z[r + 1]) if self.noisy else (0.0, 0.0)
         ori = self.orientation
-        # x: I (v0 e_x - eta0 Dx) dt, written into tmp; dx is reused as scratch.
-        np.multiply(ori.ex, self.v0_dt, out=tmp)
-        np.multiply(dx, self.eta0_dt, out=dx)
-        tmp -= dx
-        tmp *= intensity
-        x += tmp
-        np.multiply(ori.ey, self.v0_dt, out=tmp)
-        np.multiply(y, self.eta0_dt, out=dx)
-        tmp -= dx
-        tmp *= intensity
-        y += tmp
-        if self.noisy:
-            r = self.rotation_rows
-            np.multiply(z[r], self.noise_amplitude, out=tmp)
-            x += tmp
-            np.multiply(z[r + 1], self.noise_amplitude, out=tmp)
-            y += tmp
-        ori.advance(z[: self.rotation_rows])
+        self.x, self.y = delayed_trap_move(x, self.y, lag, intensity, ori.ex, ori.ey, zx, zy,
+                                           self.v0_dt, self.eta0_dt, self.noise_amplitude)
+        ori.advance(z[:r], step)
         self.apply_wall(noisy=self.noisy)
-        self.steps_done += 1
 
     def _compact_extra(self, keep: np.ndarray) -> None:
         self.history = np.ascontiguousarray(self.history[:, keep])
-        self.noise.resize(keep.size)
-        self._allocate_work(keep.size)
+
+    def numba_kernel(self):
+        """The compiled step loop bound to this working set (see :mod:`langevin_check.kernels`)."""
+        from .kernels import compiled
+
+        kernel = compiled()["delayed"]
+        sphere = self.rotation_rows == 3
+
+        def run(table, z, k0, k1, max_steps):
+            ori = self.orientation
+            state = (ori.e[0], ori.e[1], ori.e[2]) if sphere else (ori.phi, ori.ex, ori.ey)
+            fast = True if sphere else ori.fast
+            k, status, finished = kernel(
+                self.x, self.y, self.history, *state, self.initial, sphere, fast, ori.kick, self.beta,
+                self.v0_dt, self.eta0_dt, self.noise_amplitude, self.noisy, self.target,
+                0.0 if self.x_min is None else float(self.x_min), self.x_min is not None,
+                self.clip == "raise", self.dt, table.pid, table.chunk, table.birth, table.active,
+                table.next_pid, table.end_pid, table.offset, table.active_count, table.counts, table.keys,
+                table.arrival, z, k0, k1, max_steps)
+            table.remaining -= finished
+            return k, status
+
+        return run

@@ -1,60 +1,61 @@
-"""The time loop shared by every dynamics: arrivals, censoring, compaction, recording.
+"""The time loop shared by every dynamics: slots, refills, arrivals, censoring, compaction.
 
-A *model* (see :class:`ParticleModel`) owns the state arrays of a working set
-of particles and advances them by one Euler--Maruyama step; this module owns
-everything that is the same for all models:
+Chunks and slots
+    A *chunk* is a fixed set of particles with its own random streams (see
+    :mod:`langevin_check.streams`).  It runs in ``width`` working-set *slots*;
+    when a particle arrives (or is censored) its slot is refilled at once with
+    the chunk's next particle, in ascending slot order, so the working set stays
+    full until the chunk's queue is empty and only its last tail runs narrow.
+    The normals of a chunk come in blocks of shape (block, rows, width), one
+    column per slot; a particle's initial orientation and its bridge uniforms are
+    tied to the particle itself.  A chunk's numbers therefore depend on the
+    seed, its index and the configuration only.
 
-* arrived particles are marked inactive at once (their arrival time is
-  t_n + s dt with the in-step fraction s reported by the model) and the
-  working set is compacted once at least 1/8 of it is inactive, so the cost
-  per step falls as particles arrive while compaction (O(history * n)) stays
-  rare;
-* the run stops at ``t_max`` and the particles still racing are censored
-  (arrival time NaN), never silently dropped;
-* positions are checked every few steps; |x| > 1e12 or a non-finite value of an
-  active particle raises :class:`~fpe.errors.BlowUpError` instead of letting a
-  NaN into the mean.
+Groups
+    One task runs a *group* of chunks side by side in one set of arrays
+    (lockstep), so numpy's per-call overhead during the narrow tails is paid
+    once per group instead of once per chunk.  Every chunk keeps its own slot
+    segment, normal block, queue and compaction schedule, and all chunks of a
+    group start at step 0, so the grouping (a scheduling decision) changes no
+    number.
+
+Per step
+    arrived particles get t = (age + s) dt with the in-step fraction s reported
+    by the model; particles older than t_max are censored (arrival time NaN),
+    never silently dropped.  At block boundaries, a chunk whose queue is empty
+    is compacted once at least 1/8 of its slots are idle.  |x| > 1e12 or a
+    non-finite position of an active particle raises
+    :class:`~fpe.errors.BlowUpError` instead of letting a NaN into the mean.
+
+Backends
+    The numpy backend calls the model's ``step``/``hits`` on the whole working
+    set every step; the numba backend calls the model's compiled kernel once
+    per block (:mod:`langevin_check.kernels`), which runs the same per-particle
+    physics (:mod:`langevin_check.physics`) and the same slot rules.
 """
 
 from __future__ import annotations
 
 import math
+import time
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Protocol
 
 import numpy as np
 
-from fpe.errors import BlowUpError
+from fpe.errors import BlowUpError, NegativeIntensityError
 
-__all__ = ["BLOW_UP_BOUND", "ChunkOutcome", "ParticleModel", "run_particles"]
+__all__ = ["BLOCK", "BLOW_UP_BOUND", "ChunkOutcome", "ChunkSpec", "SlotTable", "run_group"]
 
 #: Positions beyond this magnitude (sigma) count as a run-away simulation.
 BLOW_UP_BOUND = 1e12
+#: Steps per block of normals; compaction and kernel calls happen at block boundaries.
+BLOCK = 32
 _CHECK_EVERY = 16
-_UNLIMITED_STEPS = 10**12
-
-
-class ParticleModel(Protocol):
-    """What :func:`run_particles` needs from a dynamics implementation."""
-
-    active: np.ndarray
-    clipped_steps: int
-    breakdown_steps: int
-
-    def step(self) -> None:
-        """Advance every row by one time step."""
-
-    def arrivals(self) -> tuple[np.ndarray, np.ndarray]:
-        """Active rows that reached the target during the last step, with fraction s."""
-
-    def compact(self, keep: np.ndarray) -> None:
-        """Keep only rows ``keep`` in every state array."""
-
-    def positions(self) -> tuple[np.ndarray, np.ndarray]:
-        """Current x and y arrays of the working set."""
-
-    def angle(self, rows: np.ndarray) -> np.ndarray:
-        """Orientation angle (rad) of the given rows."""
+# Progress callbacks (possibly a queue to the parent process) at most this often.
+_REPORT_EVERY_S = 0.5
+#: Kernel status codes (see langevin_check.kernels).
+STATUS_OK, STATUS_BLOW_UP, STATUS_NEGATIVE = 0, 1, 2
 
 
 @dataclass
@@ -83,10 +84,137 @@ class ChunkOutcome:
     trajectory: dict[str, np.ndarray] | None
 
 
-def _check_bounds(model: ParticleModel, time: float) -> None:
+@dataclass(frozen=True)
+class ChunkSpec:
+    """One chunk of a group: its index, particle count, slot count and streams.
+
+    Attributes
+    ----------
+    index : int
+        Chunk index in the run.
+    size : int
+        Particles in the chunk.
+    width : int
+        Working-set slots of the chunk (<= size).
+    rng : numpy.random.Generator
+        The chunk's stream for initial orientations and normals.
+    key : int
+        The chunk's 64-bit key of the counter-based bridge uniforms.
+    """
+
+    index: int
+    size: int
+    width: int
+    rng: np.random.Generator
+    key: int
+
+
+class SlotTable:
+    """Bookkeeping of a group's slots: which particle sits where, since when, and the queues.
+
+    Attributes (all numpy arrays, shared with the compiled kernels)
+    ----------
+    pid : int64 (W,)
+        Group particle index in each slot (chunk offset + index in chunk).
+    chunk : int64 (W,)
+        Group-local chunk number of each slot.
+    birth : int64 (W,)
+        Step at which the slot's particle started.
+    active : bool (W,)
+        Slot holds a racing particle.
+    next_pid, end_pid, offset : int64 (G,)
+        Next particle to start, end of the chunk's particles, first particle of the chunk.
+    active_count : int64 (G,)
+        Active slots per chunk.
+    counts : int64 (G, 3)
+        Particle-steps, clipped steps, breakdown steps per chunk.
+    keys : uint64 (G,)
+        Bridge-uniform keys.
+    arrival : float (P,)
+        Arrival time of every particle of the group (NaN until arrived).
+    """
+
+    def __init__(self, specs: list[ChunkSpec]) -> None:
+        sizes = np.array([s.size for s in specs], dtype=np.int64)
+        widths = np.array([s.width for s in specs], dtype=np.int64)
+        self.offset = np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(np.int64)
+        self.end_pid = self.offset + sizes
+        self.next_pid = self.offset + widths
+        self.pid = np.concatenate([o + np.arange(w) for o, w in zip(self.offset, widths, strict=True)])
+        self.chunk = np.repeat(np.arange(len(specs), dtype=np.int64), widths)
+        self.birth = np.zeros(self.pid.size, dtype=np.int64)
+        self.active = np.ones(self.pid.size, dtype=bool)
+        self.active_count = widths.copy()
+        self.widths = widths.copy()
+        self.counts = np.zeros((len(specs), 3), dtype=np.int64)
+        self.keys = np.array([s.key for s in specs], dtype=np.uint64)
+        self.arrival = np.full(int(sizes.sum()), np.nan)
+        self.remaining = int(sizes.sum())
+
+    def release(self, rows: np.ndarray, step: int) -> tuple[np.ndarray, np.ndarray]:
+        """Free ``rows`` (ascending) after step ``step``; refill from their chunks' queues.
+
+        Returns the refilled rows and their new particles; the other rows become idle.
+        """
+        refilled, particles = [], []
+        for row in rows.tolist():
+            c = int(self.chunk[row])
+            self.remaining -= 1
+            if self.next_pid[c] < self.end_pid[c]:
+                self.pid[row] = self.next_pid[c]
+                self.next_pid[c] += 1
+                self.birth[row] = step + 1
+                refilled.append(row)
+                particles.append(int(self.pid[row]))
+            else:
+                self.active[row] = False
+                self.active_count[c] -= 1
+        return np.array(refilled, dtype=np.intp), np.array(particles, dtype=np.int64)
+
+    def compaction(self) -> np.ndarray | None:
+        """Rows to keep if a chunk with an empty queue has >= 1/8 idle slots, else None."""
+        idle = self.widths - self.active_count
+        due = (self.next_pid == self.end_pid) & (self.widths > 0) & (8 * idle >= self.widths)
+        if not due.any():
+            return None
+        keep = self.active | ~due[self.chunk]
+        rows = np.flatnonzero(keep)
+        for name in ("pid", "chunk", "birth", "active"):
+            setattr(self, name, getattr(self, name)[rows])
+        self.widths = np.bincount(self.chunk, minlength=self.widths.size).astype(np.int64)
+        return rows
+
+
+class _GroupNoise:
+    """Block of normals (block, rows, W) assembled from every chunk's own stream and slot columns."""
+
+    def __init__(self, specs: list[ChunkSpec], rows: int) -> None:
+        self.rngs = [s.rng for s in specs]
+        self.rows = rows
+        self.buffer = np.empty((0, 0, 0))
+
+    def draw(self, widths: np.ndarray) -> np.ndarray:
+        total = int(widths.sum())
+        if self.buffer.shape != (BLOCK, self.rows, total):
+            self.buffer = np.empty((BLOCK, self.rows, total))
+        if self.rows == 0 or total == 0:
+            return self.buffer
+        if len(self.rngs) == 1:
+            self.rngs[0].standard_normal(out=self.buffer)
+            return self.buffer
+        start = 0
+        for rng, width in zip(self.rngs, widths.tolist(), strict=True):
+            if width:
+                # Each chunk's block has its own (block, rows, width) layout, whatever its neighbours.
+                self.buffer[:, :, start:start + width] = rng.standard_normal((BLOCK, self.rows, width))
+            start += width
+        return self.buffer
+
+
+def _check_bounds(model, active: np.ndarray, time: float) -> None:
     for name, values in zip(("x", "y"), model.positions(), strict=True):
         if not np.all(np.abs(values) <= BLOW_UP_BOUND):
-            bad = ~(np.abs(values) <= BLOW_UP_BOUND) & model.active
+            bad = ~(np.abs(values) <= BLOW_UP_BOUND) & active
             if bad.any():
                 raise BlowUpError(
                     f"{name} of {int(bad.sum())} particle(s) left |{name}| <= {BLOW_UP_BOUND:g} "
@@ -95,70 +223,119 @@ def _check_bounds(model: ParticleModel, time: float) -> None:
                 )
 
 
-def run_particles(model: ParticleModel, *, n: int, dt: float, t_max: float | None,
-                  record: int = 0, stride: int = 1) -> ChunkOutcome:
-    """Advance ``model`` until every particle arrived or t_max, collecting arrival times.
+def _raise_for_status(status: int, model, step: int) -> None:
+    if status == STATUS_BLOW_UP:
+        raise BlowUpError(f"a particle left |x|, |y| <= {BLOW_UP_BOUND:g} or became non-finite by "
+                          f"t = {step * model.dt:g}; reduce dt or beta, or use clip='zero' for the intensity")
+    if status == STATUS_NEGATIVE:
+        raise NegativeIntensityError(
+            f"intensity factor 1 + beta*(x(t) - x(t - delta)) < 0 at t = {step * model.dt:g} "
+            "(clip='raise'); use clip='zero' or a smaller beta")
+
+
+def _numpy_step(model, table: SlotTable, z: np.ndarray, step: int, max_steps: int | None,
+                snapshot: Callable[[np.ndarray], None] | None) -> None:
+    model.step(z, step, table)
+    rows, fraction = model.hits(step, table)
+    if rows.size:
+        table.arrival[table.pid[rows]] = ((step - table.birth[rows]) + fraction) * model.dt
+    if snapshot is not None:
+        # Recorded before the slots are freed: arrived particles show NaN, censored ones their last position.
+        snapshot(rows)
+    if max_steps is not None:
+        old = np.flatnonzero(table.active & (table.birth <= step + 1 - max_steps))
+        old = np.setdiff1d(old, rows, assume_unique=True)
+        rows = np.concatenate([rows, old])
+    if rows.size:
+        rows = np.sort(rows)
+        refilled, particles = table.release(rows, step)
+        if refilled.size:
+            model.fresh(refilled, particles)
+
+
+def run_group(model, specs: list[ChunkSpec], *, t_max: float | None, backend: str = "numpy",
+              record: int = 0, stride: int = 1,
+              progress: Callable[[int], None] | None = None) -> list[ChunkOutcome]:
+    """Advance a group of chunks until every particle arrived or was censored.
 
     Parameters
     ----------
-    model : ParticleModel
-        Initialised working set of ``n`` particles.
-    n : int
-        Number of particles.
-    dt : float
-        Time step (delta).
+    model
+        Dynamics object of :mod:`langevin_check.delayed`, ``markov`` or ``nudging``,
+        sized for ``sum(s.width for s in specs)`` slots, all rows fresh.
+    specs : list of ChunkSpec
+        The group's chunks, in slot order.
     t_max : float or None
-        Censoring time (delta); None = run until all arrived.
+        Censoring age (delta); None = run until all arrived.
+    backend : {"numpy", "numba"}
+        Resolved backend (see :func:`langevin_check.kernels.resolve_backend`).
     record : int
-        Record the trajectories of particles 0 .. record-1.
+        Record the trajectories of particles 0 .. record-1 (specs[0] must be chunk 0).
     stride : int
-        Record every ``stride`` steps.
+        Recording stride (steps).
+    progress : callable, optional
+        Called with the number of particles finished since the last call (at most every 0.5 s).
     """
-    ids = np.arange(n)
-    arrival = np.full(n, np.nan)
-    remaining = n
-    particle_steps = 0
-    max_steps = _UNLIMITED_STEPS if t_max is None else math.floor(t_max / dt + 1e-9)
+    dt = model.dt
+    table = SlotTable(specs)
+    model.fresh(np.arange(table.pid.size), table.pid.copy())
+    noise = _GroupNoise(specs, model.noise_rows)
+    max_steps = None if t_max is None else max(1, math.floor(t_max / dt + 1e-9))
     samples: list[tuple[float, np.ndarray, np.ndarray, np.ndarray]] = []
 
-    def snapshot(time: float) -> None:
-        rows = np.flatnonzero((ids < record) & model.active)
+    def snapshot(time: float, arrived: np.ndarray | None = None) -> None:
+        tracked = (table.pid < record) & table.active & (table.birth == 0)
+        if arrived is not None:
+            tracked[arrived] = False
+        rows = np.flatnonzero(tracked)
         x, y = model.positions()
         frame = np.full((3, record), np.nan)
-        frame[0, ids[rows]] = x[rows]
-        frame[1, ids[rows]] = y[rows]
-        frame[2, ids[rows]] = model.angle(rows)
+        frame[0, table.pid[rows]] = x[rows]
+        frame[1, table.pid[rows]] = y[rows]
+        frame[2, table.pid[rows]] = model.angle(rows)
         samples.append((time, *frame))
 
+    kernel = model.kernel if backend == "numba" else None
     if record:
         snapshot(0.0)
-    step = 0
-    while remaining and step < max_steps:
-        model.step()
-        particle_steps += remaining
-        rows, fraction = model.arrivals()
-        if rows.size:
-            arrival[ids[rows]] = (step + fraction) * dt
-            model.active[rows] = False
-            remaining -= rows.size
+    step, reported, next_report = 0, table.remaining, time.monotonic() + _REPORT_EVERY_S
+    while table.remaining:
+        if step % BLOCK == 0:
+            keep = table.compaction()
+            if keep is not None:
+                model.compact(keep)
+            block = noise.draw(table.widths)
+            if progress is not None and reported != table.remaining and time.monotonic() > next_report:
+                progress(reported - table.remaining)
+                reported, next_report = table.remaining, time.monotonic() + _REPORT_EVERY_S
+        if kernel is not None:
+            step_end, status = kernel(table, block, step, step + BLOCK,
+                                      -1 if max_steps is None else max_steps)
+            _raise_for_status(status, model, step_end)
+            step = step_end
+            continue
+        table.counts[:, 0] += table.active_count
+        due = record and (step + 1) % stride == 0
+        _numpy_step(model, table, block[step % BLOCK], step, max_steps,
+                    (lambda arrived, t=(step + 1) * dt: snapshot(t, arrived)) if due else None)
         step += 1
-        if record and step % stride == 0:
-            snapshot(step * dt)
         if step % _CHECK_EVERY == 0:
-            _check_bounds(model, step * dt)
-        inactive = ids.size - remaining
-        if remaining and 8 * inactive >= ids.size:
-            keep = np.flatnonzero(model.active)
-            model.compact(keep)
-            ids = ids[keep]
-    _check_bounds(model, step * dt)
-    trajectory = None
-    if record:
-        trajectory = {
-            "t": np.array([s[0] for s in samples]),
-            "x": np.array([s[1] for s in samples]),
-            "y": np.array([s[2] for s in samples]),
-            "phi": np.array([s[3] for s in samples]),
-        }
-    return ChunkOutcome(arrival, int(model.clipped_steps), int(particle_steps),
-                        int(model.breakdown_steps), trajectory)
+            _check_bounds(model, table.active, step * dt)
+    _check_bounds(model, table.active, step * dt)
+    if progress is not None and reported != table.remaining:
+        progress(reported - table.remaining)
+    outcomes = []
+    for c, spec in enumerate(specs):
+        start = int(table.offset[c])
+        trajectory = None
+        if record and c == 0:
+            trajectory = {
+                "t": np.array([s[0] for s in samples]),
+                "x": np.array([s[1] for s in samples]),
+                "y": np.array([s[2] for s in samples]),
+                "phi": np.array([s[3] for s in samples]),
+            }
+        steps, clipped, breakdown = (int(v) for v in table.counts[c])
+        outcomes.append(ChunkOutcome(table.arrival[start:start + spec.size].copy(), clipped, steps,
+                                     breakdown, trajectory))
+    return outcomes

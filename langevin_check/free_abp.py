@@ -20,7 +20,10 @@ from fpe.errors import ParameterError
 from fpe.models.parameters import FreeABPParameters
 from fpe.validation import require_positive, require_positive_int, require_real
 
-from .orientation import make_orientation
+from .engine import BLOCK
+from .kernels import resolve_backend
+from .orientation import initial_orientations, make_orientation
+from .physics import free_abp_move
 from .streams import NormalBlocks, chunk_generator
 
 __all__ = ["FreeABPMoments", "simulate_free_abp"]
@@ -55,36 +58,47 @@ class FreeABPMoments:
 
 
 def _chunk_sums(params: FreeABPParameters, size: int, dt: float, steps: int, stride: int,
-                rng: np.random.Generator, phi0: float | None) -> np.ndarray:
-    orientation = make_orientation(rng, size, params.rotation, params.d_rot, dt, phi0)
+                rng: np.random.Generator, phi0: float | None, backend: str) -> np.ndarray:
+    orientation = make_orientation(params.rotation, size, params.d_rot, dt)
+    orientation.fresh(np.arange(size), initial_orientations(rng, size, params.rotation, phi0))
     noisy = params.d_trans > 0.0
     rows = orientation.noise_rows
-    noise = NormalBlocks(rng, rows + (2 if noisy else 0), size)
-    amplitude = np.sqrt(2.0 * params.d_trans * dt)
+    noise = NormalBlocks(rng, rows + (2 if noisy else 0), size, block=BLOCK)
+    amplitude = float(np.sqrt(2.0 * params.d_trans * dt))
+    v0_dt = params.v0 * dt
     x, y = np.zeros(size), np.zeros(size)
     sums = np.zeros((steps // stride + 1, 6))  # sum x, x^2, y, y^2, r^2, r^4
+    if backend == "numba":
+        from .kernels import compiled
+
+        kernel = compiled()["free-abp"]
+        sphere = rows == 3
+        state = (orientation.e[0], orientation.e[1], orientation.e[2]) if sphere else (
+            orientation.phi, orientation.ex, orientation.ey)
+        for k0 in range(0, steps, BLOCK):
+            block = noise.draw_block()
+            kernel(x, y, *state, sphere, True if sphere else orientation.fast, orientation.kick, v0_dt, amplitude,
+                   noisy, sums, stride, block, k0, min(steps, k0 + BLOCK))
+        return sums
 
     def accumulate(level: int) -> None:
         r2 = x * x + y * y
         sums[level] = (x.sum(), (x * x).sum(), y.sum(), (y * y).sum(), r2.sum(), (r2 * r2).sum())
 
     accumulate(0)
-    for step in range(1, steps + 1):
+    for step in range(steps):
         z = noise.draw()
-        x += params.v0 * dt * orientation.ex
-        y += params.v0 * dt * orientation.ey
-        if noisy:
-            x += amplitude * z[rows]
-            y += amplitude * z[rows + 1]
-        orientation.advance(z[:rows])
-        if step % stride == 0:
-            accumulate(step // stride)
+        zx, zy = (z[rows], z[rows + 1]) if noisy else (0.0, 0.0)
+        x, y = free_abp_move(x, y, orientation.ex, orientation.ey, zx, zy, v0_dt, amplitude)
+        orientation.advance(z[:rows], step)
+        if (step + 1) % stride == 0:
+            accumulate((step + 1) // stride)
     return sums
 
 
 def simulate_free_abp(params: FreeABPParameters, *, n: int, dt: float, t_max: float, seed: int,
                       stride: int = 1, phi0: float | None = 0.0,
-                      chunk_size: int = 4096) -> FreeABPMoments:
+                      chunk_size: int = 4096, backend: str = "auto") -> FreeABPMoments:
     """Mean position and MSD of free ABPs started at the origin.
 
     Parameters
@@ -105,6 +119,9 @@ def simulate_free_abp(params: FreeABPParameters, *, n: int, dt: float, t_max: fl
         Initial angle (rad); default 0 (the setting of eq. ``mean``); None = uniform.
     chunk_size : int
         Particles per independent stream.
+    backend : {"auto", "numpy", "numba"}
+        Time loop (see :func:`~langevin_check.simulate_first_passage`); the
+        moments agree to round-off (the sums are accumulated in a different order).
     """
     if not isinstance(params, FreeABPParameters):
         raise ParameterError("params", type(params).__name__, "FreeABPParameters")
@@ -117,11 +134,13 @@ def simulate_free_abp(params: FreeABPParameters, *, n: int, dt: float, t_max: fl
         raise ParameterError("seed", seed, "an integer >= 0")
     if phi0 is not None:
         phi0 = require_real("phi0", phi0)
+    backend = resolve_backend(backend)
     steps = int(np.floor(t_max / dt + 1e-9))
     total = None
     for index, start in enumerate(range(0, n, chunk_size)):
         size = min(chunk_size, n - start)
-        sums = _chunk_sums(params, size, dt, steps, stride, chunk_generator(seed, index), phi0)
+        sums = _chunk_sums(params, size, dt, steps, stride, chunk_generator(seed, index), phi0,
+                           backend)
         total = sums if total is None else total + sums
     mean = total / n
     denominator = max(n - 1, 1)

@@ -2,9 +2,9 @@
 
 Subclasses (:mod:`langevin_check.delayed`, :mod:`langevin_check.markov`)
 implement :meth:`LineTargetModel.step`; this base class provides arrival
-detection (linear interpolation plus the Brownian-bridge test of
-:mod:`langevin_check.first_passage`), the intensity-clipping bookkeeping and
-working-set compaction of the arrays it owns.
+detection (linear interpolation plus the Brownian-bridge test, formulas in
+:mod:`langevin_check.physics`), the intensity-clipping bookkeeping, fresh
+particles for refilled slots and working-set compaction of the arrays it owns.
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ import numpy as np
 
 from fpe.errors import NegativeIntensityError
 
-from .first_passage import bridge_crossings, line_crossings, reflect_at_wall
+from .physics import BRIDGE_REACH, bridge_probability, bridge_uniform, line_fraction, wall_mirror, wall_stop
 
 __all__ = ["LineTargetModel"]
 
@@ -23,86 +23,94 @@ class LineTargetModel:
 
     Parameters
     ----------
-    n : int
-        Number of particles.
+    width : int
+        Working-set slots.
     dt : float
         Time step (delta).
     target : float
         Target line position L (sigma).
-    rng : numpy.random.Generator
-        Stream for the bridge-acceptance uniforms.
     clip : {"zero", "raise"}
         Negative intensity policy.
     x_min : float or None
         Reflecting wall (sigma), None for none.
     orientation : DiskOrientation, SphereOrientation or None
         Orientation process (None for the coarse-grained model).
+    initial : ndarray, shape (k, P) or None
+        Initial orientation of every particle of the group (see
+        :func:`langevin_check.orientation.initial_orientations`).
     """
 
-    def __init__(self, *, n: int, dt: float, target: float, rng: np.random.Generator,
-                 clip: str, x_min: float | None, orientation=None) -> None:
-        self.n = n
+    def __init__(self, *, width: int, dt: float, target: float, clip: str, x_min: float | None,
+                 orientation=None, initial: np.ndarray | None = None) -> None:
         self.dt = dt
         self.target = target
-        self.rng = rng
         self.clip = clip
         self.x_min = x_min
         self.orientation = orientation
-        self.x = np.zeros(n)
-        self.y = np.zeros(n)
-        self.x_old = np.zeros(n)
-        self.active = np.ones(n, dtype=bool)
-        self._hit = np.empty(n, dtype=bool)
-        self._negative = np.empty(n, dtype=bool)
-        self.steps_done = 0
-        self.clipped_steps = 0
-        self.breakdown_steps = 0
+        self.initial = initial
+        self.x = np.zeros(width)
+        self.y = np.zeros(width)
+        self.x_old = np.zeros(width)
+        self.variance: float | np.ndarray = 0.0
+        self.kernel = None
 
     # --- hooks for subclasses -------------------------------------------------
-    def step_variance(self) -> float | np.ndarray:
-        """sigma^2 dt of the x increment of the last step (0 without translational noise)."""
-        return 0.0
+    def _fresh_extra(self, rows: np.ndarray) -> None:
+        """Reset subclass-owned state of refilled rows."""
 
     def _compact_extra(self, keep: np.ndarray) -> None:
         """Compact subclass-owned arrays."""
 
     # --- shared machinery -----------------------------------------------------
-    def clip_intensity(self, intensity: np.ndarray) -> None:
-        """Apply the clip policy to the intensity factor in place and count clipped rows."""
-        np.less(intensity, 0.0, out=self._negative)
-        if not self._negative.any():
-            return
-        self._negative &= self.active
-        count = int(np.count_nonzero(self._negative))
-        if count and self.clip == "raise":
-            raise NegativeIntensityError(
-                f"intensity factor 1 + beta*(x(t) - x(t - delta)) < 0 for {count} particle(s) "
-                f"at t = {self.steps_done * self.dt:g} (clip='raise'); use clip='zero' or a "
-                "smaller beta"
-            )
-        self.clipped_steps += count
-        np.maximum(intensity, 0.0, out=intensity)
+    def fresh(self, rows: np.ndarray, particles: np.ndarray) -> None:
+        """Start group particles ``particles`` at (0, 0) in slots ``rows``."""
+        self.x[rows] = 0.0
+        self.y[rows] = 0.0
+        if self.orientation is not None:
+            self.orientation.fresh(rows, self.initial[:, particles])
+        self._fresh_extra(rows)
+
+    def clip_intensity(self, intensity: np.ndarray, table) -> np.ndarray:
+        """Apply the clip policy to the intensity factor, counting clipped active rows per chunk."""
+        negative = intensity < 0.0
+        if negative.any():
+            negative &= table.active
+            count = int(np.count_nonzero(negative))
+            if count and self.clip == "raise":
+                raise NegativeIntensityError(
+                    f"intensity factor 1 + beta*(x(t) - x(t - delta)) < 0 for {count} particle(s) "
+                    "(clip='raise'); use clip='zero' or a smaller beta"
+                )
+            table.counts[:, 1] += np.bincount(table.chunk[negative], minlength=table.counts.shape[0])
+        return np.maximum(intensity, 0.0)
 
     def apply_wall(self, *, noisy: bool) -> None:
         """Reflect at x_min if a wall is configured."""
         if self.x_min is not None:
-            reflect_at_wall(self.x, self.x_min, noisy=noisy)
+            self.x = wall_mirror(self.x, self.x_min) if noisy else wall_stop(self.x, self.x_min)
 
-    def arrivals(self) -> tuple[np.ndarray, np.ndarray]:
-        """Rows that reached x = L during the last step and the in-step fraction."""
-        np.greater_equal(self.x, self.target, out=self._hit)
-        if self._hit.any():
-            rows, fraction = line_crossings(self.x_old, self.x, self.target, self.active)
-        else:
-            rows, fraction = np.empty(0, dtype=np.intp), np.empty(0)
-        variance = self.step_variance()
-        if np.any(np.asarray(variance) > 0.0):
-            candidates = self.active & ~self._hit
-            bridge_rows, bridge_fraction = bridge_crossings(
-                self.rng, self.x_old, self.x, self.target, variance, candidates)
-            if bridge_rows.size:
-                rows = np.concatenate([rows, bridge_rows])
-                fraction = np.concatenate([fraction, bridge_fraction])
+    def hits(self, step: int, table) -> tuple[np.ndarray, np.ndarray]:
+        """Active rows that reached x = L during step ``step`` and the in-step fraction."""
+        x, x_old, target = self.x, self.x_old, self.target
+        rows = np.flatnonzero(x >= target)
+        rows = rows[table.active[rows]]
+        fraction = line_fraction(x_old[rows], x[rows], target)
+        variance = np.asarray(self.variance)
+        largest = float(variance.max()) if variance.size else 0.0
+        if largest > 0.0:
+            near = np.flatnonzero(x > target - BRIDGE_REACH * np.sqrt(largest))
+            var = np.broadcast_to(variance, x.shape)[near]
+            reach = target - BRIDGE_REACH * np.sqrt(var)
+            near_ok = table.active[near] & (x[near] < target) & (var > 0.0) & (x[near] > reach) & (x_old[near] > reach)
+            near, var = near[near_ok], var[near_ok]
+            if near.size:
+                chunk = table.chunk[near]
+                particle = (table.pid[near] - table.offset[chunk]).astype(np.uint64)
+                age = (step - table.birth[near]).astype(np.uint64)
+                u = bridge_uniform(table.keys[chunk], particle, age)
+                bridged = near[u < bridge_probability(x_old[near], x[near], target, var)]
+                rows = np.concatenate([rows, bridged])
+                fraction = np.concatenate([fraction, np.full(bridged.size, 0.5)])
         return rows, fraction
 
     def positions(self) -> tuple[np.ndarray, np.ndarray]:
@@ -117,13 +125,11 @@ class LineTargetModel:
 
     def compact(self, keep: np.ndarray) -> None:
         """Keep only rows ``keep``; the working set shrinks to keep.size."""
-        self.n = keep.size
         self.x = self.x[keep]
         self.y = self.y[keep]
         self.x_old = self.x_old[keep]
-        self.active = self.active[keep]
-        self._hit = np.empty(self.n, dtype=bool)
-        self._negative = np.empty(self.n, dtype=bool)
+        if isinstance(self.variance, np.ndarray):
+            self.variance = self.variance[keep]
         if self.orientation is not None:
             self.orientation.compact(keep)
         self._compact_extra(keep)

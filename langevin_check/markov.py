@@ -40,13 +40,16 @@ from fpe.models.parameters import OpticalTrapParameters
 
 from .line_target import LineTargetModel
 from .orientation import make_orientation
-from .streams import NormalBlocks
+from .physics import coarse_grained_move
 
 __all__ = ["ClosureTrap", "CoarseGrainedTrap"]
 
 
 class ClosureTrap(LineTargetModel):
-    """Working set of a Markov closure of the delayed trap.
+    """Working set of a Markov closure of the delayed trap (numpy backend only).
+
+    The closure laws of :mod:`fpe.models.closures` are numpy functions of the
+    parameter object, so this dynamics has no compiled kernel.
 
     Parameters
     ----------
@@ -54,41 +57,33 @@ class ClosureTrap(LineTargetModel):
         Physical parameters.
     closure : {"linear", "self-consistent"}
         Closure name of :mod:`fpe.models.closures`.
-    n, dt, rng, clip, x_min, phi0
+    width, dt, clip, x_min, initial
         As for :class:`langevin_check.delayed.DelayedTrap`.
     """
 
-    def __init__(self, params: OpticalTrapParameters, *, closure: str, n: int, dt: float,
-                 rng: np.random.Generator, clip: str, x_min: float | None,
-                 phi0: float | None) -> None:
-        orientation = make_orientation(rng, n, params.rotation, params.d_rot, dt, phi0)
-        super().__init__(n=n, dt=dt, target=params.L, rng=rng, clip=clip, x_min=x_min,
-                         orientation=orientation)
+    def __init__(self, params: OpticalTrapParameters, *, closure: str, width: int, dt: float,
+                 clip: str, x_min: float | None, initial: np.ndarray) -> None:
+        orientation = make_orientation(params.rotation, width, params.d_rot, dt)
+        super().__init__(width=width, dt=dt, target=params.L, clip=clip, x_min=x_min,
+                         orientation=orientation, initial=initial)
         self.params = params
         self.law = closure_law(closure, params)
         self.count_breakdown = closure == "self-consistent"
         self.noisy = params.d_trans > 0.0
         self.rotation_rows = orientation.noise_rows
-        self.noise = NormalBlocks(rng, self.rotation_rows + (2 if self.noisy else 0), n)
+        self.noise_rows = self.rotation_rows + (2 if self.noisy else 0)
         self.sqrt_dt = np.sqrt(dt)
         self.y_noise_amplitude = np.sqrt(2.0 * params.d_trans * dt)
-        self._variance: float | np.ndarray = 0.0
 
-    def step_variance(self) -> float | np.ndarray:
-        """n(e_x)^2 dt of the last step (bridge correction)."""
-        return self._variance
-
-    def step(self) -> None:
-        """One Ito Euler--Maruyama step of the closure equations."""
-        z = self.noise.draw()
+    def step(self, z: np.ndarray, step: int, table) -> None:
+        """One Ito Euler--Maruyama step of the closure equations; sets the bridge variance n(e_x)^2 dt."""
         law, p, dt = self.law, self.params, self.dt
         ex, ey = self.orientation.ex, self.orientation.ey
-        np.copyto(self.x_old, self.x)
-        intensity = law.intensity(ex)
-        self.clip_intensity(intensity)
+        self.x_old = self.x
+        intensity = self.clip_intensity(law.intensity(ex), table)
         if self.count_breakdown:
-            self.breakdown_steps += int(np.count_nonzero(
-                self_consistent_breakdown(ex, p) & self.active))
+            broken = self_consistent_breakdown(ex, p) & table.active
+            table.counts[:, 2] += np.bincount(table.chunk[broken], minlength=table.counts.shape[0])
         force = p.v0 * ey - p.eta0 * self.y
         dx = law.x_velocity(ex) * dt
         dy = intensity * force * dt
@@ -98,17 +93,11 @@ class ClosureTrap(LineTargetModel):
             kick = z[r] * self.sqrt_dt
             dx += amplitude * kick
             dy += law.y_intensity_noise(ex) * force * kick + self.y_noise_amplitude * z[r + 1]
-            self._variance = amplitude * amplitude * dt
-        self.x += dx
-        self.y += dy
-        self.orientation.advance(z[: self.rotation_rows])
+            self.variance = amplitude * amplitude * dt
+        self.x = self.x + dx
+        self.y = self.y + dy
+        self.orientation.advance(z[: self.rotation_rows], step)
         self.apply_wall(noisy=self.noisy)
-        self.steps_done += 1
-
-    def _compact_extra(self, keep: np.ndarray) -> None:
-        self.noise.resize(keep.size)
-        if isinstance(self._variance, np.ndarray):
-            self._variance = self._variance[keep]
 
 
 class CoarseGrainedTrap(LineTargetModel):
@@ -118,30 +107,40 @@ class CoarseGrainedTrap(LineTargetModel):
     ----------
     params : OpticalTrapParameters
         Physical parameters (drift and diffusion via :mod:`fpe.models.closures`).
-    n, dt, rng, x_min
+    width, dt, x_min
         As for :class:`langevin_check.delayed.DelayedTrap`.
     """
 
-    def __init__(self, params: OpticalTrapParameters, *, n: int, dt: float,
-                 rng: np.random.Generator, clip: str, x_min: float | None) -> None:
-        super().__init__(n=n, dt=dt, target=params.L, rng=rng, clip=clip, x_min=x_min)
+    noise_rows = 2
+
+    def __init__(self, params: OpticalTrapParameters, *, width: int, dt: float, clip: str,
+                 x_min: float | None) -> None:
+        super().__init__(width=width, dt=dt, target=params.L, clip=clip, x_min=x_min)
         self.drift_dt = coarse_grained_drift(params) * dt
-        self.amplitude = np.sqrt(2.0 * coarse_grained_diffusion(params) * dt)
+        self.amplitude = float(np.sqrt(2.0 * coarse_grained_diffusion(params) * dt))
         self.eta0_dt = params.eta0 * dt
-        self.noise = NormalBlocks(rng, 2, n)
+        self.variance = self.amplitude**2
 
-    def step_variance(self) -> float:
-        """2 D_eff dt (bridge correction)."""
-        return float(self.amplitude**2)
-
-    def step(self) -> None:
+    def step(self, z: np.ndarray, step: int, table) -> None:
         """One Euler--Maruyama step of eq. ``flf``."""
-        z = self.noise.draw()
-        np.copyto(self.x_old, self.x)
-        self.x += self.drift_dt + self.amplitude * z[0]
-        self.y += -self.eta0_dt * self.y + self.amplitude * z[1]
+        self.x_old = self.x
+        self.x, self.y = coarse_grained_move(self.x, self.y, z[0], z[1], self.drift_dt, self.eta0_dt,
+                                             self.amplitude)
         self.apply_wall(noisy=self.amplitude > 0.0)
-        self.steps_done += 1
 
-    def _compact_extra(self, keep: np.ndarray) -> None:
-        self.noise.resize(keep.size)
+    def numba_kernel(self):
+        """The compiled step loop bound to this working set (see :mod:`langevin_check.kernels`)."""
+        from .kernels import compiled
+
+        kernel = compiled()["coarse-grained"]
+
+        def run(table, z, k0, k1, max_steps):
+            k, status, finished = kernel(
+                self.x, self.y, self.drift_dt, self.eta0_dt, self.amplitude, self.target,
+                0.0 if self.x_min is None else float(self.x_min), self.x_min is not None, self.dt,
+                table.pid, table.chunk, table.birth, table.active, table.next_pid, table.end_pid,
+                table.offset, table.active_count, table.counts, table.keys, table.arrival, z, k0, k1, max_steps)
+            table.remaining -= finished
+            return k, status
+
+        return run

@@ -8,7 +8,8 @@ Paper eqs. ``vectors``, ``alpa``, ``hvectors``, ``velot``, ``1p``:
     \dot y = v(\alpha)\sin\phi + \sqrt{2D_T}\,\xi_{T,y},\quad
     \dot\phi = \sqrt{2 D_R}\,\xi_R,
 
-with v = ``params.motility(alpha)`` and alpha the angle between the heading
+with v = :func:`~langevin_check.physics.nudging_motility` (equal to
+``params.motility``) at alpha = :func:`~langevin_check.physics.heading_angle` and alpha the angle between the heading
 estimate and r_T = (L - x, -y):
 
 * ``orientation="estimated"``: the heading is p = r(t) - r(t - delta), read
@@ -20,8 +21,8 @@ While |p| = 0 the angle is undefined and the laser gives no boost, v = v0
 so p(0) = 0; from the first step on, p = r(t) - r(0) is non-zero.
 
 Absorption: the step segment from r_n to r_{n+1} entering the disk of radius
-``params.capture_radius`` around B; the arrival time is interpolated linearly
-along the segment.  There is no Brownian-bridge correction for the disk (the
+``params.capture_radius`` around B (:func:`~langevin_check.physics.disk_entry`);
+the arrival time is interpolated linearly along the segment.  There is no Brownian-bridge correction for the disk (the
 paper's case D_T = 0 needs none).
 
 Outer wall: the plane is unbounded (the paper's setting) unless
@@ -41,9 +42,8 @@ from fpe.errors import ParameterError
 from fpe.models.parameters import PhotonNudgingParameters
 
 from .config import steps_per_delay
-from .first_passage import disk_crossings
 from .orientation import make_orientation
-from .streams import NormalBlocks
+from .physics import disk_entry, free_abp_move, heading_angle, nudging_motility, outer_wall_radius
 
 __all__ = ["NudgedParticles"]
 
@@ -57,94 +57,87 @@ class NudgedParticles:
         Physical parameters.
     orientation : {"estimated", "true"}
         Heading used by the controller.
-    n : int
-        Number of particles.
+    width : int
+        Working-set slots.
     dt : float
         Time step (delta); for "estimated", delay/dt must be an integer.
-    rng : numpy.random.Generator
-        The chunk's random stream.
-    phi0 : float or None
-        Initial orientation angle, None = uniform.
+    initial : ndarray, shape (1, P)
+        Initial orientation angle of every particle of the group.
     """
 
-    def __init__(self, params: PhotonNudgingParameters, *, orientation: str, n: int, dt: float,
-                 rng: np.random.Generator, phi0: float | None) -> None:
+    def __init__(self, params: PhotonNudgingParameters, *, orientation: str, width: int, dt: float,
+                 initial: np.ndarray) -> None:
         self.params = params
         self.estimated = orientation == "estimated"
-        self.n = n
         self.dt = dt
-        self.rotation = make_orientation(rng, n, "2d", params.d_rot, dt, phi0)
+        self.initial = initial
+        self.rotation = make_orientation("2d", width, params.d_rot, dt)
         self.noisy = params.d_trans > 0.0
-        self.noise = NormalBlocks(rng, 1 + (2 if self.noisy else 0), n)
-        self.noise_amplitude = np.sqrt(2.0 * params.d_trans * dt)
-        self.x, self.y = np.zeros(n), np.zeros(n)
-        self.x_old, self.y_old = np.zeros(n), np.zeros(n)
-        self.active = np.ones(n, dtype=bool)
-        self.clipped_steps = 0
-        self.breakdown_steps = 0
+        self.noise_rows = 1 + (2 if self.noisy else 0)
+        self.noise_amplitude = float(np.sqrt(2.0 * params.d_trans * dt))
+        self.x, self.y = np.zeros(width), np.zeros(width)
+        self.x_old, self.y_old = np.zeros(width), np.zeros(width)
+        self.kernel = None
         if params.outer_boundary != "reflecting":
             raise ParameterError("outer_boundary", params.outer_boundary, "'reflecting' for the Monte Carlo",
                                  "the Langevin nudging simulation has no absorbing outer circle; "
                                  "compare the absorbing case between the (rho, chi) and (x, y, phi) solves")
         self.outer_radius = None if params.outer_radius is None else float(params.outer_radius)
-        if self.estimated:
-            self.m = steps_per_delay(params.delay, dt)
-            self.history_x = np.zeros((self.m, n))
-            self.history_y = np.zeros((self.m, n))
-            self.slot = 0
+        self.m = steps_per_delay(params.delay, dt) if self.estimated else 1
+        self.history_x = np.zeros((self.m, width))
+        self.history_y = np.zeros((self.m, width))
 
-    def _heading(self) -> tuple[np.ndarray, np.ndarray]:
+    def fresh(self, rows: np.ndarray, particles: np.ndarray) -> None:
+        """Start group particles ``particles`` at (0, 0) with the history r(t <= 0) = 0 in slots ``rows``."""
+        self.x[rows] = 0.0
+        self.y[rows] = 0.0
+        self.history_x[:, rows] = 0.0
+        self.history_y[:, rows] = 0.0
+        self.rotation.fresh(rows, self.initial[:, particles])
+
+    def _heading(self, step: int) -> tuple[np.ndarray, np.ndarray]:
         if not self.estimated:
             return self.rotation.ex, self.rotation.ey
-        delayed_x, delayed_y = self.history_x[self.slot], self.history_y[self.slot]
+        delayed_x, delayed_y = self.history_x[step % self.m], self.history_y[step % self.m]
         px, py = self.x - delayed_x, self.y - delayed_y
         delayed_x[:] = self.x
         delayed_y[:] = self.y
-        self.slot = (self.slot + 1) % self.m
         return px, py
 
-    def motility(self) -> np.ndarray:
-        """v(alpha) of eq. ``velot`` for the current state (v0 where alpha is undefined)."""
-        hx, hy = self._heading()
-        tx, ty = self.params.L - self.x, -self.y
-        norm = np.sqrt((hx * hx + hy * hy) * (tx * tx + ty * ty))
-        defined = norm > 0.0
-        with np.errstate(divide="ignore", invalid="ignore"):
-            cosine = np.where(defined, (hx * tx + hy * ty) / np.where(defined, norm, 1.0), -1.0)
-        # alpha = pi where the heading is undefined: motility() then gives no boost.
-        alpha = np.arccos(np.clip(cosine, -1.0, 1.0))
-        return self.params.motility(alpha)
-
-    def step(self) -> None:
+    def step(self, z: np.ndarray, step: int, table=None) -> None:
         """One Euler--Maruyama step of eq. ``1p``."""
-        z = self.noise.draw()
-        speed = self.motility() * self.dt
-        np.copyto(self.x_old, self.x)
-        np.copyto(self.y_old, self.y)
-        self.x += speed * self.rotation.ex
-        self.y += speed * self.rotation.ey
-        if self.noisy:
-            self.x += self.noise_amplitude * z[1]
-            self.y += self.noise_amplitude * z[2]
-        self.rotation.advance(z[:1])
+        p = self.params
+        hx, hy = self._heading(step)
+        speed = nudging_motility(heading_angle(hx, hy, self.x, self.y, p.L), p.v0, p.f0, p.alpha0) * self.dt
+        self.x_old, self.y_old = self.x, self.y
+        zx, zy = (z[1], z[2]) if self.noisy else (0.0, 0.0)
+        self.x, self.y = free_abp_move(self.x, self.y, self.rotation.ex, self.rotation.ey, zx, zy, speed,
+                                       self.noise_amplitude)
+        self.rotation.advance(z[:1], step)
         if self.outer_radius is not None:
             self._reflect_at_outer_wall()
 
     def _reflect_at_outer_wall(self) -> None:
         dx, dy = self.x - self.params.L, self.y
         rho = np.sqrt(dx * dx + dy * dy)
-        out = rho > self.outer_radius
-        if not np.any(out):
+        out = np.flatnonzero(rho > self.outer_radius)
+        if out.size == 0:
             return
-        target = 2.0 * self.outer_radius - rho[out] if self.noisy else np.full(int(out.sum()), self.outer_radius)
-        scale = np.maximum(target, 0.0) / rho[out]
+        scale = outer_wall_radius(rho[out], self.outer_radius, self.noisy) / rho[out]
         self.x[out] = self.params.L + dx[out] * scale
         self.y[out] = dy[out] * scale
 
-    def arrivals(self) -> tuple[np.ndarray, np.ndarray]:
-        """Rows whose last step entered the capture disk, and the entry fraction."""
-        return disk_crossings(self.x_old, self.y_old, self.x, self.y, (self.params.L, 0.0),
-                              self.params.capture_radius, self.active)
+    def hits(self, step: int, table) -> tuple[np.ndarray, np.ndarray]:
+        """Active rows whose last step entered the capture disk, and the entry fraction."""
+        p = self.params
+        x_old, y_old, x, y = self.x_old, self.y_old, self.x, self.y
+        # Cheap pre-selection: only segments starting within radius + step length can hit.
+        fx, fy, dx, dy = x_old - p.L, y_old, x - x_old, y - y_old
+        near = np.flatnonzero(fx * fx + fy * fy <= (p.capture_radius + np.sqrt(dx * dx + dy * dy)) ** 2)
+        near = near[table.active[near]]
+        inside, s = disk_entry(x_old[near], y_old[near], x[near], y[near], p.L, 0.0, p.capture_radius)
+        hit = inside | ((s >= 0.0) & (s <= 1.0))
+        return near[hit], np.where(inside[hit], 0.0, s[hit])
 
     def positions(self) -> tuple[np.ndarray, np.ndarray]:
         """Current (x, y)."""
@@ -156,11 +149,28 @@ class NudgedParticles:
 
     def compact(self, keep: np.ndarray) -> None:
         """Keep only rows ``keep``."""
-        self.n = keep.size
-        for name in ("x", "y", "x_old", "y_old", "active"):
+        for name in ("x", "y", "x_old", "y_old"):
             setattr(self, name, getattr(self, name)[keep])
-        if self.estimated:
-            self.history_x = np.ascontiguousarray(self.history_x[:, keep])
-            self.history_y = np.ascontiguousarray(self.history_y[:, keep])
+        self.history_x = np.ascontiguousarray(self.history_x[:, keep])
+        self.history_y = np.ascontiguousarray(self.history_y[:, keep])
         self.rotation.compact(keep)
-        self.noise.resize(keep.size)
+
+    def numba_kernel(self):
+        """The compiled step loop bound to this working set (see :mod:`langevin_check.kernels`)."""
+        from .kernels import compiled
+
+        kernel = compiled()["nudging"]
+        p = self.params
+
+        def run(table, z, k0, k1, max_steps):
+            ori = self.rotation
+            k, status, finished = kernel(
+                self.x, self.y, self.history_x, self.history_y, ori.phi, ori.ex, ori.ey, self.initial,
+                ori.fast, ori.kick, self.estimated, p.L, p.v0, p.f0, p.alpha0, p.capture_radius,
+                -1.0 if self.outer_radius is None else self.outer_radius, self.noise_amplitude, self.noisy,
+                self.dt, table.pid, table.chunk, table.birth, table.active, table.next_pid, table.end_pid,
+                table.active_count, table.counts, table.arrival, z, k0, k1, max_steps)
+            table.remaining -= finished
+            return k, status
+
+        return run

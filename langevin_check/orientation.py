@@ -6,16 +6,28 @@ Euler--Maruyama step is exact (additive noise); e = (cos phi, sin phi).
 Spherical rotation (eqs. ``eq:3D``, ``bio1``):
 :math:`\dot{\bf e} = \sqrt{2D_R}\,{\bf e}\times\xi_r`.
 Each step rotates e by the random rotation vector
-:math:`\omega = \sqrt{2 D_R\,dt}\,(\xi_1,\xi_2,\xi_3)` with Rodrigues' formula, which
-keeps |e| = 1 to round-off and reproduces <e(t).e(0)> = exp(-2 D_R t) = exp(-t/tau_r).
+:math:`\omega = \sqrt{2 D_R\,dt}\,(\xi_1,\xi_2,\xi_3)` with Rodrigues' formula
+(:func:`langevin_check.physics.rotate_sphere`), which keeps |e| = 1 to
+round-off and reproduces <e(t).e(0)> = exp(-2 D_R t) = exp(-t/tau_r).
 Only e_x and e_y drive the in-plane motion.
+
+Initial orientations are drawn per particle when a chunk is created
+(:func:`initial_orientations`), so a particle that enters a working-set slot
+late starts from its own orientation whatever slot or step it gets.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["DiskOrientation", "SphereOrientation", "make_orientation"]
+from .physics import rotate_disk, rotate_sphere
+
+__all__ = ["DiskOrientation", "SphereOrientation", "initial_orientations", "make_orientation"]
+
+#: Disk rotation: e is recomputed from phi every this many steps (see DiskOrientation).
+RESYNC_EVERY = 256
+#: Disk rotation: kicks sqrt(2 D_R dt) above this use exact cos/sin every step.
+FAST_KICK_LIMIT = 0.05
 
 
 class DiskOrientation:
@@ -23,8 +35,8 @@ class DiskOrientation:
 
     Parameters
     ----------
-    phi : ndarray, shape (n,)
-        Initial angles (rad).
+    width : int
+        Number of working-set rows.
     d_rot : float
         Rotational diffusion constant D_R (1/delta).
     dt : float
@@ -34,62 +46,38 @@ class DiskOrientation:
     -----
     phi is advanced exactly.  Instead of evaluating cos and sin of phi every
     step (the costliest part of a trap step), e is rotated by the increment
-    a = sqrt(2 D_R dt) xi with cos a ~ 1 - a^2/2 + a^4/24 and sin a ~ a - a^3/6.
+    a = sqrt(2 D_R dt) xi with :func:`~langevin_check.physics.rotate_disk`.
     The rotation angle then errs by O(a^5/120) per step (~1e-11 for the
     paper's D_R dt = 1.5e-4) and |e| drifts by O(a^6), so e is recomputed
-    from phi every 256 steps.  For kick sizes sqrt(2 D_R dt) > 0.05 the exact
-    cos/sin are used every step.
+    from phi after every 256th step of the run (the same steps for every row
+    and both backends).  For kicks sqrt(2 D_R dt) > 0.05 the exact cos/sin
+    are used every step.
     """
 
     noise_rows = 1
-    _RESYNC_EVERY = 256
-    _FAST_KICK_LIMIT = 0.05
 
-    def __init__(self, phi: np.ndarray, d_rot: float, dt: float) -> None:
-        self.phi = np.array(phi, dtype=float)
+    def __init__(self, width: int, d_rot: float, dt: float) -> None:
         self.kick = float(np.sqrt(2.0 * d_rot * dt))
-        self.fast = self.kick <= self._FAST_KICK_LIMIT
-        self._steps = 0
-        self._allocate(self.phi.size)
-        self._resync()
+        self.fast = self.kick <= FAST_KICK_LIMIT
+        self.phi = np.zeros(width)
+        self.ex = np.ones(width)
+        self.ey = np.zeros(width)
 
-    def _allocate(self, n: int) -> None:
-        self.ex = np.empty(n)
-        self.ey = np.empty(n)
-        self._a = np.empty(n)
-        self._a2 = np.empty(n)
-        self._cos = np.empty(n)
-        self._sin = np.empty(n)
-        self._tmp = np.empty(n)
+    def fresh(self, rows: np.ndarray, initial: np.ndarray) -> None:
+        """Start rows ``rows`` from the initial angles ``initial`` (shape (1, k))."""
+        self.phi[rows] = initial[0]
+        self.ex[rows] = np.cos(initial[0])
+        self.ey[rows] = np.sin(initial[0])
 
-    def _resync(self) -> None:
-        np.cos(self.phi, out=self.ex)
-        np.sin(self.phi, out=self.ey)
-
-    def advance(self, normals: np.ndarray) -> None:
-        """Advance by one step with ``normals`` of shape (1, n)."""
-        a, a2, c, s, tmp = self._a, self._a2, self._cos, self._sin, self._tmp
-        np.multiply(normals[0], self.kick, out=a)
+    def advance(self, normals: np.ndarray, step: int) -> None:
+        """Advance step ``step`` (0-based) with ``normals`` of shape (1, n)."""
+        a = normals[0] * self.kick
         self.phi += a
-        self._steps += 1
-        if not self.fast or self._steps % self._RESYNC_EVERY == 0:
-            self._resync()
-            return
-        np.multiply(a, a, out=a2)
-        np.multiply(a2, 1.0 / 24.0, out=c)
-        c -= 0.5
-        c *= a2
-        c += 1.0
-        np.multiply(a2, -1.0 / 6.0, out=s)
-        s += 1.0
-        s *= a
-        ex, ey = self.ex, self.ey
-        np.multiply(ey, s, out=tmp)
-        ey *= c
-        np.multiply(ex, s, out=a2)
-        ey += a2
-        ex *= c
-        ex -= tmp
+        if not self.fast or (step + 1) % RESYNC_EVERY == 0:
+            self.ex = np.cos(self.phi)
+            self.ey = np.sin(self.phi)
+        else:
+            self.ex, self.ey = rotate_disk(self.ex, self.ey, a)
 
     def angle(self, rows: np.ndarray) -> np.ndarray:
         """In-plane orientation angle (rad, unwrapped) of the given rows."""
@@ -97,10 +85,7 @@ class DiskOrientation:
 
     def compact(self, keep: np.ndarray) -> None:
         """Keep only the rows ``keep`` (working-set compaction)."""
-        self.phi = self.phi[keep]
-        ex, ey = self.ex[keep], self.ey[keep]
-        self._allocate(keep.size)
-        self.ex[:], self.ey[:] = ex, ey
+        self.phi, self.ex, self.ey = self.phi[keep], self.ex[keep], self.ey[keep]
 
 
 class SphereOrientation:
@@ -108,8 +93,8 @@ class SphereOrientation:
 
     Parameters
     ----------
-    e : ndarray, shape (3, n)
-        Initial unit vectors.
+    width : int
+        Number of working-set rows.
     d_rot : float
         Rotational diffusion constant D_R = 1/(2 tau_r) (1/delta).
     dt : float
@@ -118,9 +103,10 @@ class SphereOrientation:
 
     noise_rows = 3
 
-    def __init__(self, e: np.ndarray, d_rot: float, dt: float) -> None:
-        self.e = np.array(e, dtype=float)
-        self.kick = np.sqrt(2.0 * d_rot * dt)
+    def __init__(self, width: int, d_rot: float, dt: float) -> None:
+        self.kick = float(np.sqrt(2.0 * d_rot * dt))
+        self.e = np.zeros((3, width))
+        self.e[0] = 1.0
 
     @property
     def ex(self) -> np.ndarray:
@@ -132,20 +118,15 @@ class SphereOrientation:
         """y-component of e."""
         return self.e[1]
 
-    def advance(self, normals: np.ndarray) -> None:
+    def fresh(self, rows: np.ndarray, initial: np.ndarray) -> None:
+        """Start rows ``rows`` from the unit vectors ``initial`` (shape (3, k))."""
+        self.e[:, rows] = initial
+
+    def advance(self, normals: np.ndarray, step: int) -> None:
         """Rotate e by omega = kick * normals (shape (3, n))."""
-        omega = normals * self.kick
-        theta2 = np.einsum("ij,ij->j", omega, omega)
-        theta = np.sqrt(theta2)
-        cos_t = np.cos(theta)
-        # theta > 0 with probability one; the floor only guards the division.
-        safe = np.maximum(theta, 1e-300)
-        sin_over = np.sin(theta) / safe
-        one_minus_cos_over = (1.0 - cos_t) / np.maximum(theta2, 1e-300)
+        k = self.kick
         e = self.e
-        cross = np.cross(omega, e, axis=0)
-        dot = np.einsum("ij,ij->j", omega, e)
-        self.e = e * cos_t + cross * sin_over + omega * (dot * one_minus_cos_over)
+        self.e = np.array(rotate_sphere(e[0], e[1], e[2], normals[0] * k, normals[1] * k, normals[2] * k))
 
     def angle(self, rows: np.ndarray) -> np.ndarray:
         """Azimuth atan2(e_y, e_x) of the given rows (rad)."""
@@ -153,22 +134,29 @@ class SphereOrientation:
 
     def compact(self, keep: np.ndarray) -> None:
         """Keep only the rows ``keep``."""
-        self.e = self.e[:, keep]
+        self.e = np.ascontiguousarray(self.e[:, keep])
 
 
-def make_orientation(rng: np.random.Generator, n: int, rotation: str, d_rot: float, dt: float,
-                     phi0: float | None):
-    """Initial orientations: uniform on the circle/sphere, or pointing along angle ``phi0``.
+def initial_orientations(rng: np.random.Generator, count: int, rotation: str,
+                         phi0: float | None) -> np.ndarray:
+    """Initial orientations of ``count`` particles: angles (1, count) in 2d, unit vectors (3, count) in 3d.
 
-    For 3d rotation ``phi0`` means e(0) = (cos phi0, sin phi0, 0), in the plane.
+    Uniform on the circle/sphere, or along angle ``phi0`` (in 3d: e(0) = (cos phi0, sin phi0, 0)).
     """
     if rotation == "2d":
-        phi = rng.uniform(0.0, 2.0 * np.pi, n) if phi0 is None else np.full(n, float(phi0))
-        return DiskOrientation(phi, d_rot, dt)
+        phi = rng.uniform(0.0, 2.0 * np.pi, count) if phi0 is None else np.full(count, float(phi0))
+        return phi[np.newaxis, :]
     if phi0 is None:
-        e = rng.standard_normal((3, n))
+        e = rng.standard_normal((3, count))
         e /= np.sqrt(np.einsum("ij,ij->j", e, e))
-    else:
-        e = np.zeros((3, n))
-        e[0], e[1] = np.cos(phi0), np.sin(phi0)
-    return SphereOrientation(e, d_rot, dt)
+        return e
+    e = np.zeros((3, count))
+    e[0], e[1] = np.cos(phi0), np.sin(phi0)
+    return e
+
+
+def make_orientation(rotation: str, width: int, d_rot: float, dt: float):
+    """The orientation process of ``width`` rows for ``rotation`` in {"2d", "3d"}."""
+    if rotation == "2d":
+        return DiskOrientation(width, d_rot, dt)
+    return SphereOrientation(width, d_rot, dt)

@@ -97,6 +97,8 @@ class MonteCarloResult:
         Fingerprint of the configuration (ties checkpoints to the run).
     version : str
         Package version.
+    backend : str
+        ``"numpy"`` or ``"numba"``: the backend that ran the time loop.
     trajectories : Trajectories or None
         Recorded trajectories (``record`` > 0).
     """
@@ -130,6 +132,7 @@ class MonteCarloResult:
     chunks_loaded: int
     config_hash: str
     version: str
+    backend: str = "numpy"
     trajectories: Trajectories | None = field(default=None, repr=False)
 
     def to_dict(self) -> dict[str, Any]:
@@ -141,7 +144,7 @@ class MonteCarloResult:
         for name in ("n", "arrived", "censored", "particle_steps", "seed", "n_chunks",
                      "chunks_computed", "chunks_loaded"):
             record[name] = int(getattr(self, name))
-        for name in ("mfpt_method", "dynamics", "orientation", "clip", "config_hash", "version"):
+        for name in ("mfpt_method", "dynamics", "orientation", "clip", "config_hash", "version", "backend"):
             record[name] = getattr(self, name)
         record["t_max"] = None if self.t_max is None else float(self.t_max)
         record["x_min"] = None if self.x_min is None else float(self.x_min)

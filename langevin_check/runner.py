@@ -14,9 +14,12 @@ from __future__ import annotations
 
 import math
 import multiprocessing
+import os
 import time
-from concurrent.futures import Executor, ProcessPoolExecutor
+from collections.abc import Callable
+from concurrent.futures import FIRST_COMPLETED, Executor, ProcessPoolExecutor, wait
 from pathlib import Path
+from queue import Empty
 from typing import Any
 
 import numpy as np
@@ -26,70 +29,143 @@ from fpe.errors import ParameterError
 from fpe.validation import require_positive_int
 
 from .checkpoint import load_chunk, save_chunk
-from .config import CLOSURE_OF_DYNAMICS, SimulationConfig, make_config
+from .config import CLOSURE_OF_DYNAMICS, DEFAULT_CHUNK_SIZE, SimulationConfig, make_config
 from .delayed import DelayedTrap
-from .engine import ChunkOutcome, run_particles
+from .engine import ChunkOutcome, ChunkSpec, run_group
+from .kernels import resolve_backend
 from .markov import ClosureTrap, CoarseGrainedTrap
 from .nudging import NudgedParticles
+from .orientation import initial_orientations
+from .progress import open_bar
 from .result import MonteCarloResult, Trajectories
 from .statistics import WeakOrderEstimate, censored_mean, mean_and_sem, weak_order
-from .streams import chunk_generator
+from .streams import chunk_generator, chunk_key
 
-__all__ = ["dt_convergence", "record_trajectories", "simulate_first_passage"]
+__all__ = ["default_workers", "dt_convergence", "record_trajectories", "simulate_first_passage"]
+
+# A group's arrays (history m x slots, positions, a block of normals) stay within a few tens of MB.
+_MAX_GROUP_SLOTS = 16384
+#: Dynamics with a compiled kernel (langevin_check.kernels); the others run on numpy.
+COMPILED_DYNAMICS = ("delayed", "coarse-grained", "nudging")
 
 
-def _build_model(config: SimulationConfig, size: int, rng: np.random.Generator):
-    p, common = config.params, {"n": size, "dt": config.dt, "rng": rng}
+def default_workers() -> int:
+    """The number of CPU cores this process may use (sched_getaffinity, else os.cpu_count)."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:
+        return max(1, os.cpu_count() or 1)
+
+
+def _initial_orientations(config: SimulationConfig, specs: list[ChunkSpec]) -> np.ndarray | None:
+    if config.dynamics == "coarse-grained":
+        return None
+    rotation = "2d" if config.dynamics == "nudging" else config.params.rotation
+    # Drawn first from each chunk's stream, one per particle, before any normal.
+    return np.concatenate([initial_orientations(s.rng, s.size, rotation, config.phi0) for s in specs],
+                          axis=1)
+
+
+def _build_model(config: SimulationConfig, width: int, initial: np.ndarray | None):
+    p, common = config.params, {"width": width, "dt": config.dt}
     if config.dynamics == "delayed":
-        return DelayedTrap(p, clip=config.clip, x_min=config.x_min, phi0=config.phi0, **common)
+        return DelayedTrap(p, clip=config.clip, x_min=config.x_min, initial=initial, **common)
     if config.dynamics in CLOSURE_OF_DYNAMICS:
         return ClosureTrap(p, closure=CLOSURE_OF_DYNAMICS[config.dynamics], clip=config.clip,
-                           x_min=config.x_min, phi0=config.phi0, **common)
+                           x_min=config.x_min, initial=initial, **common)
     if config.dynamics == "coarse-grained":
         return CoarseGrainedTrap(p, clip=config.clip, x_min=config.x_min, **common)
-    return NudgedParticles(p, orientation=config.orientation, phi0=config.phi0, **common)
+    return NudgedParticles(p, orientation=config.orientation, initial=initial, **common)
 
 
-def compute_chunk(config: SimulationConfig, index: int,
-                  checkpoint_dir: str | None = None) -> ChunkOutcome:
-    """Simulate chunk ``index`` of ``config`` (top-level, hence picklable for process pools).
+def compute_group(config: SimulationConfig, indices: list[int], checkpoint_dir: str | None = None,
+                  backend: str = "numpy", progress=None) -> dict[int, ChunkOutcome]:
+    """Simulate chunks ``indices`` of ``config`` side by side (top-level, hence picklable for process pools).
 
-    The chunk is saved to ``checkpoint_dir`` (if given) before returning.
+    Each chunk's numbers depend only on the configuration and its index, not on
+    which chunks share the group (see :mod:`langevin_check.engine`).  Finished
+    chunks are saved to ``checkpoint_dir`` (if given) before returning.
+    ``progress`` is a callable or a queue (``put``) receiving finished-particle counts.
     """
-    _, size = config.chunk_bounds(index)
-    rng = chunk_generator(config.seed, index)
-    record = config.record if index == 0 else 0
+    specs = [ChunkSpec(index=i, size=config.chunk_bounds(i)[1], width=config.chunk_width(i),
+                       rng=chunk_generator(config.seed, i), key=chunk_key(config.seed, i)) for i in indices]
+    record = config.record if indices[0] == 0 else 0
+    report = getattr(progress, "put", progress)
     # Run-away states are detected explicitly (BlowUpError) from the positions;
     # the intermediate inf/NaN arithmetic of such a state must not pre-empt that.
     with np.errstate(over="ignore", invalid="ignore", under="ignore", divide="ignore"):
-        model = _build_model(config, size, rng)
-        outcome = run_particles(model, n=size, dt=config.dt, t_max=config.t_max,
-                                record=record, stride=config.stride)
+        initial = _initial_orientations(config, specs)
+        model = _build_model(config, sum(s.width for s in specs), initial)
+        if backend == "numba" and not record:
+            model.kernel = model.numba_kernel()
+        outcomes = run_group(model, specs, t_max=config.t_max, record=record, stride=config.stride,
+                             backend=backend if not record else "numpy", progress=report)
+    result = dict(zip(indices, outcomes, strict=True))
     if checkpoint_dir is not None:
-        save_chunk(checkpoint_dir, index, outcome, config.fingerprint())
-    return outcome
+        for index, outcome in result.items():
+            save_chunk(checkpoint_dir, index, outcome, config.fingerprint())
+    return result
+
+
+def _groups(config: SimulationConfig, indices: list[int], workers: int) -> list[list[int]]:
+    """Split chunk indices into contiguous groups: about one per worker, at most _MAX_GROUP_SLOTS slots each."""
+    if not indices:
+        return []
+    per_group = max(1, _MAX_GROUP_SLOTS // max(1, config.slots))
+    size = min(per_group, -(-len(indices) // workers))
+    groups = [indices[i:i + size] for i in range(0, len(indices), size)]
+    return groups
 
 
 def _run_chunks(config: SimulationConfig, indices: list[int], *, workers: int,
-                executor: Executor | None, checkpoint_dir: str | None) -> dict[int, ChunkOutcome]:
-    if not indices:
+                executor: Executor | None, checkpoint_dir: str | None, backend: str,
+                progress) -> dict[int, ChunkOutcome]:
+    groups = _groups(config, indices, 1 if executor is None and workers == 1 else workers)
+    if not groups:
         return {}
+    results: dict[int, ChunkOutcome] = {}
     if executor is None and workers == 1:
-        return {i: compute_chunk(config, i, checkpoint_dir) for i in indices}
+        for group in groups:
+            results.update(compute_group(config, group, checkpoint_dir, backend, progress))
+        return results
     owned = executor is None
+    context = multiprocessing.get_context("spawn")
     if owned:
-        executor = ProcessPoolExecutor(max_workers=workers,
-                                       mp_context=multiprocessing.get_context("spawn"))
+        executor = ProcessPoolExecutor(max_workers=workers, mp_context=context)
+    manager = queue = None
+    if progress is not None:
+        manager = context.Manager()
+        queue = manager.Queue()
     try:
-        futures = {i: executor.submit(compute_chunk, config, i, checkpoint_dir) for i in indices}
-        return {i: future.result() for i, future in futures.items()}
+        futures = [executor.submit(compute_group, config, group, checkpoint_dir, backend, queue)
+                   for group in groups]
+        pending = set(futures)
+        while pending:
+            done, pending = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
+            _drain(queue, progress)
+            for future in done:
+                results.update(future.result())
+        _drain(queue, progress)
+        return results
     finally:
         if owned:
             executor.shutdown(cancel_futures=True)
+        if manager is not None:
+            manager.shutdown()
+
+
+def _drain(queue, progress) -> None:
+    if queue is None:
+        return
+    while True:
+        try:
+            progress(queue.get_nowait())
+        except Empty:
+            return
 
 
 def _summarise(config: SimulationConfig, outcomes: list[ChunkOutcome], *, computed: int,
-               wall_s: float) -> MonteCarloResult:
+               wall_s: float, backend: str) -> MonteCarloResult:
     arrival = np.concatenate([o.arrival_times for o in outcomes])
     arrived_mask = ~np.isnan(arrival)
     times = arrival[arrived_mask]
@@ -124,7 +200,7 @@ def _summarise(config: SimulationConfig, outcomes: list[ChunkOutcome], *, comput
         dynamics=config.dynamics, orientation=config.orientation, clip=config.clip,
         x_min=config.x_min, params=params, n_chunks=config.n_chunks,
         chunks_computed=computed, chunks_loaded=config.n_chunks - computed,
-        config_hash=config.fingerprint(), version=__version__,
+        config_hash=config.fingerprint(), version=__version__, backend=backend,
         trajectories=None if trajectory is None else Trajectories(**trajectory),
     )
 
@@ -141,7 +217,10 @@ def simulate_first_passage(
     t_max: float | None = None,
     x_min: float | None = None,
     workers: int = 1,
-    chunk_size: int = 4096,
+    chunk_size: int = DEFAULT_CHUNK_SIZE,
+    slots: int | None = None,
+    backend: str = "auto",
+    progress: Callable[[int], Any] | None = None,
     checkpoint_dir: str | Path | None = None,
     phi0: float | None = None,
     record: int = 0,
@@ -178,9 +257,24 @@ def simulate_first_passage(
     x_min : float, optional
         Reflecting wall x = x_min < 0 (sigma) for the trap dynamics; ``None`` = no wall.
     workers : int
-        Processes for the chunks (1 = in-process).  Results do not depend on it.
+        Processes for the chunks (1 = in-process).  Results do not depend on it;
+        :func:`default_workers` gives the number of usable cores.
     chunk_size : int
         Particles per chunk; part of the configuration (changes the streams).
+    slots : int, optional
+        Working-set slots per chunk (default ``chunk_size``); part of the
+        configuration.  With fewer slots than particles, arrived particles'
+        slots are refilled from the chunk's queue.
+    backend : {"auto", "numpy", "numba"}
+        ``"numba"``: compiled kernels (optional extra ``fpe-arrival[fast]``);
+        ``"auto"`` uses them when numba is installed and the dynamics has one
+        (all but the Markov closures), else numpy.  Both run the same formulas
+        (:mod:`langevin_check.physics`) in the same order and agree to round-off
+        (see docs/langevin_check.md); trajectory recording always uses numpy.
+    progress : callable, optional
+        Called with the number of particles finished since the last call
+        (roughly every block of 32 steps per worker).  Without it, a tqdm bar
+        is shown inside :func:`langevin_check.progress.progress_bars`.
     checkpoint_dir : str or Path, optional
         Directory for atomic per-chunk files; a rerun resumes from it.
     phi0 : float, optional
@@ -198,8 +292,9 @@ def simulate_first_passage(
     """
     config = make_config(params, dynamics=dynamics, orientation=orientation, clip=clip, n=n,
                          dt=dt, seed=seed, t_max=t_max, x_min=x_min, chunk_size=chunk_size,
-                         phi0=phi0, record=record, stride=stride)
+                         slots=slots, phi0=phi0, record=record, stride=stride)
     workers = require_positive_int("workers", workers)
+    backend = resolve_backend(backend, dynamics_supported=dynamics in COMPILED_DYNAMICS)
     start = time.perf_counter()
     outcomes: dict[int, ChunkOutcome] = {}
     directory = None
@@ -215,11 +310,19 @@ def simulate_first_passage(
             if stored is not None:
                 outcomes[index] = stored
     missing = [i for i in range(config.n_chunks) if i not in outcomes]
-    outcomes.update(_run_chunks(config, missing, workers=workers, executor=executor,
-                                checkpoint_dir=directory))
+    close = None
+    if progress is None:
+        todo = sum(config.chunk_bounds(i)[1] for i in missing)
+        progress, close = open_bar(todo, f"MC {dynamics}")
+    try:
+        outcomes.update(_run_chunks(config, missing, workers=workers, executor=executor,
+                                    checkpoint_dir=directory, backend=backend, progress=progress))
+    finally:
+        if close is not None:
+            close()
     ordered = [outcomes[i] for i in range(config.n_chunks)]
     return _summarise(config, ordered, computed=len(missing),
-                      wall_s=time.perf_counter() - start)
+                      wall_s=time.perf_counter() - start, backend=backend)
 
 
 def record_trajectories(params: Any, *, dynamics: str, record: int, stride: int, dt: float,

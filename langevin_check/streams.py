@@ -3,16 +3,20 @@
 Reproducibility does not depend on how chunks are distributed over workers:
 chunk ``i`` always draws from ``SeedSequence(entropy=seed, spawn_key=(i,))``,
 which is exactly the i-th child of ``SeedSequence(seed).spawn``, feeding an
-SFC64 bit generator.  Normals are
-generated in blocks with ``Generator.standard_normal(out=...)`` so the time
-loop does not allocate.
+SFC64 bit generator: first the initial orientations of all its particles, then
+its blocks of normals.  The rare Brownian-bridge uniforms come from a
+counter-based function of (chunk key, particle, age)
+(:func:`langevin_check.physics.bridge_uniform`), with the key from the
+grandchild ``spawn_key=(i, 1)``, so they do not depend on the order in which
+a backend visits the particles.  Normals are generated in blocks with
+``Generator.standard_normal(out=...)`` so the time loop does not allocate.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["NormalBlocks", "chunk_generator"]
+__all__ = ["NormalBlocks", "chunk_generator", "chunk_key"]
 
 
 def chunk_generator(seed: int, chunk_index: int) -> np.random.Generator:
@@ -30,6 +34,12 @@ def chunk_generator(seed: int, chunk_index: int) -> np.random.Generator:
     # SFC64 passes the usual statistical batteries and draws normals ~20 % faster
     # than PCG64, which matters because normals dominate the cost of a step.
     return np.random.Generator(np.random.SFC64(sequence))
+
+
+def chunk_key(seed: int, chunk_index: int) -> int:
+    """64-bit key of the counter-based bridge uniforms of chunk ``chunk_index``."""
+    sequence = np.random.SeedSequence(entropy=seed, spawn_key=(chunk_index, 1))
+    return int(sequence.generate_state(1, dtype=np.uint64)[0])
 
 
 class NormalBlocks:
@@ -58,6 +68,13 @@ class NormalBlocks:
         """Adapt to a compacted working set of ``n`` particles (unused normals are discarded)."""
         self._buffer = np.empty((self.block, self.rows, n))
         self._next = self.block
+
+    def draw_block(self) -> np.ndarray:
+        """A fresh block of normals, shape (block, rows, n), valid until the next call."""
+        if self.rows and self._buffer.shape[2]:
+            self.rng.standard_normal(out=self._buffer)
+        self._next = self.block
+        return self._buffer
 
     def draw(self) -> np.ndarray:
         """Normals of the next step, a view of shape (rows, n) valid until the next call."""

@@ -50,12 +50,10 @@ def test_reflecting_wall_keeps_particles_behind_it_and_delays_nothing_much():
 def test_sphere_rotation_preserves_norm_and_decorrelates_as_exp_minus_t_over_tau():
     tau_r, dt, steps, n = 2.0, 0.01, 200, 4000
     rng = chunk_generator(9, 0)
-    e0 = np.zeros((3, n))
-    e0[0] = 1.0
-    sphere = SphereOrientation(e0, 1.0 / (2.0 * tau_r), dt)
+    sphere = SphereOrientation(n, 1.0 / (2.0 * tau_r), dt)  # starts at e = (1, 0, 0)
     noise = NormalBlocks(rng, 3, n)
-    for _ in range(steps):
-        sphere.advance(noise.draw())
+    for step in range(steps):
+        sphere.advance(noise.draw(), step)
     np.testing.assert_allclose(np.einsum("ij,ij->j", sphere.e, sphere.e), 1.0, atol=1e-12)
     correlation = sphere.e[0]
     expected = np.exp(-steps * dt / tau_r)
