@@ -3,12 +3,21 @@
 Build (warnings are errors)::
 
     python -m sphinx -W --keep-going -b html docs docs/_build/html
+
+The build runs code: sphinx-gallery executes ``docs/examples/NN_*.py`` into ``docs/auto_examples/``,
+and ``docs/_ext/quick_figures.py`` runs ``fpe figures --quick`` into ``docs/_generated/figures/``
+(both cached between builds, both git-ignored; any failure fails the build).
 """
 
 from __future__ import annotations
 
 import importlib.metadata
+import os
 import re
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent / "_ext"))
 
 project = "fpe-arrival"
 author = "fpe-arrival developers"
@@ -22,12 +31,35 @@ extensions = [
     "numpydoc",  # the docstrings are numpydoc-style
     "sphinx.ext.mathjax",  # .. math:: in docstrings and $$ blocks in the pages
     "sphinx.ext.viewcode",
+    "sphinx_gallery.gen_gallery",  # docs/examples -> docs/auto_examples, run with their figures and output
+    "quick_figures",  # docs/_ext: `fpe figures --quick` at build time, the {fpe-figure} directive
 ]
 # No intersphinx: the build must work offline (CI has no access to other docs sites).
 
 source_suffix = {".md": "markdown", ".rst": "restructuredtext"}
 root_doc = "index"
-exclude_patterns = ["_build", "examples/*.py"]
+# docs/examples is the gallery's source; the pages built from it live in auto_examples/
+exclude_patterns = ["_build", "_ext", "_generated", "examples"]
+
+# sphinx-gallery: every docs/examples/NN_*.py is executed (Agg backend) and rendered with its
+# output and figures; a failing example fails the build.  Other *.py in that folder are ignored.
+sphinx_gallery_conf = {
+    "examples_dirs": "examples",
+    "gallery_dirs": "auto_examples",
+    "filename_pattern": r"/\d\d_[^/]+\.py$",
+    "ignore_pattern": r"(^|/)(?!\d\d_)[^/]+\.py$",
+    "within_subsection_order": "FileNameSortKey",
+    "abort_on_example_error": False,  # run them all, then fail the build listing every broken one
+    "only_warn_on_example_error": False,
+    "download_all_examples": False,
+    "remove_config_comments": True,
+    "min_reported_time": 1,
+    "show_memory": False,
+}
+
+# quick figures: worker processes per Monte Carlo ensemble (0 = the `fpe figures` default);
+# the figures do not depend on it.
+quick_figures_workers = int(os.environ.get("FPE_DOCS_WORKERS", "0"))
 
 # MyST: $...$ and $$...$$ math, ::: fences, definition lists, anchors for ## headings
 myst_enable_extensions = ["dollarmath", "amsmath", "colon_fence", "deflist"]

@@ -1,24 +1,20 @@
-"""Active Brownian particle on the exact (x, phi) reduction: arrival-time density at x = L.
+"""
+Active Brownian particle: arrival-time density on the exact (x, φ) reduction
+=============================================================================
 
-The free ABP (paper eq. ``1``) moves with dx = v0 cos(phi) dt + sqrt(2 D_T) dW_x,
-dphi = sqrt(2 D_R) dW_R.  Arrival at the line x = L depends on x and phi only
-(y never enters), so the first-passage problem is exactly two-dimensional:
-phi is a periodic axis, x has a reflecting wall at x_min and an absorbing
-boundary at L.  The forward solve gives f(t) (the flux into the sink); its
-integral of S dt must equal the adjoint MFPT (duality), and the late-time
-decay rate of f must equal the slowest relaxation rate of the generator.
+The free ABP (paper eq. ``1``) moves with :math:`dx = v_0\\cos\\phi\\,dt + \\sqrt{2D_T}\\,dW_x`,
+:math:`d\\phi = \\sqrt{2D_R}\\,dW_R`.  Arrival at the line :math:`x = L` depends on
+:math:`x` and :math:`\\phi` only (:math:`y` never enters), so the first-passage problem
+is exactly two-dimensional: :math:`\\phi` is a periodic axis, :math:`x` has a reflecting
+wall at :math:`x_\\mathrm{min}` and an absorbing boundary at :math:`L`.  The forward
+solve gives :math:`f(t)` (the flux into the sink); its :math:`\\int S\\,dt` must equal the
+adjoint MFPT (duality), and the late-time decay rate :math:`f/S` must equal the
+slowest relaxation rate of the generator.
 
-Run:  python docs/examples/02_abp_arrival_times.py   (a few seconds; the figure goes
-to a temporary directory, or to $FPE_EXAMPLE_OUT if that is set)
+Run it from a clone with ``python docs/examples/02_abp_arrival_times.py``
+(a few seconds; no files written).
 """
 
-import os
-import tempfile
-from pathlib import Path
-
-import matplotlib
-
-matplotlib.use(os.environ.get("MPLBACKEND", "Agg"))
 import matplotlib.pyplot as plt
 import numpy as np
 
@@ -41,7 +37,12 @@ gen = fpe.assemble_generator(grid, model, {"x": (fpe.Reflecting(), fpe.Absorbing
                                            "phi": fpe.Periodic()})
 print(f"{gen.size} cells, M-matrix: {gen.is_m_matrix}")
 
-start = {"x": 0.0}  # phi uniform (axes not given are uniform)
+# %%
+# Adjoint and forward solves
+# --------------------------
+# The start is x = 0 with a uniform orientation (axes not named in ``start`` are uniform).
+
+start = {"x": 0.0}
 mfpt = fpe.mean_first_passage_time(gen, start, moments=2)
 dist = fpe.arrival_time_distribution(gen, start, survival_tol=1e-7)
 rate = fpe.slowest_relaxation_rate(gen)
@@ -49,13 +50,28 @@ print(f"adjoint MFPT {mfpt.value:.4f} +- {mfpt.std:.4f} (std); forward integral 
 print(f"median arrival {dist.quantile(0.5):.3f}; tail rate f/S {dist.tail_rate:.5f} "
       f"vs slowest relaxation rate {rate:.5f}")
 
-out = Path(os.environ.get("FPE_EXAMPLE_OUT") or tempfile.mkdtemp(prefix="fpe-example-"))
+# %%
+# Density and survival
+# --------------------
+# The early peak is the particles that start facing the target; the exponential
+# tail, with the slowest relaxation rate of the generator, is those that first
+# have to turn round.
+
 with plotting.paper_style():
-    fig, ax = plt.subplots()
-    plotting.plot_arrival_density(ax, dist, label="FPE (x, phi)")
-    ax.set_xlabel(r"$t/\delta$")
-    ax.set_ylabel(r"$f(t)$")
-    ax.legend()
-    written = plotting.savefig(fig, out / "abp_arrival_density", formats=("png",))
-    plt.close(fig)
-print("figure:", *written)
+    fig, (ax_f, ax_s) = plt.subplots(1, 2, figsize=(plotting.TWO_COLUMN, 2.6), layout="constrained")
+    plotting.plot_arrival_density(ax_f, dist, label="FPE (x, φ)", color=plotting.OKABE_ITO[5])
+    ax_f.axvline(mfpt.value, color="0.5", linestyle="--", linewidth=0.8, label="adjoint MFPT")
+    ax_f.set_xscale("log")  # the early peak and the long tail on one axis
+    ax_f.set_xlim(left=1.0)
+    ax_f.set_xlabel(r"$t/\delta$")
+    ax_f.set_ylabel(r"arrival-time density $f(t)$")
+    ax_f.legend()
+    plotting.plot_survival(ax_s, dist, label="FPE survival", color=plotting.OKABE_ITO[5])
+    # exp(-rate t) through the median, drawn a factor 3 above the survival so that both lines show
+    t_tail = dist.t[dist.t > dist.quantile(0.5)]
+    ax_s.plot(t_tail, 3 * 0.5 * np.exp(-rate * (t_tail - dist.quantile(0.5))), color="0.5", linestyle=":",
+              label=r"$\propto e^{-\lambda_1 t}$, slowest relaxation rate")
+    ax_s.set_xlabel(r"$t/\delta$")
+    ax_s.set_ylabel(r"survival $S(t)$")
+    ax_s.legend()
+plt.show()

@@ -1,25 +1,37 @@
-"""Channel width <y^2> of the optical trap: FPE on the (y, phi) reduction vs the closed forms.
+"""
+Channel width of the optical trap: FPE on the (y, φ) reduction against the closed forms
+========================================================================================
 
-The y-equation of the optical trap involves only y and the orientation phi,
-so the stationary channel statistics solve a two-dimensional stationary
-Fokker--Planck problem (``fpe.models.solve.optical_trap_channel``).  Without
-feedback (beta = 0) the exact stationary width is
-v0^2 tau_r / (2 eta0 (1 + eta0 tau_r)) + D_T/eta0, which is 7.5 times smaller
-than the coarse-grained OU value D_eff/eta0 and 15 times smaller than the
-paper's eq. ``y2`` (see docs/formulas.md).  With feedback (beta > 0) the
-small-delay closure loses the channel; the self-consistent one keeps it.
+The y-equation of the optical trap involves only :math:`y` and the orientation
+:math:`\\phi`, so the stationary channel statistics solve a two-dimensional stationary
+Fokker–Planck problem (:func:`fpe.models.solve.optical_trap_channel`).  Without
+feedback (:math:`\\beta = 0`) the exact stationary width is
+:math:`v_0^2\\tau_r / (2\\eta_0(1 + \\eta_0\\tau_r)) + D_T/\\eta_0`, which is 7.5 times
+smaller than the coarse-grained OU value :math:`D_\\mathrm{eff}/\\eta_0` and 15 times
+smaller than the paper's eq. ``y2`` (see :doc:`../formulas`).  With feedback
+(:math:`\\beta > 0`) the small-delay closure loses the channel; the self-consistent
+one keeps it.
 
-Run:  python docs/examples/04_channel_width.py   (a few seconds; no files written)
+Run it from a clone with ``python docs/examples/04_channel_width.py``
+(a few seconds; no files written).  The ``coarse`` preset is used for speed;
+``resolution="default"`` or ``"fine"`` brings the :math:`\\beta = 0` value closer to
+the exact 43.333.
 """
 
+import matplotlib.pyplot as plt
 import numpy as np
 
-from fpe import formulas
+from fpe import formulas, plotting
 from fpe.models import OpticalTrapParameters
 from fpe.models.solve import optical_trap_channel
 
+# %%
+# Without feedback: exact, FPE and the closed forms
+# -------------------------------------------------
+# The closed forms are evaluated at t = 1e4 delta (eta0 t = 1000), i.e. in their
+# long-time limit.
+
 params = OpticalTrapParameters(beta=0.0)
-# long-time limits of the closed forms: t = 1e4 delta (eta0 t = 1000)
 stats = optical_trap_channel(params, closure="linear", resolution="coarse")
 exact = formulas.exact_channel_width_y2_beta0(params)
 ou = float(formulas.coarse_grained_channel_width_y2(params, 1e4))
@@ -28,11 +40,41 @@ print(f"beta = 0: FPE (y, phi) <y^2> = {stats.mean_y2:.3f} (grid error ~{stats.g
       f"order {stats.observed_order:.2f})")
 print(f"          exact {exact:.3f}; coarse-grained OU {ou:.1f}; paper eq. y2 {paper:.1f}")
 
-for beta in (5.0, 10.0):
+# %%
+# With feedback: the two closures
+# -------------------------------
+# The small-delay closure's intensity :math:`1 + \beta\delta v_0\cos\phi` is negative
+# for part of the orientations, where the y-trap becomes repulsive: its "width" is
+# set by the truncated domain (large wall mass).  The self-consistent closure keeps
+# the intensity positive.
+
+betas = (5.0, 10.0)
+widths = {}
+for beta in betas:
     for closure in ("linear", "self-consistent"):
         s = optical_trap_channel(OpticalTrapParameters(beta=beta), closure=closure, resolution="coarse")
+        widths[beta, closure] = s.mean_y2
         print(f"beta = {beta:4.1f}, {closure:15s}: <y^2> = {s.mean_y2:8.3f}, rms width {np.sqrt(s.mean_y2):6.3f}, "
               f"probability in the outermost y-cells {s.wall_mass:.1e}")
-# The small-delay closure's intensity 1 + beta delta v0 cos(phi) is negative for part of the
-# orientations, where the y-trap becomes repulsive: its "width" is set by the truncated domain
-# (large wall mass).  The self-consistent closure keeps the intensity positive.
+
+# %%
+# All values on one logarithmic axis
+# ----------------------------------
+
+labels = ["exact, β = 0", "FPE, β = 0", "OU, β = 0", "paper y2, β = 0"]
+values = [exact, stats.mean_y2, ou, paper]
+colors = ["0.3", plotting.OKABE_ITO[5], "0.6", "0.6"]
+for beta in betas:
+    for closure, color in (("self-consistent", plotting.OKABE_ITO[3]), ("linear", plotting.OKABE_ITO[6])):
+        labels.append(f"{closure}, βσ = {beta:g}")
+        values.append(widths[beta, closure])
+        colors.append(color)
+with plotting.paper_style():
+    fig, ax = plt.subplots(figsize=(plotting.ONE_COLUMN * 1.5, 2.8), layout="constrained")
+    ax.barh(range(len(values)), values, color=colors)
+    ax.set_yticks(range(len(values)), labels=labels)
+    ax.invert_yaxis()
+    ax.set_xscale("log")
+    ax.set_xlim(left=10.0)
+    ax.set_xlabel(r"stationary $\langle y^2\rangle$ ($\sigma^2$)")
+plt.show()
