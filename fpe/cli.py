@@ -38,8 +38,9 @@ def _add_model_flags(p: argparse.ArgumentParser, *, mc: bool = False) -> None:
                    else ("optical-trap", "photon-nudging"), help="physical model (default optical-trap)")
     g.add_argument("--rotation", choices=("2d", "3d"), help="disk-like (2d) or spherical (3d) rotation")
     if not mc:
-        g.add_argument("--closure", choices=("linear", "self-consistent", "coarse-grained"),
-                       help="Markov closure of the delayed model (default linear = paper eq. fl)")
+        g.add_argument("--closure", choices=("linear", "self-consistent", "coarse-grained", "delayed"),
+                       help="Markov closure of the delayed model (default linear = paper eq. fl; delayed = "
+                       "one memory state for the window displacement, D_T = 0, with a closure error estimate)")
         g.add_argument("--coords", help="reduction: x,phi | x,y,phi | y,phi | x | x,y | x,u | rho,chi")
         g.add_argument("--resolution", choices=("coarse", "default", "fine"), help="grid preset")
     g.add_argument("--beta", type=float, help="feedback strength beta (1/sigma), default 10")
@@ -61,6 +62,18 @@ def _add_model_flags(p: argparse.ArgumentParser, *, mc: bool = False) -> None:
                    + ("; MC default none" if mc else "") + ")")
     g.add_argument("--outer-boundary", dest="outer_boundary", choices=("reflecting", "absorbing"),
                    help="what the outer circle does (nudging FPE): reflect (default) or absorb into sink 'outer'")
+
+
+def _add_geometry_flags(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("geometry (photon nudging, --coords x,y,phi; start (0, 0), target (L, 0))")
+    g.add_argument("--obstacle", action="append", metavar="X,Y,R",
+                   help="reflecting disk (repeatable)")
+    g.add_argument("--wall", action="append", metavar="X,Y,NX,NY",
+                   help="reflecting straight wall through (X, Y); the side of the normal (NX, NY) is solid "
+                        "(repeatable; two make a channel)")
+    g.add_argument("--target", action="append", metavar="X,Y,R",
+                   help="extra absorbing disk, sinks target2, target3, ... with their own splitting "
+                        "probabilities (repeatable)")
 
 
 def _add_output_flags(p: argparse.ArgumentParser, *, out: bool = True) -> None:
@@ -100,9 +113,11 @@ def build_parser() -> argparse.ArgumentParser:
     _add_model_flags(p)
     p.add_argument("--no-extrapolate", dest="extrapolate", action="store_false", default=None,
                    help="solve on the finest grid only")
-    p.add_argument("--plane-transport", dest="plane_transport", choices=("faces", "lattice"),
-                   help="photon nudging on x,y,phi: (x, y) transport by face fluxes (default) or by lattice jumps "
-                        "with little crosswind diffusion (D_T = 0 only)")
+    p.add_argument("--plane-transport", dest="plane_transport", choices=("auto", "faces", "lattice"),
+                   help="photon nudging on x,y,phi: (x, y) transport by face fluxes or by lattice jumps with "
+                        "little crosswind diffusion (and sliding at obstacles); auto (default): lattice with "
+                        "obstacles, faces otherwise")
+    _add_geometry_flags(p)
     _add_output_flags(p)
 
     p = sub.add_parser("arrival", help="arrival-time distribution (density, survival, CDF) by forward propagation")
@@ -112,6 +127,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="optical trap: adaptive BDF2 on the generator (default) or the semi-Lagrangian split "
                         "solver that keeps the D_T = 0 arrival front sharp")
     p.add_argument("--t-max", dest="t_max", type=float, help="latest time (delta)")
+    _add_geometry_flags(p)
     _add_output_flags(p)
 
     p = sub.add_parser("steady", help="stationary channel statistics <y^2>, p(y) from the (y, phi) reduction")
@@ -121,6 +137,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("mc", help="Langevin Monte Carlo of the delayed equations or a closure")
     _add_model_flags(p, mc=True)
     _add_mc_flags(p)
+    _add_geometry_flags(p)
     _add_output_flags(p)
 
     p = sub.add_parser("demo", help="the paper's optical-trap case: every closure vs delayed Monte Carlo")
@@ -197,6 +214,9 @@ MODEL_DEST = ("model", "rotation", "closure", "coords", "resolution", "beta", "v
               "outer_boundary")
 
 
+GEOMETRY_DEST = ("obstacle", "wall", "target")
+
+
 def _settings(args: argparse.Namespace, allowed: Sequence[str]) -> dict[str, Any]:
     from .runconfig import load_config, merge_settings
 
@@ -231,10 +251,19 @@ def _finish(args: argparse.Namespace, settings: dict[str, Any], summary: dict[st
 
 def _cmd_mfpt(args: argparse.Namespace) -> int:
     start = time.perf_counter()
-    settings = _settings(args, (*MODEL_DEST, "extrapolate", "plane_transport", "out", "force", "json"))
+    settings = _settings(args, (*MODEL_DEST, "extrapolate", "plane_transport", *GEOMETRY_DEST, "out", "force",
+                                "json"))
     from .models.api import solve_mfpt
 
-    result = solve_mfpt(settings)
+    geometry = _geometry(settings)
+    if geometry is not None:
+        from .models.photon_nudging import photon_nudging_mfpt
+
+        result = photon_nudging_mfpt(_nudging_parameters(settings), coords="x,y,phi",
+                                     resolution=settings.get("resolution") or "default",
+                                     plane_transport=settings.get("plane_transport") or "auto", geometry=geometry)
+    else:
+        result = solve_mfpt(settings)
     summary = result.to_dict()
 
     def write(directory: Path) -> None:
@@ -242,6 +271,9 @@ def _cmd_mfpt(args: argparse.Namespace) -> int:
 
     table = (f"mean arrival time {summary['mfpt']:.6g} delta  (grid value {summary['mfpt_grid']:.6g}, "
              f"error estimate {summary['grid_error_estimate']:.2g}")
+    closure_error = summary.get("closure_error_estimate")
+    if closure_error is not None and closure_error == closure_error:
+        table += f", closure error estimate {closure_error:.2g}"
     paper = summary.get("paper_formula")
     table += f"; paper formula {paper:.6g})" if paper is not None and paper == paper else ")"
     return _finish(args, settings, summary, start, write, table)
@@ -249,10 +281,20 @@ def _cmd_mfpt(args: argparse.Namespace) -> int:
 
 def _cmd_arrival(args: argparse.Namespace) -> int:
     start = time.perf_counter()
-    settings = _settings(args, (*MODEL_DEST, "survival_tol", "t_max", "forward", "out", "force", "json"))
+    settings = _settings(args, (*MODEL_DEST, "survival_tol", "t_max", "forward", *GEOMETRY_DEST, "out", "force",
+                                "json"))
     from .models.api import solve_arrival
 
-    dist = solve_arrival(settings)
+    geometry = _geometry(settings)
+    if geometry is not None:
+        from .models.photon_nudging import photon_nudging_arrival
+
+        options = {k: settings[k] for k in ("survival_tol", "t_max") if settings.get(k) is not None}
+        dist = photon_nudging_arrival(_nudging_parameters(settings), coords="x,y,phi",
+                                      resolution=settings.get("resolution") or "default", geometry=geometry,
+                                      **options)
+    else:
+        dist = solve_arrival(settings)
     summary = {"mean": dist.mean, "std": dist.std, "quantiles": dist.quantiles,
                "survival_end": dist.survival_end, "t_end": float(dist.t[-1]),
                "mass_balance": dist.mass_balance, "min_probability": dist.min_probability,
@@ -293,9 +335,12 @@ def _cmd_steady(args: argparse.Namespace) -> int:
 def _cmd_mc(args: argparse.Namespace) -> int:
     start = time.perf_counter()
     settings = _settings(args, (*MODEL_DEST, "dynamics", "orientation", "clip", "n", "dt", "seed", "t_max",
-                                "workers", "checkpoint", "out", "force", "json"))
+                                "workers", "checkpoint", *GEOMETRY_DEST, "out", "force", "json"))
     from .models.api import run_monte_carlo
 
+    geometry = _geometry(settings, mc=True)
+    if geometry is not None:
+        return _geometry_mc(args, settings, geometry, start)
     result = run_monte_carlo(settings)
     summary = result.to_dict()
 
@@ -309,6 +354,62 @@ def _cmd_mc(args: argparse.Namespace) -> int:
     if summary.get("censored"):
         table += (f"\nwarning: {summary['censored']} of {summary['n']} particles censored at t_max; the MFPT is a "
                   f"{summary.get('mfpt_method')} -- raise --t-max for a direct estimate")
+    return _finish(args, settings, summary, start, write, table)
+
+
+def _geometry(settings: dict[str, Any], *, mc: bool = False) -> Any:
+    """The shapes of --obstacle/--wall/--target, or None; refused outside photon nudging on x,y,phi."""
+    from .errors import ParameterError
+    from .runconfig import build_geometry
+
+    geometry = build_geometry(settings)
+    if geometry is None:
+        return None
+    if (settings.get("model") or "optical-trap") != "photon-nudging":
+        raise ParameterError("--model", settings.get("model") or "optical-trap", "photon-nudging with shapes",
+                             "--obstacle/--wall/--target need --model photon-nudging (--f0 0: a plain ABP)")
+    if not mc and settings.get("coords") != "x,y,phi":
+        raise ParameterError("--coords", settings.get("coords"), "x,y,phi with shapes",
+                             "obstacles break the rotational symmetry of (rho, chi)")
+    for key in ("phi0", "closure") if not mc else ("phi0",):
+        if settings.get(key) is not None:
+            raise ParameterError(key, settings[key], "not set with shapes", "the start heading is uniform")
+    return geometry
+
+
+def _nudging_parameters(settings: dict[str, Any]) -> Any:
+    from .runconfig import build_parameters
+
+    return build_parameters(settings)
+
+
+def _geometry_mc(args: argparse.Namespace, settings: dict[str, Any], geometry: Any, start: float) -> int:
+    """``fpe mc`` among shapes: langevin_check.obstacles (sinks target, target2, ..., outer)."""
+    from langevin_check.obstacles import simulate_geometry
+
+    from .errors import ParameterError
+
+    for key in ("dynamics", "workers", "checkpoint", "clip"):
+        if settings.get(key) not in (None, "delayed", 1, "zero"):
+            raise ParameterError(f"--{key}", settings[key], "not set with shapes",
+                                 "the shapes' Monte Carlo runs serially, without checkpoints")
+    result = simulate_geometry(_nudging_parameters(settings), geometry,
+                               n=settings.get("n") if settings.get("n") is not None else 10_000,
+                               dt=settings.get("dt") if settings.get("dt") is not None else 0.01,
+                               seed=settings.get("seed") if settings.get("seed") is not None else 1,
+                               orientation=settings.get("orientation") or "estimated", t_max=settings.get("t_max"))
+    summary = result.to_dict()
+
+    def write(directory: Path) -> None:
+        from .io import atomic_save_npz
+
+        atomic_save_npz(directory / "arrival_times.npz", {"times": result.arrival_times,
+                                                          "sinks": result.sinks.astype("U")})
+
+    split = ", ".join(f"{k} {v:.4f} +- {result.splitting_se[k]:.4f}" for k, v in result.splitting.items())
+    table = f"mean exit time {result.mfpt:.6g} +- {result.sem:.2g} (n={result.n}); splitting: {split}"
+    if result.censored:
+        table += f"\nwarning: {result.censored} particles censored at t_max (not in the mean)"
     return _finish(args, settings, summary, start, write, table)
 
 

@@ -23,10 +23,12 @@ from .io import atomic_write_json
 from .validation import nearest_name, require_choice
 
 __all__ = [
+    "GEOMETRY_KEYS",
     "KEY_TYPES",
     "MC_KEYS",
     "MODEL_KEYS",
     "OUTPUT_KEYS",
+    "build_geometry",
     "build_parameters",
     "load_config",
     "merge_settings",
@@ -48,7 +50,10 @@ KEY_TYPES: dict[str, type | tuple[type, ...]] = {
     "t_max": float, "workers": int, "checkpoint": str,
     "out": str, "force": bool, "json": bool, "quiet": bool, "survival_tol": float, "forward": str,
     "extrapolate": bool, "strict": bool, "scheduler": str, "kind": str, "plane_transport": str,
+    "obstacle": list, "wall": list, "target": list,
 }
+#: Shapes in the (x, y) plane (photon nudging on x,y,phi and its Monte Carlo): lists of "X,Y,R" / "X,Y,NX,NY".
+GEOMETRY_KEYS = ("obstacle", "wall", "target")
 MODEL_KEYS = ("model", "rotation", "closure", "coords", "resolution", "beta", "v0", "eta0", "tau_r",
               "delay", "d_trans", "L", "x_min", "f0", "alpha0", "capture_radius", "outer_radius",
               "outer_boundary", "phi0")
@@ -127,6 +132,37 @@ def build_parameters(settings: Mapping[str, Any]) -> Any:
         return PhotonNudgingParameters(**kwargs)
     names = ("v0", "tau_r", "d_trans", "rotation")
     return FreeABPParameters(**{k: pick[k] for k in names if k in pick})
+
+
+def _numbers(key: str, text: Any, count: int, example: str) -> tuple[float, ...]:
+    parts = text.split(",") if isinstance(text, str) else text
+    try:
+        values = tuple(float(v) for v in parts)
+    except (TypeError, ValueError):
+        values = ()
+    if len(values) != count:
+        form = "X,Y,R" if count == 3 else "X,Y,NX,NY"
+        raise ParameterError(f"--{key}", text, f"{form} ({count} numbers, sigma)", f"e.g. --{key} {example}")
+    return values
+
+
+def build_geometry(settings: Mapping[str, Any]) -> Any:
+    """The :class:`fpe.geometry.Geometry` of the ``obstacle``/``wall``/``target`` settings, or None if none given.
+
+    ``obstacle`` and ``target`` entries are "X,Y,R" (reflecting disks, extra
+    absorbing disks labelled target2, target3, ... in order), ``wall``
+    entries "X,Y,NX,NY" (the side the normal points to is solid).
+    """
+    from .geometry import Disk, Geometry, Target, Wall
+
+    given = {k: settings.get(k) or [] for k in GEOMETRY_KEYS}
+    if not any(given.values()):
+        return None
+    obstacles = [Disk(*_numbers("obstacle", v, 3, "5,0,2")) for v in given["obstacle"]]
+    obstacles += [Wall(*_numbers("wall", v, 4, "0,5,0,1")) for v in given["wall"]]
+    targets = [Target(*_numbers("target", v, 3, "5,6,1"), label=f"target{i}")
+               for i, v in enumerate(given["target"], start=2)]
+    return Geometry(tuple(obstacles), tuple(targets))
 
 
 def prepare_output_dir(out: str | Path, *, force: bool) -> Path:

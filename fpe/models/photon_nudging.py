@@ -37,8 +37,9 @@ import numpy as np
 
 from ..assembly import Generator, assemble_generator
 from ..boundary import Absorbing, Reflecting
-from ..errors import ParameterError
+from ..errors import BoundaryError, ParameterError
 from ..forward import arrival_time_distribution
+from ..geometry import Geometry
 from ..grid import Axis, Grid, stretched_axis, uniform_axis
 from ..model import DriftDiffusionModel
 from ..results import ArrivalTimeDistribution
@@ -141,22 +142,35 @@ def _clustered_axis(name: str, lower: float, upper: float, center: float, n: int
 
 def photon_nudging_generator(params: PhotonNudgingParameters, *, coords: str = "rho,chi",
                              resolution: str | NudgingResolution = "default", scheme: str = "sg",
-                             region_boundary: str = "crossing", plane_transport: str = "faces") -> Generator:
+                             region_boundary: str = "crossing", plane_transport: str = "auto",
+                             geometry: Geometry | None = None) -> Generator:
     """Assemble the nudging generator on (rho, chi) or (x, y, phi).
 
     On (x, y, phi) the capture disk (and an absorbing outer circle) are
     absorbing regions whose curved boundary enters the upwind fluxes at its
     exact crossing point (``region_boundary="crossing"``, see
     :func:`fpe.assemble_generator`); a reflecting outer circle is a staircase
-    of inactive cells.  ``plane_transport="lattice"`` (D_T = 0 only) moves the
-    (x, y) transport to lattice jumps with little crosswind diffusion (see
-    :mod:`fpe.lattice`); measured against (rho, chi) it cuts the error 2-3x
-    at equal n and reaches -0.85 % at n = 500 (docs/models.md).
+    of inactive cells.  ``plane_transport="lattice"`` moves the (x, y) drift
+    to lattice jumps with little crosswind diffusion (see :mod:`fpe.lattice`);
+    measured against (rho, chi) at D_T = 0 it cuts the error 2-3x at equal n
+    and reaches -0.85 % at n = 500 (docs/models.md); D_T = 0 only, except
+    with obstacles, where D_T is added by drift-free face fluxes.
+    ``"auto"`` (default) is the lattice when there are obstacles, else the
+    faces.
+
+    ``geometry`` (:class:`fpe.geometry.Geometry`, (x, y, phi) only) adds
+    reflecting obstacles (their cells inactive: a staircase no-flux wall; on
+    the lattice the velocity next to them slides along the true surface, see
+    :func:`_lattice_with_walls`) and extra absorbing target disks, each with
+    its own sink label and the exact crossing point like the capture disk.
     """
     res = _resolve(resolution)
     model = photon_nudging_model(params, coords=coords)
     r_c, r_out, L = params.capture_radius, params.effective_outer_radius, params.L
-    require_choice("plane_transport", plane_transport, ("faces", "lattice"))
+    require_choice("plane_transport", plane_transport, ("auto", "faces", "lattice"))
+    geometry = _checked_geometry(params, coords, geometry)
+    if plane_transport == "auto":
+        plane_transport = "lattice" if geometry is not None and geometry.obstacles else "faces"
     if coords == "rho,chi" and plane_transport != "faces":
         raise ParameterError("plane_transport", plane_transport, "'faces' on (rho, chi)",
                              "the lattice jumps are for the (x, y) plane: coords='x,y,phi'")
@@ -185,15 +199,109 @@ def photon_nudging_generator(params: PhotonNudgingParameters, *, coords: str = "
     def outside(x: Any, y: Any, phi: Any) -> Any:
         return (x - L) ** 2 + y**2 > r_out**2 + 0 * phi
 
+    regions: dict[str, Any] = {"target": disk, **_target_regions(geometry)}
+    solid = _solid_region(geometry)
+    square: dict[str, Any] = {}
+    inactive = solid
     if params.outer_boundary == "absorbing":
         # The circle touches the square at four points: the cells there have the
         # square's face between their centre and the circle, so those faces must
         # absorb too (reflecting, a D_T = 0 particle would stick there).
         square = {"x": (Absorbing("outer"), Absorbing("outer")), "y": (Absorbing("outer"), Absorbing("outer"))}
-        return assemble_generator(grid, model, square, absorbing_regions={"target": disk, "outer": outside},
-                                  scheme=scheme, region_boundary=region_boundary, plane_transport=plane_transport)
-    return assemble_generator(grid, model, {}, absorbing_regions={"target": disk}, inactive=outside, scheme=scheme,
-                              region_boundary=region_boundary, plane_transport=plane_transport)
+        regions["outer"] = outside
+    else:
+        def inactive(x: Any, y: Any, phi: Any) -> Any:
+            return outside(x, y, phi) | (solid(x, y, phi) if solid is not None else False)
+
+    def assemble(model_: DriftDiffusionModel, transport: str) -> Generator:
+        return assemble_generator(grid, model_, square, absorbing_regions=regions, inactive=inactive, scheme=scheme,
+                                  region_boundary=region_boundary, plane_transport=transport)
+
+    if plane_transport == "lattice" and solid is not None:
+        return _lattice_with_walls(params, model, grid, geometry, assemble)
+    return assemble(model, plane_transport)
+
+
+def _lattice_with_walls(params: PhotonNudgingParameters, model: DriftDiffusionModel, grid: Grid,
+                        geometry: Geometry | None, assemble: Any) -> Generator:
+    """Lattice jumps for the (x, y) drift, sliding at obstacles, plus face fluxes for D_T and the angle.
+
+    Q = Q_jumps + Q_D: the drift by lattice jumps (with phi diffusion on its
+    faces) and the translational diffusion D_T by plane face fluxes without
+    drift (Scharfetter--Gummel at V = 0: central differences; Shortley--Weller
+    at the curved absorbing boundaries).  Both are M-matrices on the same
+    active cells with the same sinks, so their sum is too.  Within one cell
+    diagonal of an obstacle (the cells next to its staircase) the jumps use
+    the velocity with its component into the obstacle removed
+    (:meth:`fpe.geometry.Geometry.slide`): a staircase alone blocks the
+    normal part *and* the tangential part that points into a step, which
+    makes D_T -> 0 particles stick to an oblique wall instead of sliding.
+    """
+    h = max(float(grid.axes[k].widths.max()) for k in (0, 1))
+    drift, diffusion = model.drift, model.diffusion
+
+    def sliding_drift(x: Any, y: Any, phi: Any) -> tuple[Any, Any, Any]:
+        vx, vy, vphi = drift(x, y, phi)
+        if geometry is not None and geometry.obstacles:
+            vx, vy = geometry.slide(vx, vy, x, y, band=np.sqrt(2.0) * h)
+        return vx, vy, vphi
+
+    def angle_diffusion(x: Any, y: Any, phi: Any) -> dict[tuple[int, int], Any]:
+        return {(2, 2): diffusion(x, y, phi)[(2, 2)]}
+
+    def plane_diffusion(x: Any, y: Any, phi: Any) -> dict[tuple[int, int], Any]:
+        full = diffusion(x, y, phi)
+        return {key: full[key] for key in ((0, 0), (1, 1)) if key in full}
+
+    def no_drift(x: Any, y: Any, phi: Any) -> tuple[float, float, float]:
+        return 0.0, 0.0, 0.0
+
+    jumps = assemble(DriftDiffusionModel(model.coordinates, sliding_drift, angle_diffusion, name=model.name,
+                                         parameters=model.parameters), "lattice")
+    if params.d_trans == 0:
+        return jumps
+    spread = assemble(DriftDiffusionModel(model.coordinates, no_drift, plane_diffusion, name=model.name,
+                                          parameters=model.parameters), "faces")
+    if not np.array_equal(jumps.active, spread.active) or set(jumps.sinks) != set(spread.sinks):
+        raise BoundaryError("geometry", "cells", "the same active cells and sinks in both parts of the generator")
+    matrix = (jumps.matrix + spread.matrix).tocsr()
+    sinks = {label: jumps.sinks[label] + spread.sinks[label] for label in jumps.sinks}
+    return Generator(matrix=matrix, sinks=sinks, grid=grid, active=jumps.active, model=model,
+                     boundaries=jumps.boundaries, scheme=jumps.scheme, has_cross_diffusion=False,
+                     assembly_seconds=jumps.assembly_seconds + spread.assembly_seconds)
+
+
+def _checked_geometry(params: PhotonNudgingParameters, coords: str, geometry: Geometry | None) -> Geometry | None:
+    """``geometry`` validated against the start, the capture disk and the outer circle; None if empty."""
+    if geometry is None:
+        return None
+    if not isinstance(geometry, Geometry):
+        raise ParameterError("geometry", type(geometry).__name__, "an fpe.geometry.Geometry")
+    if geometry.empty:
+        return None
+    if coords != "x,y,phi":
+        raise ParameterError("geometry", "obstacles/targets", "coords='x,y,phi'",
+                             "(rho, chi) assumes rotational symmetry about the target")
+    L, r_out = params.L, params.effective_outer_radius
+    return geometry.validate(start=(0.0, 0.0), target=(L, 0.0, params.capture_radius), outer=(L, 0.0, r_out))
+
+
+def _target_regions(geometry: Geometry | None) -> dict[str, Any]:
+    """Absorbing-region callables of the extra targets, by label (closed disks, like the capture disk)."""
+    if geometry is None:
+        return {}
+
+    def region(t: Any) -> Any:
+        return lambda x, y, phi: t.signed_distance(x, y) + 0 * phi <= 0.0
+
+    return {t.label: region(t) for t in geometry.targets}
+
+
+def _solid_region(geometry: Geometry | None) -> Any:
+    """Callable of the obstacles' inside (inactive cells), or None."""
+    if geometry is None or not geometry.obstacles:
+        return None
+    return lambda x, y, phi: geometry.solid(x, y) | (0 * phi != 0)
 
 
 def _start(coords: str, params: PhotonNudgingParameters) -> dict[str, float]:
@@ -203,7 +311,7 @@ def _start(coords: str, params: PhotonNudgingParameters) -> dict[str, float]:
 def photon_nudging_mfpt(params: PhotonNudgingParameters, *, coords: str = "rho,chi",
                         resolution: str | NudgingResolution = "default", extrapolate: bool = True,
                         method: str = "auto", moments: int = 2, scheme: str = "sg",
-                        plane_transport: str = "faces") -> ModelMFPT:
+                        plane_transport: str = "auto", geometry: Geometry | None = None) -> ModelMFPT:
     """Mean capture time of nudging with the true orientation, start (0, 0) with uniform heading.
 
     On (rho, chi) three rho-spacings give a Richardson extrapolation (upwind
@@ -223,7 +331,8 @@ def photon_nudging_mfpt(params: PhotonNudgingParameters, *, coords: str = "rho,c
 
     return refined_mfpt(
         lambda factor: photon_nudging_generator(params, coords=coords, resolution=res.coarsened(factor),
-                                                scheme=scheme, plane_transport=plane_transport),
+                                                scheme=scheme, plane_transport=plane_transport,
+                                                geometry=geometry),
         _start(coords, params), factors=[4, 2, 1] if extrapolate and coords == "rho,chi" else [1],
         moments=moments, method=method, paper_formula=float("nan"), closure="true-orientation",
         coords=coords, resolution=resolution if isinstance(resolution, str) else "custom", started=start,
@@ -231,7 +340,8 @@ def photon_nudging_mfpt(params: PhotonNudgingParameters, *, coords: str = "rho,c
 
 
 def photon_nudging_arrival(params: PhotonNudgingParameters, *, coords: str = "rho,chi",
-                           resolution: str | NudgingResolution = "default", **options: Any) -> ArrivalTimeDistribution:
-    """Capture-time distribution of nudging with the true orientation."""
-    gen = photon_nudging_generator(params, coords=coords, resolution=resolution)
+                           resolution: str | NudgingResolution = "default", geometry: Geometry | None = None,
+                           **options: Any) -> ArrivalTimeDistribution:
+    """Capture-time distribution of nudging with the true orientation (``geometry``: x, y, phi only)."""
+    gen = photon_nudging_generator(params, coords=coords, resolution=resolution, geometry=geometry)
     return arrival_time_distribution(gen, _start(coords, params), **options)
