@@ -36,11 +36,13 @@ from ..grid import Grid, uniform_axis
 from ..model import DriftDiffusionModel
 from ..validation import require_choice
 from .closures import CLOSURES, closure_law, coarse_grained_diffusion, coarse_grained_drift
+from .delayed_closure import MemoryVelocityLaw, memory_velocity_law
 from .parameters import OpticalTrapParameters
 
 __all__ = [
     "COORDINATES",
     "RESOLUTIONS",
+    "TRAP_CLOSURES",
     "Resolution",
     "channel_half_width",
     "optical_trap_generator",
@@ -92,7 +94,13 @@ COORDINATES = {
     ("3d", "linear"): ("x,u",),
     ("3d", "self-consistent"): ("x,u",),
     ("3d", "coarse-grained"): ("x",),
+    ("2d", "delayed"): ("x,phi",),
+    ("3d", "delayed"): ("x,u",),
 }
+
+#: Every closure the optical-trap solvers accept: the three Markov closures of
+#: :mod:`fpe.models.closures` and the memory closure of :mod:`fpe.models.delayed_closure`.
+TRAP_CLOSURES = (*CLOSURES, "delayed")
 
 
 def default_coordinates(rotation: str, closure: str) -> str:
@@ -117,9 +125,13 @@ def _x_axis(params: OpticalTrapParameters, res: Resolution) -> Any:
     return uniform_axis("x", params.x_min, params.L, res.n_x)
 
 
-def optical_trap_model(params: OpticalTrapParameters, *, closure: str, coords: str) -> DriftDiffusionModel:
-    """The Ito drift--diffusion model of ``closure`` on ``coords`` (see module docstring)."""
-    require_choice("closure", closure, CLOSURES)
+def optical_trap_model(params: OpticalTrapParameters, *, closure: str, coords: str,
+                       velocity_law: MemoryVelocityLaw | None = None) -> DriftDiffusionModel:
+    """The Ito drift--diffusion model of ``closure`` on ``coords`` (see module docstring).
+
+    ``velocity_law`` is the precomputed law of closure ``"delayed"`` (computed here if omitted).
+    """
+    require_choice("closure", closure, TRAP_CLOSURES)
     allowed = COORDINATES[(params.rotation, closure)]
     require_choice(f"coords (rotation={params.rotation}, closure={closure})", coords, allowed)
     described = {**params.to_dict(), "closure": closure, "coords": coords}
@@ -133,7 +145,11 @@ def optical_trap_model(params: OpticalTrapParameters, *, closure: str, coords: s
         return DriftDiffusionModel(("x", "y"), lambda x, y: (v, -eta0 * y),
                                    lambda x, y: {(0, 0): dif, (1, 1): dif},
                                    name=f"optical-trap/{closure}", parameters=described)
-    law = closure_law(closure, params)
+    law: Any
+    if closure == "delayed":
+        law = velocity_law if velocity_law is not None else memory_velocity_law(params)
+    else:
+        law = closure_law(closure, params)
     v0, eta0, d_r = params.v0, params.eta0, params.d_rot
 
     if coords == "x,phi":
@@ -234,6 +250,7 @@ def optical_trap_generator(
     scheme: str = "sg",
     closed: bool = False,
     y_half_width: float | None = None,
+    velocity_law: MemoryVelocityLaw | None = None,
 ) -> Generator:
     """Assemble the optical-trap generator.
 
@@ -241,7 +258,7 @@ def optical_trap_generator(
     ----------
     params : OpticalTrapParameters
         Physical parameters (units sigma, delta).
-    closure : {"linear", "self-consistent", "coarse-grained"}
+    closure : {"linear", "self-consistent", "coarse-grained", "delayed"}
         Markov closure of the delayed model.
     coords : str, optional
         Reduction; default the fastest exact one for arrival times.
@@ -253,9 +270,11 @@ def optical_trap_generator(
         Reflect at x = L as well (no sink), e.g. for channel statistics in (x, y, phi).
     y_half_width : float, optional
         Half-width of the y-domain; default :func:`channel_half_width`.
+    velocity_law : MemoryVelocityLaw, optional
+        Precomputed law of closure ``"delayed"``.
     """
     coords = coords or default_coordinates(params.rotation, closure)
-    model = optical_trap_model(params, closure=closure, coords=coords)
+    model = optical_trap_model(params, closure=closure, coords=coords, velocity_law=velocity_law)
     grid = optical_trap_grid(params, coords=coords, resolution=resolution, y_half_width=y_half_width)
     boundaries: dict[str, Any] = {}
     if "x" in grid.names:

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -18,8 +18,9 @@ from ..forward import arrival_time_distribution
 from ..results import ArrivalTimeDistribution, MFPTResult
 from ..spectrum import stationary_distribution
 from ..validation import require_choice
-from .closures import CLOSURES
+from .delayed_closure import memory_velocity_law
 from .optical_trap import (
+    TRAP_CLOSURES,
     Resolution,
     default_coordinates,
     optical_trap_generator,
@@ -100,6 +101,9 @@ class ModelMFPT:
     angular_error_estimate : float
         |T(n) - T(n/2)|/3 from one extra solve with half the angular cells on the
         finest grid (second-order angular error), or NaN where not measured.
+    closure_error_estimate : float
+        Closure ``"delayed"`` only: |T_delayed - T_self-consistent| on the same grids, the spread
+        between the memory closure and the level below it (memory slaved); NaN otherwise.
     """
 
     mfpt: float
@@ -116,6 +120,7 @@ class ModelMFPT:
     result: MFPTResult = field(repr=False)
     wall_seconds: float = 0.0
     angular_error_estimate: float = float("nan")
+    closure_error_estimate: float = float("nan")
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready summary (keys used by ``fpe mfpt --json``)."""
@@ -124,6 +129,7 @@ class ModelMFPT:
             "mfpt": self.mfpt, "mfpt_grid": self.mfpt_grid, "extrapolated": self.extrapolated,
             "observed_order": self.observed_order, "grid_error_estimate": self.grid_error_estimate,
             "angular_error_estimate": self.angular_error_estimate,
+            "closure_error_estimate": self.closure_error_estimate,
             "std": self.std, "moments": list(r.moments), "splitting": r.splitting,
             "paper_formula": self.paper_formula, "closure": self.closure, "coords": self.coords,
             "resolution": self.resolution, "refinement": self.refinement,
@@ -175,8 +181,9 @@ def optical_trap_mfpt(
     ----------
     params : OpticalTrapParameters
         Model parameters.
-    closure : {"linear", "self-consistent", "coarse-grained"}
-        Markov closure.
+    closure : {"linear", "self-consistent", "coarse-grained", "delayed"}
+        Markov closure; ``"delayed"`` is the memory closure of :mod:`fpe.models.delayed_closure`
+        (D_T = 0), whose result carries ``closure_error_estimate``.
     coords : str, optional
         Coordinates (default: the fast exact reduction x,phi / x,u / x).
     resolution : {"coarse", "default", "fine"} or Resolution
@@ -191,19 +198,29 @@ def optical_trap_mfpt(
         Linear solver (see :func:`fpe.mean_first_passage_time`).
     """
     start = time.perf_counter()
-    require_choice("closure", closure, CLOSURES)
+    require_choice("closure", closure, TRAP_CLOSURES)
     coords = coords or default_coordinates(params.rotation, closure)
     res = resolve_resolution(resolution)
     try:
         formula = paper_formula_for(params)
     except ParameterError:
         formula = float("nan")
-    return refined_mfpt(
+    # The memory closure's velocity law is one stationary solve, shared by all x-grids.
+    law = memory_velocity_law(params) if closure == "delayed" else None
+    result = refined_mfpt(
         lambda factor: optical_trap_generator(params, closure=closure, coords=coords,
-                                              resolution=res.coarsened(factor)),
+                                              resolution=res.coarsened(factor), velocity_law=law),
         _start_spec(params, coords, phi0), factors=[4, 2, 1] if extrapolate else [1], moments=moments,
         method=method, paper_formula=formula, closure=closure, coords=coords,
         resolution=resolution if isinstance(resolution, str) else "custom", started=start)
+    if law is None:
+        return result
+    lower = optical_trap_mfpt(params, closure="self-consistent", coords=coords, resolution=resolution,
+                              extrapolate=extrapolate, phi0=phi0, moments=1, method=method)
+    # The memory-grid error (relative change of the mean velocity at half the memory cells) adds to the grid error.
+    return replace(result, closure_error_estimate=abs(result.mfpt - lower.mfpt),
+                   grid_error_estimate=result.grid_error_estimate + abs(result.mfpt) * law.memory_grid_error,
+                   wall_seconds=time.perf_counter() - start)
 
 
 def refined_mfpt(
@@ -279,7 +296,9 @@ def optical_trap_arrival(
     """
     require_choice("forward", forward, ("generator", "split"))
     coords = coords or default_coordinates(params.rotation, closure)
-    gen = optical_trap_generator(params, closure=closure, coords=coords, resolution=resolve_resolution(resolution))
+    law = memory_velocity_law(params) if closure == "delayed" else None
+    gen = optical_trap_generator(params, closure=closure, coords=coords, resolution=resolve_resolution(resolution),
+                                 velocity_law=law)
     if forward == "split":
         from ..transport import split_arrival_time_distribution
 
