@@ -9,14 +9,24 @@ v0 = 1, eta0 = 0.1, D_T = 0, L = 200, 2d rotation).  Monte Carlo and Fokker--Pla
 share the reflecting wall at x = -100.  The Monte Carlo is
 :func:`langevin_check.simulate_first_passage` with ``dynamics="delayed"`` (exact history
 buffer, intensity clipped at 0), the same call the ``validity_map`` figure makes, at
-N = 1e4 and dt = 0.02 (as the ``validity_map`` figure); the points in ``DT_CHECK`` are repeated at dt/2 with an
-independent seed (dt convergence).  Every chunk is checkpointed under
+N = 1e4 and dt = 0.01 (``--dt``); the points in ``DT_CHECK`` are repeated at dt/2 with an
+independent seed (dt convergence), and a run with ``--dt 0.02`` into the same folder adds a
+2 dt column at every point.  Every chunk is checkpointed under
 ``<out>/checkpoints`` so an interrupted run resumes; ``--stage mc`` runs only the
 Monte Carlo, ``--stage fpe`` only the (fast) Fokker--Planck columns and the table.
 
-Columns: delayed MC mean arrival time +- SE; relative error of the self-consistent and
-of the delayed closure; the delayed closure's error estimate (relative); whole-call
-time of the delayed closure (seconds, includes the memory solve and three x-grids).
+``--stage diagnose`` measures where the closures' error comes from, at DIAGNOSE_POINTS: a
+stationary delayed ensemble (no target, burn-in 30 delta) gives the mean velocity and the
+conditional mean velocity E[xdot | phi] (64 bins); the (x, phi) Fokker--Planck problem with
+that measured law is the best any orientation-only closure can do (the projection error); the
+mean position from the start, x(t) - v t for t >> delta, is the start-up offset.
+
+Columns: delayed MC mean arrival time +- SE at dt, dt/2 and 2 dt, and extrapolated to
+dt -> 0 from dt and 2 dt; relative error of the self-consistent and of the delayed closure
+(against the MC at dt, and for the delayed closure against the extrapolation); the delayed
+closure's error estimate (relative); wall time of the delayed-closure call (seconds,
+includes its memory solves, three x-grids and the self-consistent solves of its error
+estimate).
 """
 
 from __future__ import annotations
@@ -30,8 +40,11 @@ from pathlib import Path
 BETAS = (2.5, 5.0, 10.0, 15.0, 20.0)
 TAU_RS = (130.0, 65.0, 26.0, 13.0, 6.5)
 L, X_MIN = 200.0, -100.0
-N, DT, SEED = 10_000, 0.02, 151
+N, DT, SEED = 10_000, 0.01, 151
 DT_CHECK = ((20.0, 6.5), (5.0, 13.0), (10.0, 65.0))
+
+
+DIAGNOSE_POINTS = ((5.0, 6.5), (20.0, 6.5), (5.0, 65.0), (20.0, 65.0))
 
 
 def _params(beta: float, tau_r: float):
@@ -50,13 +63,21 @@ def _mc(out: Path, beta: float, tau_r: float, dt: float, seed: int, n: int) -> d
             "wall_s": r.wall_s}
 
 
-def run_mc(out: Path, n: int) -> dict:
+def load_mc(out: Path) -> dict:
+    """Every Monte Carlo result in ``out`` (files mc*.json, keys "beta,tau_R,dt")."""
+    merged: dict = {}
+    for path in sorted(out.glob("mc*.json")):
+        merged.update(json.loads(path.read_text()))
+    return merged
+
+
+def run_mc(out: Path, n: int, dt: float) -> dict:
     """Delayed MC at every grid point (dt) and at the DT_CHECK points (dt/2)."""
-    path = out / "mc.json"
+    path = out / f"mc_dt{dt:g}.json"
     done = json.loads(path.read_text()) if path.exists() else {}
     # Shortest arrival times (largest delta/tau_R) first: the informative rows finish early.
-    jobs = [(b, t, DT, SEED) for t in sorted(TAU_RS) for b in BETAS]
-    jobs[10:10] = [(b, t, DT / 2, SEED + 1) for b, t in DT_CHECK]
+    jobs = [(b, t, dt, SEED) for t in sorted(TAU_RS) for b in BETAS]
+    jobs[10:10] = [(b, t, dt / 2, SEED + 1) for b, t in DT_CHECK]
     for beta, tau_r, dt, seed in jobs:
         key = f"{beta:g},{tau_r:g},{dt:g}"
         if key in done and done[key]["n"] == n:
@@ -92,41 +113,174 @@ def run_fpe(out: Path) -> dict:
     return done
 
 
-def table(mc: dict, fpe: dict) -> str:
-    """Markdown table of the map (relative errors in %)."""
-    lines = ["| δ/τ_R | βσ | delayed MC (dt = 0.02) | MC at dt/2 | self-consistent | delayed | "
-             "error estimate | |delayed error|/SE | s |",
-             "|---|---|---|---|---|---|---|---|---|"]
+def table(mc: dict, fpe: dict, dt: float) -> str:
+    """Markdown table of the map (relative errors in %).
+
+    The reference is the MC at ``dt``; where the 2 dt run exists, also the first-order
+    extrapolation to dt -> 0, 2 T(dt) - T(2 dt) (the Euler scheme has weak order 1), with
+    its standard error.
+    """
+    lines = [f"| δ/τ_R | βσ | delayed MC, dt = {dt:g} | dt/2 | 2 dt | extrapolated dt → 0 | self-consistent | "
+             "delayed | delayed vs extrapolated | error estimate | s |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
+
+    def run(beta: float, tau_r: float, step: float) -> dict | None:
+        return mc.get(f"{beta:g},{tau_r:g},{step:g}")
+
+    def cell(r: dict | None) -> str:
+        return f"{r['mfpt']:.1f} ± {r['sem']:.1f}" if r else ""
+
     for tau_r in TAU_RS:
         for beta in BETAS:
-            m, f = mc.get(f"{beta:g},{tau_r:g},{DT:g}"), fpe.get(f"{beta:g},{tau_r:g}")
+            m, f = run(beta, tau_r, dt), fpe.get(f"{beta:g},{tau_r:g}")
             if m is None or f is None:
                 continue
-            half = mc.get(f"{beta:g},{tau_r:g},{DT / 2:g}")
-            half_s = f"{half['mfpt']:.1f} ± {half['sem']:.1f}" if half else ""
+            coarse = run(beta, tau_r, 2 * dt)
             t = m["mfpt"]
             rel = {c: 100.0 * (f[c] / t - 1.0) for c in ("self-consistent", "delayed")}
+            extrapolated, versus = "", ""
+            if coarse:
+                t0 = 2.0 * t - coarse["mfpt"]
+                se0 = math.hypot(2.0 * m["sem"], coarse["sem"])
+                extrapolated = f"{t0:.1f} ± {se0:.1f}"
+                versus = f"{100.0 * (f['delayed'] / t0 - 1.0):+.1f} ± {100.0 * se0 / t0:.1f} %"
             est = 100.0 * f["closure_error_estimate"] / f["delayed"]
-            z = abs(f["delayed"] - t) / m["sem"] if m["sem"] > 0 else math.nan
-            lines.append(f"| 1/{tau_r:g} | {beta:g} | {t:.1f} ± {m['sem']:.1f} | {half_s} | "
-                         f"{rel['self-consistent']:+.1f} % | {rel['delayed']:+.1f} % | ±{est:.1f} % | "
-                         f"{z:.1f} | {f['seconds']:.1f} |")
+            lines.append(f"| 1/{tau_r:g} | {beta:g} | {cell(m)} | {cell(run(beta, tau_r, dt / 2))} | {cell(coarse)} | "
+                         f"{extrapolated} | {rel['self-consistent']:+.1f} % | {rel['delayed']:+.1f} % | {versus} | "
+                         f"±{est:.1f} % | {f['seconds']:.1f} |")
     return "\n".join(lines)
+
+
+def _projected_mfpt(params, angles, velocity) -> float:
+    """MFPT of the (x, phi) model with the tabulated x-velocity law velocity(phi) (default grids)."""
+    import numpy as np
+
+    from fpe import DriftDiffusionModel, assemble_generator
+    from fpe.boundary import Absorbing, Reflecting
+    from fpe.models.optical_trap import optical_trap_grid, resolve_resolution
+    from fpe.models.solve import refined_mfpt
+
+    table_phi, table_v = np.r_[angles, angles[0] + 2 * np.pi], np.r_[velocity, velocity[0]]
+
+    def law(phi):
+        return np.interp(np.mod(phi - angles[0], 2 * np.pi) + angles[0], table_phi, table_v)
+
+    model = DriftDiffusionModel(("x", "phi"), lambda x, phi: (law(phi), 0.0), lambda x, phi: {(1, 1): params.d_rot})
+    res = resolve_resolution("default")
+
+    def build(factor):
+        grid = optical_trap_grid(params, coords="x,phi", resolution=res.coarsened(factor))
+        return assemble_generator(grid, model, {"x": (Reflecting(), Absorbing("target"))})
+
+    return refined_mfpt(build, {"x": 0.0}, factors=[4, 2, 1], moments=1, method="auto", paper_formula=math.nan,
+                        closure="measured", coords="x,phi", resolution="default", started=time.perf_counter()).mfpt
+
+
+class _StationaryDelayed:
+    """Euler--Maruyama of eq. ``bl`` (2d, D_T = 0, clipped intensity, no target, no wall).
+
+    The same scheme as :mod:`langevin_check.delayed` (exact ring buffer of m = delta/dt past
+    positions, I = max(0, 1 + beta Delta), x += I (v0 cos phi - eta0 Delta) dt), written out
+    here because the diagnosis needs the window displacement and orientation of every particle
+    at every step, which the first-passage runner does not expose.
+    """
+
+    def __init__(self, params, n: int, dt: float, seed: int) -> None:
+        import numpy as np
+
+        self.p, self.dt = params, dt
+        self.rng = np.random.default_rng(seed)
+        self.m = round(params.delay / dt)
+        self.x = np.zeros(n)
+        self.phi = self.rng.uniform(0.0, 2.0 * np.pi, n)
+        self.history = np.zeros((self.m, n))
+        self.k = 0
+        self.velocity = np.zeros(n)
+        self.window = np.zeros(n)
+        self.heading = self.phi
+
+    def step(self) -> None:
+        import numpy as np
+
+        p = self.p
+        slot = self.history[self.k % self.m]
+        self.window = self.x - slot
+        slot[:] = self.x
+        intensity = np.maximum(0.0, 1.0 + p.beta * self.window)
+        self.velocity = intensity * (p.v0 * np.cos(self.phi) - p.eta0 * self.window)
+        self.x = self.x + self.velocity * self.dt
+        self.heading = self.phi  # the orientation this step's velocity used
+        self.phi = self.phi + np.sqrt(2.0 * p.d_rot * self.dt) * self.rng.standard_normal(self.x.size)
+        self.k += 1
+
+
+def diagnose(out: Path, mc: dict, dt: float) -> str:
+    """Stationary velocity statistics of the delayed model and the projection test (module docstring)."""
+    import numpy as np
+
+    from fpe.models.delayed_closure import memory_velocity_law
+
+    rows = ["| δ/τ_R | βσ | v̄ delayed (stationary) | v̄ self-consistent | v̄ delayed closure | "
+            "mean E[Δ|φ] | mean sd(Δ|φ) | start-up delay (δ) | MFPT, measured E[ẋ|φ] on (x, φ) | delayed MC |",
+            "|---|---|---|---|---|---|---|---|---|---|"]
+    n, step, bins = 8000, 0.01, 64
+    for beta, tau_r in DIAGNOSE_POINTS:
+        params = _params(beta, tau_r)
+        sim = _StationaryDelayed(params, n, step, seed=11)
+        times, means = [], []
+        for k in range(int(30 / step)):
+            sim.step()
+            if k % 50 == 49:
+                times.append((k + 1) * step)
+                means.append(float(sim.x.mean()))
+        start_x = sim.x.copy()
+        sums = {key: np.zeros(bins) for key in ("count", "v", "w", "w2")}
+        for k in range(int(40 / step)):
+            sim.step()
+            if k % 5 == 0:
+                which = (np.mod(sim.heading, 2 * np.pi) / (2 * np.pi) * bins).astype(int) % bins
+                for key, values in (("count", 1.0), ("v", sim.velocity), ("w", sim.window),
+                                    ("w2", sim.window**2)):
+                    np.add.at(sums[key], which, values)
+        v_bar = float((sim.x - start_x).mean() / 40.0)
+        measured = sums["v"] / sums["count"]
+        measured = 0.5 * (measured + measured[::-1])  # phi -> -phi symmetry of the bins
+        mean_window = sums["w"] / sums["count"]
+        spread = float(np.mean(np.sqrt(np.maximum(sums["w2"] / sums["count"] - mean_window**2, 0.0))))
+        centres = (np.arange(bins) + 0.5) / bins * 2 * np.pi
+        late = np.asarray(times) >= 10.0
+        offset = float(np.mean(np.asarray(means)[late] - v_bar * np.asarray(times)[late]) / v_bar)
+        law = memory_velocity_law(params)
+        projected = _projected_mfpt(params, centres, measured)
+        ref = mc.get(f"{beta:g},{tau_r:g},{dt:g}")
+        ref_s = f"{ref['mfpt']:.1f} ± {ref['sem']:.1f}" if ref else ""
+        rows.append(f"| 1/{tau_r:g} | {beta:g} | {v_bar:.3f} | {law.self_consistent_mean_velocity:.3f} | "
+                    f"{law.mean_velocity:.3f} | {float(mean_window.mean()):.2f} | {spread:.2f} | {-offset:+.2f} | "
+                    f"{projected:.1f} | {ref_s} |")
+        print(rows[-1], flush=True)
+    text = "\n".join(rows)
+    (out / "diagnosis.md").write_text(text + "\n")
+    return text
 
 
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="delayed-map", help="output and checkpoint directory")
-    ap.add_argument("--stage", choices=("all", "mc", "fpe"), default="all")
+    ap.add_argument("--stage", choices=("all", "mc", "fpe", "diagnose"), default="all")
     ap.add_argument("--n", type=int, default=N, help="MC particles per point")
+    ap.add_argument("--dt", type=float, default=DT, help="MC time step (delta) of the reference column")
     args = ap.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    mc = run_mc(out, args.n) if args.stage in ("all", "mc") else \
-        (json.loads((out / "mc.json").read_text()) if (out / "mc.json").exists() else {})
+    if args.stage in ("all", "mc"):
+        run_mc(out, args.n, args.dt)
+    mc = load_mc(out)
+    if args.stage == "diagnose":
+        print(diagnose(out, mc, args.dt))
+        return
     fpe = run_fpe(out) if args.stage in ("all", "fpe") else {}
     if fpe:
-        text = table(mc, fpe)
+        text = table(mc, fpe, args.dt)
         (out / "delayed_closure_map.md").write_text(text + "\n")
         (out / "delayed_closure_map.json").write_text(json.dumps({"mc": mc, "fpe": fpe}, indent=1))
         print(text)
