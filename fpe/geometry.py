@@ -211,9 +211,9 @@ class Geometry:
         push = np.where((distance < band) & (into > 0.0), into, 0.0)
         return vx - push * nx, vy - push * ny
 
-    def validate(self, *, start: tuple[float, float], target: tuple[float, float, float],
+    def validate(self, *, start: tuple[float, float], target: tuple[float, float, float] | None = None,
                  outer: tuple[float, float, float] | None = None) -> Geometry:
-        """Check the shapes against the start point, the main capture disk and the outer circle.
+        """Check the shapes against the start point, the main capture disk and the outer circle (if given).
 
         Raises
         ------
@@ -223,14 +223,13 @@ class Geometry:
             obstacle, or a shape lies wholly outside the outer circle.
         """
         sx, sy = start
-        tx, ty, tr = target
         for shape in self.obstacles:
             name = f"obstacle {shape}"
             if shape.signed_distance(sx, sy) <= 0.0:
                 raise ParameterError("obstacle", shape, "a shape that leaves the start (0, 0) free",
                                      "move or shrink it")
-            if shape.signed_distance(tx, ty) <= tr:
-                raise ParameterError("obstacle", shape, f"no overlap with the capture disk (L, 0), R_c = {tr}",
+            if target is not None and shape.signed_distance(target[0], target[1]) <= target[2]:
+                raise ParameterError("obstacle", shape, f"no overlap with the capture disk (L, 0), R_c = {target[2]}",
                                      "keep obstacles clear of the target")
             if outer is not None and isinstance(shape, Disk) and (
                     math.hypot(shape.x - outer[0], shape.y - outer[1]) - shape.radius >= outer[2]):
@@ -238,8 +237,8 @@ class Geometry:
         for t in self.targets:
             if t.signed_distance(sx, sy) <= 0.0:
                 raise ParameterError("target", t, "a disk that leaves the start (0, 0) outside")
-            if math.hypot(t.x - tx, t.y - ty) <= t.radius + tr:
-                raise ParameterError("target", t, f"disjoint from the capture disk (L, 0), R_c = {tr}")
+            if target is not None and math.hypot(t.x - target[0], t.y - target[1]) <= t.radius + target[2]:
+                raise ParameterError("target", t, f"disjoint from the capture disk (L, 0), R_c = {target[2]}")
             if outer is not None and math.hypot(t.x - outer[0], t.y - outer[1]) + t.radius >= outer[2]:
                 raise ParameterError("target", t, f"a disk inside the outer circle R_out = {outer[2]}")
             for shape in self.obstacles:

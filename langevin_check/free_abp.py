@@ -17,11 +17,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from fpe.errors import ParameterError
+from fpe.geometry import Geometry
 from fpe.models.parameters import FreeABPParameters
 from fpe.validation import require_positive, require_positive_int, require_real
 
 from .engine import BLOCK
 from .kernels import resolve_backend
+from .obstacles import reflect_into_free_space
 from .orientation import initial_orientations, make_orientation
 from .physics import free_abp_move
 from .streams import NormalBlocks, chunk_generator
@@ -58,7 +60,8 @@ class FreeABPMoments:
 
 
 def _chunk_sums(params: FreeABPParameters, size: int, dt: float, steps: int, stride: int,
-                rng: np.random.Generator, phi0: float | None, backend: str) -> np.ndarray:
+                rng: np.random.Generator, phi0: float | None, backend: str,
+                geometry: Geometry | None = None) -> np.ndarray:
     orientation = make_orientation(params.rotation, size, params.d_rot, dt)
     orientation.fresh(np.arange(size), initial_orientations(rng, size, params.rotation, phi0))
     noisy = params.d_trans > 0.0
@@ -90,6 +93,7 @@ def _chunk_sums(params: FreeABPParameters, size: int, dt: float, steps: int, str
         z = noise.draw()
         zx, zy = (z[rows], z[rows + 1]) if noisy else (0.0, 0.0)
         x, y = free_abp_move(x, y, orientation.ex, orientation.ey, zx, zy, v0_dt, amplitude)
+        reflect_into_free_space(geometry, x, y, noisy=noisy)
         orientation.advance(z[:rows], step)
         if (step + 1) % stride == 0:
             accumulate((step + 1) // stride)
@@ -98,7 +102,8 @@ def _chunk_sums(params: FreeABPParameters, size: int, dt: float, steps: int, str
 
 def simulate_free_abp(params: FreeABPParameters, *, n: int, dt: float, t_max: float, seed: int,
                       stride: int = 1, phi0: float | None = 0.0,
-                      chunk_size: int = 4096, backend: str = "auto") -> FreeABPMoments:
+                      chunk_size: int = 4096, backend: str = "auto",
+                      geometry: Geometry | None = None) -> FreeABPMoments:
     """Mean position and MSD of free ABPs started at the origin.
 
     Parameters
@@ -122,6 +127,10 @@ def simulate_free_abp(params: FreeABPParameters, *, n: int, dt: float, t_max: fl
     backend : {"auto", "numpy", "numba"}
         Time loop (see :func:`~langevin_check.simulate_first_passage`); the
         moments agree to round-off (the sums are accumulated in a different order).
+    geometry : fpe.geometry.Geometry, optional
+        Reflecting obstacles in the (x, y) plane (e.g. a channel), applied
+        after every step by :func:`langevin_check.obstacles.reflect_into_free_space`;
+        they run on the numpy backend (the compiled kernel has no shapes).
     """
     if not isinstance(params, FreeABPParameters):
         raise ParameterError("params", type(params).__name__, "FreeABPParameters")
@@ -135,12 +144,15 @@ def simulate_free_abp(params: FreeABPParameters, *, n: int, dt: float, t_max: fl
     if phi0 is not None:
         phi0 = require_real("phi0", phi0)
     backend = resolve_backend(backend)
+    if geometry is not None and geometry.obstacles:
+        geometry.validate(start=(0.0, 0.0))
+        backend = "numpy"
     steps = int(np.floor(t_max / dt + 1e-9))
     total = None
     for index, start in enumerate(range(0, n, chunk_size)):
         size = min(chunk_size, n - start)
         sums = _chunk_sums(params, size, dt, steps, stride, chunk_generator(seed, index), phi0,
-                           backend)
+                           backend, geometry)
         total = sums if total is None else total + sums
     mean = total / n
     denominator = max(n - 1, 1)

@@ -189,3 +189,18 @@ def test_geometry_monte_carlo_is_reproducible_and_splits_to_one():
     assert a.censored == 0 and np.all(a.arrival_times > 0)
     with pytest.raises(ParameterError, match="start"):
         simulate_geometry(params, Geometry((Disk(0, 0, 0.5),)), n=10, dt=0.1, seed=1)
+
+
+def test_free_abp_in_a_channel_stays_between_the_walls():
+    from fpe.models.parameters import FreeABPParameters
+    from langevin_check import simulate_free_abp
+
+    params = FreeABPParameters(v0=1.0, tau_r=2.0, d_trans=0.05)
+    walls = Geometry(channel(1.0))
+    m = simulate_free_abp(params, n=400, dt=0.01, t_max=20.0, seed=2, phi0=None, geometry=walls, stride=100)
+    var_y = m.sem_y**2 * m.n  # sample variance of y (the mean is ~0)
+    assert np.all(var_y <= 1.0 + 1e-12)  # |y| <= 1 for every particle at every record
+    # Along the channel the motion is free: <x^2> keeps growing (active then diffusive).
+    assert m.msd[-1] > 10.0
+    with pytest.raises(ParameterError, match="start"):
+        simulate_free_abp(params, n=10, dt=0.01, t_max=1.0, seed=1, geometry=Geometry((Wall(0, -0.5, 0, 1),)))
