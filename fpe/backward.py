@@ -25,9 +25,9 @@ from numpy.typing import NDArray
 from .assembly import Generator
 from .boundary import Reflecting
 from .errors import ParameterError
-from .linalg import make_solver, single_threaded_blas
+from .linalg import SOLVER_METHODS, make_solver, single_threaded_blas
 from .results import MFPTResult, make_provenance
-from .validation import require_positive_int
+from .validation import require_choice, require_positive_int
 
 __all__ = [
     "first_passage_moments",
@@ -40,17 +40,53 @@ __all__ = [
 FloatArray = NDArray[np.float64]
 
 
-#: Above this many cells a generator coupling three axes is solved with AMG under ``method="auto"``:
-#: SuperLU's fill grows like n^(4/3) there (measured: photon nudging (x, y, phi) 64^2 x 64 = 2.6e5
-#: cells took > 5 min with SuperLU, AMG-BiCGSTAB seconds).
+#: Above this many cells a generator coupling three axes is not factorised by SuperLU under
+#: ``method="auto"``: its fill grows like n^(4/3) there (measured: photon nudging (x, y, phi)
+#: 64^2 x 64 = 2.6e5 cells took > 5 min with SuperLU, AMG-BiCGSTAB seconds).
 DIRECT_LIMIT_3D = 50_000
 
 
+def _has_angle_axis(generator: Generator) -> bool:
+    """Three axes with more than one cell, one of them periodic (the kinetic solver's layout)."""
+    axes = [axis for axis in generator.grid.axes if axis.n > 1]
+    return len(axes) == 3 and any(axis.periodic for axis in axes)
+
+
 def solver_method(generator: Generator, method: str) -> str:
-    """``method`` with ``"auto"`` resolved for this generator (3-axis problems go to AMG sooner)."""
+    """``method`` with ``"auto"`` resolved for this generator.
+
+    Above :data:`DIRECT_LIMIT_3D` cells a 3-axis generator goes to the
+    transport-sweep Krylov solver (``"kinetic"``) if one axis is a periodic
+    angle, else to AMG; smaller and 1-2 axis problems keep the rule of
+    :func:`fpe.linalg.make_solver` (SuperLU up to 4e5 cells).
+    """
     if method == "auto" and sum(n > 1 for n in generator.grid.shape) >= 3 and generator.size > DIRECT_LIMIT_3D:
-        return "amg"
+        return "kinetic" if _has_angle_axis(generator) else "amg"
     return method
+
+
+def generator_solver(generator: Generator, method: str, rtol: float, **options: Any) -> Any:
+    """The linear solver of :func:`fpe.linalg.make_solver` for ``generator.matrix`` (``"auto"`` resolved)."""
+    method = solver_method(generator, require_choice("method", method, SOLVER_METHODS))
+    if method == "kinetic":
+        from .kinetic_solver import kinetic_layout
+
+        layout_options = {k: options.pop(k) for k in ("coarse_cells",) if k in options}
+        options["layout"] = kinetic_layout(generator, **layout_options)
+    return make_solver(generator.matrix, method=method, rtol=rtol, **options)
+
+
+def peak_rss_mb() -> float:
+    """Peak resident memory of this process so far in MB (NaN where the platform does not report it)."""
+    try:
+        import resource
+    except ImportError:  # not on Windows
+        return float("nan")
+    import sys
+
+    # ru_maxrss is in kB on Linux and in bytes on macOS.
+    scale = 1.0 / 1024**2 if sys.platform == "darwin" else 1.0 / 1024
+    return float(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * scale)
 
 
 def resolve_initial(generator: Generator, initial: Any) -> FloatArray:
@@ -102,9 +138,11 @@ def mean_first_passage_time(
         e.g. ``{"x": 0.0}`` (axes not given are uniform).
     moments : int
         Number of raw moments <tau^n>, n = 1..moments (>= 1).
-    method : {"auto", "direct", "iterative", "gmres", "bicgstab", "amg"}
+    method : {"auto", "direct", "iterative", "gmres", "bicgstab", "amg", "kinetic"}
         Linear solver; ``"auto"`` is SuperLU up to 4e5 cells (5e4 when three axes
-        are coupled) and AMG-preconditioned BiCGSTAB above;
+        are coupled), above that the transport-sweep GMRES ``"kinetic"``
+        (:mod:`fpe.kinetic_solver`) on (plane, plane, periodic angle) grids and
+        AMG-preconditioned BiCGSTAB otherwise;
         ``"iterative"``/``"gmres"``/``"bicgstab"`` use an ILU preconditioner.
     rtol : float
         Required relative residual of every solve (checked; ConvergenceError otherwise).
@@ -112,7 +150,9 @@ def mean_first_passage_time(
         Also solve Q G = -P0 for the occupation density and report the expected
         time spent in the first cell layer of each reflecting wall.
     **solver_options
-        Passed to :class:`~fpe.linalg.IterativeSolver` (drop_tol, fill_factor, maxiter, restart).
+        Passed to the solver: :class:`~fpe.linalg.IterativeSolver` (drop_tol, fill_factor,
+        maxiter, restart), :class:`~fpe.kinetic_solver.KineticSolver` (restart, maxiter,
+        backend) and :func:`~fpe.kinetic_solver.kinetic_layout` (coarse_cells).
 
     Returns
     -------
@@ -124,7 +164,7 @@ def mean_first_passage_time(
         raise ParameterError("generator", "no sinks", "a generator with an absorbing boundary or region",
                              "the mean first-passage time is infinite without a sink")
     p0 = resolve_initial(generator, initial)
-    solver = make_solver(generator.matrix, method=solver_method(generator, method), rtol=rtol, **solver_options)
+    solver = generator_solver(generator, method, rtol, **solver_options)
     n = generator.size
     fields_: list[FloatArray] = []
     previous = np.ones(n)
@@ -151,6 +191,7 @@ def mean_first_passage_time(
         diagnostics["occupation_total"] = float(occupation.sum())
     diagnostics["wall_seconds"] = time.perf_counter() - start
     diagnostics["assembly_seconds"] = generator.assembly_seconds
+    diagnostics["peak_rss_mb"] = peak_rss_mb()
     mean = values[0]
     variance = values[1] - mean**2 if moments >= 2 else float("nan")
     total_split = sum(splitting.values())
@@ -189,5 +230,5 @@ def splitting_probabilities(generator: Generator, initial: Any, **options: Any) 
 def occupation_density(generator: Generator, initial: Any, *, method: str = "auto", rtol: float = 1e-10) -> FloatArray:
     """Expected time spent in each cell before absorption, G = -Q^{-1} P0 (grid shape; NaN in absorbing regions)."""
     p0 = resolve_initial(generator, initial)
-    solver = make_solver(generator.matrix, method=solver_method(generator, method), rtol=rtol)
+    solver = generator_solver(generator, method, rtol)
     return generator.expand(solver.solve(-p0))

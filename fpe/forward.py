@@ -33,7 +33,7 @@ import scipy.sparse as sp
 from numpy.typing import NDArray
 
 from .assembly import Generator
-from .backward import resolve_initial
+from .backward import resolve_initial, solver_method
 from .errors import (
     MassBalanceError,
     NegativeProbabilityError,
@@ -45,10 +45,11 @@ from .linalg import DirectSolver, single_threaded_blas
 from .results import ArrivalTimeDistribution, make_provenance
 from .validation import require_choice, require_in_range, require_positive, require_positive_int
 
-__all__ = ["METHODS", "ForwardSolution", "arrival_time_distribution", "propagate"]
+__all__ = ["LINEAR_SOLVERS", "METHODS", "ForwardSolution", "arrival_time_distribution", "propagate"]
 
 FloatArray = NDArray[np.float64]
 METHODS = ("bdf2", "implicit-euler", "explicit-euler", "expm")
+LINEAR_SOLVERS = ("auto", "direct", "kinetic")
 _FLUSH = 1e-280
 
 # Gauss--Legendre 3 on [0, 1] integrates the cubic Hermite interpolant times t^2 exactly.
@@ -103,24 +104,42 @@ class ForwardSolution:
 
 
 class _FactorCache:
-    """LRU cache of SuperLU factorisations of (c I - h Q), keyed by (c, h)."""
+    """LRU cache of linear solvers of (c I - h Q), keyed by (c, h).
 
-    def __init__(self, matrix: sp.csr_matrix, capacity: int = 6) -> None:
-        self.matrix = matrix.tocsc()
-        self.eye = sp.identity(matrix.shape[0], format="csc")
+    ``linear_solver="direct"`` factorises each with SuperLU;
+    ``"kinetic"`` builds a :class:`~fpe.kinetic_solver.KineticSolver` per key
+    that reuses the first one's sweep order (c I - h Q has the pattern and the
+    downwind dominance of Q for every h), so only the triangular blocks, the
+    angular lines and the coarse operator are rebuilt.
+    """
+
+    def __init__(self, matrix: sp.csr_matrix, capacity: int = 6, *, linear_solver: str = "direct",
+                 layout: Any = None, rtol: float = 1e-12) -> None:
+        self.matrix = matrix.tocsc() if linear_solver == "direct" else matrix.tocsr()
+        self.eye = sp.identity(matrix.shape[0], format=self.matrix.format)
         self.capacity = capacity
-        self.cache: OrderedDict[tuple[float, float], DirectSolver] = OrderedDict()
+        self.linear_solver, self.layout, self.rtol = linear_solver, layout, rtol
+        self.cache: OrderedDict[tuple[float, float], Any] = OrderedDict()
         self.factorisations = 0
         self.factor_seconds = 0.0
+        self.iterations = 0
+        self._order: Any = None
 
-    def solver(self, c: float, h: float) -> DirectSolver:
+    def solver(self, c: float, h: float) -> Any:
         key = (round(c, 12), h)
         if key in self.cache:
             self.cache.move_to_end(key)
             return self.cache[key]
-        solver = DirectSolver(c * self.eye - h * self.matrix)
+        start = time.perf_counter()
+        if self.linear_solver == "kinetic":
+            from .kinetic_solver import KineticSolver
+
+            solver: Any = KineticSolver(c * self.eye - h * self.matrix, self.layout, rtol=self.rtol, order=self._order)
+            self._order = solver.sweep_order
+        else:
+            solver = DirectSolver(c * self.eye - h * self.matrix)
         self.factorisations += 1
-        self.factor_seconds += solver.factor_seconds
+        self.factor_seconds += time.perf_counter() - start
         self.cache[key] = solver
         if len(self.cache) > self.capacity:
             self.cache.popitem(last=False)
@@ -222,6 +241,7 @@ def propagate(
     snapshots: Sequence[float] = (),
     negative_tol: float = 1e-9,
     mass_tol: float = 1e-8,
+    linear_solver: str = "auto",
 ) -> ForwardSolution:
     """Propagate a start distribution until S < ``survival_tol`` or ``t_max``.
 
@@ -253,6 +273,12 @@ def propagate(
     negative_tol, mass_tol : float
         A cell probability below -negative_tol raises NegativeProbabilityError;
         a mass-balance error above mass_tol raises MassBalanceError.
+    linear_solver : {"auto", "direct", "kinetic"}
+        Solver of the implicit steps (c I - h Q) P = rhs: SuperLU, or the
+        transport-sweep GMRES of :mod:`fpe.kinetic_solver` (relative residual
+        1e-12 per step, checked).  ``"auto"`` takes ``"kinetic"`` on
+        (plane, plane, periodic angle) grids above
+        :data:`fpe.backward.DIRECT_LIMIT_3D` cells, as the adjoint solves do.
 
     Returns
     -------
@@ -260,6 +286,7 @@ def propagate(
     """
     start = time.perf_counter()
     require_choice("method", method, METHODS)
+    require_choice("linear_solver", linear_solver, LINEAR_SOLVERS)
     survival_tol = require_in_range("survival_tol", survival_tol, 0.0, 1.0, closed=(False, False),
                                     hint="the survival probability at which to stop, e.g. 1e-6")
     if not (t_max > 0):
@@ -317,7 +344,14 @@ def propagate(
                 break
         return rec.solution(p, *status, {"method": method, "dt": dt, "wall_seconds": time.perf_counter() - start})
 
-    cache = _FactorCache(generator.matrix)
+    layout = None
+    if linear_solver == "auto":
+        linear_solver = "kinetic" if solver_method(generator, "auto") == "kinetic" else "direct"
+    if linear_solver == "kinetic":
+        from .kinetic_solver import kinetic_layout
+
+        layout = kinetic_layout(generator)
+    cache = _FactorCache(generator.matrix, linear_solver=linear_solver, layout=layout)
     rates = rec.rates
     adaptive = dt is None
     h = dt if dt is not None else (first_step or 0.05 / rate_max)
@@ -386,6 +420,7 @@ def propagate(
     return rec.solution(history[-1][1], *stop, {
         "method": method, "adaptive": adaptive, "steps": steps, "rejected": rejected,
         "factorisations": cache.factorisations, "factor_seconds": cache.factor_seconds,
+        "linear_solver": linear_solver,
         "first_step": float(first_step or (dt if dt else 0.05 / rate_max)), "last_step": h,
         "rtol": rtol, "atol": atol, "wall_seconds": time.perf_counter() - start,
     })

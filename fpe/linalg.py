@@ -20,10 +20,11 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from numpy.typing import NDArray
 
-from .errors import ConvergenceError, NonFiniteError
+from .errors import ConvergenceError, NonFiniteError, ParameterError
 from .validation import require_choice
 
-__all__ = ["DirectSolver", "IterativeSolver", "MultigridSolver", "make_solver", "single_threaded_blas"]
+__all__ = ["SOLVER_METHODS", "DirectSolver", "IterativeSolver", "MultigridSolver", "make_solver",
+           "single_threaded_blas"]
 
 _F = TypeVar("_F", bound=Callable[..., Any])
 
@@ -256,20 +257,33 @@ class MultigridSolver:
                 "solves": self.solves, "iterations": self.iterations, "max_relative_residual": self.max_residual}
 
 
-def make_solver(matrix: sp.spmatrix, *, method: str = "auto", rtol: float = 1e-10,
-                **options: Any) -> DirectSolver | IterativeSolver | MultigridSolver:
+#: Linear-solver names accepted by :func:`make_solver` (and the adjoint solves' ``method``).
+SOLVER_METHODS = ("auto", "direct", "iterative", "gmres", "bicgstab", "amg", "kinetic")
+
+
+def make_solver(matrix: sp.spmatrix, *, method: str = "auto", rtol: float = 1e-10, layout: Any = None,
+                **options: Any) -> Any:
     """A linear solver for ``matrix``.
 
     ``"auto"`` picks SuperLU up to 4e5 unknowns and AMG-preconditioned BiCGSTAB above;
     ``"iterative"``/``"gmres"``/``"bicgstab"`` use ILU-preconditioned Krylov
-    methods, ``"amg"`` the multigrid one.
+    methods, ``"amg"`` the multigrid one, ``"kinetic"`` GMRES with transport
+    sweeps (:class:`fpe.kinetic_solver.KineticSolver`; needs ``layout``, a
+    :class:`~fpe.kinetic_solver.KineticLayout`).
     """
-    require_choice("method", method, ("auto", "direct", "iterative", "gmres", "bicgstab", "amg"))
+    require_choice("method", method, SOLVER_METHODS)
     if method == "auto":
         method = "direct" if matrix.shape[0] <= 400_000 else "amg"
     if method == "direct":
         return DirectSolver(matrix)
     if method == "amg":
         return MultigridSolver(matrix, rtol=rtol, **options)
+    if method == "kinetic":
+        from .kinetic_solver import KineticSolver
+
+        if layout is None:
+            raise ParameterError("layout", None, "a KineticLayout for method='kinetic'",
+                                 "build it with fpe.kinetic_solver.kinetic_layout(generator)")
+        return KineticSolver(matrix, layout, rtol=rtol, **options)
     krylov = "gmres" if method in ("iterative", "gmres") else "bicgstab"
     return IterativeSolver(matrix, method=krylov, rtol=rtol, **options)

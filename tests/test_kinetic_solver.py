@@ -1,0 +1,146 @@
+"""The transport-sweep Krylov solver (fpe.kinetic_solver) against SuperLU, and its wiring and validation."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+from fpe import mean_first_passage_time
+from fpe.backward import solver_method
+from fpe.errors import ConvergenceError, ParameterError
+from fpe.forward import arrival_time_distribution, propagate
+from fpe.kinetic_solver import KineticSolver, _compiled_kernels, downwind_order, kinetic_layout
+from fpe.linalg import DirectSolver, make_solver
+from fpe.models import OpticalTrapParameters
+from fpe.models.optical_trap import Resolution, optical_trap_generator
+from fpe.models.parameters import PhotonNudgingParameters
+from fpe.models.photon_nudging import NudgingResolution, photon_nudging_generator
+
+BACKENDS = ["scipy"] + (["numba"] if _compiled_kernels() is not None else [])
+
+
+def _nudging(n: int = 24, n_angle: int = 12, d_trans: float = 0.0, transport: str = "faces"):
+    params = PhotonNudgingParameters(outer_radius=25, outer_boundary="absorbing", d_trans=d_trans)
+    return photon_nudging_generator(params, coords="x,y,phi", resolution=NudgingResolution(16, n_angle, n),
+                                    plane_transport=transport)
+
+
+def _trap(d_trans: float = 0.0):
+    params = OpticalTrapParameters(beta=10, L=100, x_min=-50, d_trans=d_trans)
+    return optical_trap_generator(params, closure="linear", coords="x,y,phi", resolution=Resolution(24, 12, 8))
+
+
+CASES = {
+    "nudging-faces-DT0": lambda: _nudging(),
+    "nudging-lattice-DT0": lambda: _nudging(transport="lattice"),
+    "nudging-faces-DT0.005": lambda: _nudging(d_trans=0.005),
+    "trap-DT0": lambda: _trap(),
+    "trap-DT0.01": lambda: _trap(d_trans=0.01),
+}
+
+
+@pytest.fixture(scope="module", params=list(CASES))
+def case(request):
+    gen = CASES[request.param]()
+    return request.param, gen, DirectSolver(gen.matrix)
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_adjoint_and_forward_solves_agree_with_superlu(case, backend):
+    name, gen, direct = case
+    solver = KineticSolver(gen.matrix, kinetic_layout(gen), rtol=1e-11, backend=backend)
+    b = -np.ones(gen.size)
+    p0 = gen.initial_distribution({"x": 0.0, "y": 0.0})
+    for rhs, transpose in ((b, True), (-p0, False)):
+        exact = direct.solve(rhs, transpose=transpose)
+        x = solver.solve(rhs, transpose=transpose)
+        # rtol 1e-11 on the residual; the condition number of these M-matrices is < 1e3
+        # relative to the solution scale, so 1e-8 of max|x| is a safe, still tight bound.
+        assert np.max(np.abs(x - exact)) <= 1e-8 * np.max(np.abs(exact)), name
+    assert solver.max_residual <= 1e-11
+    info = solver.info()
+    assert info["backend"] == backend and len(info["iterations"]) == 2
+
+
+def test_sweep_is_exact_for_pure_advection():
+    """D_T = 0: each angle slice is acyclic, so the downwind order makes it exactly triangular."""
+    gen = _nudging(transport="lattice")
+    layout = kinetic_layout(gen)
+    a = gen.matrix.T.tocsr()
+    same_angle = a.multiply(sp.csr_matrix((np.ones(a.nnz), a.indices, a.indptr), shape=a.shape))
+    coo = sp.coo_matrix(a)
+    keep = layout.angle[coo.row] == layout.angle[coo.col]
+    block = sp.csr_matrix((coo.data[keep], (coo.row[keep], coo.col[keep])), shape=a.shape)
+    order = downwind_order(block, layout.angle)
+    permuted = block[order][:, order]
+    assert sp.triu(permuted, 1).nnz == 0
+    assert same_angle.nnz == a.nnz
+    assert np.array_equal(np.sort(order), np.arange(gen.size))
+
+
+def test_mfpt_method_kinetic_matches_direct_and_auto_rule():
+    gen = _nudging(n=20, n_angle=8)
+    direct = mean_first_passage_time(gen, {"x": 0.0, "y": 0.0}, method="direct")
+    kinetic = mean_first_passage_time(gen, {"x": 0.0, "y": 0.0}, method="kinetic")
+    assert kinetic.value == pytest.approx(direct.value, rel=1e-9)
+    assert kinetic.splitting["target"] == pytest.approx(direct.splitting["target"], rel=1e-9)
+    assert kinetic.moments[1] == pytest.approx(direct.moments[1], rel=1e-8)
+    assert kinetic.diagnostics["solver"].startswith("iterative (GMRES + transport sweeps")
+    assert kinetic.diagnostics["peak_rss_mb"] > 0
+    assert solver_method(gen, "auto") == "auto"  # below DIRECT_LIMIT_3D: make_solver's SuperLU rule
+    big = _nudging(n=72, n_angle=16)
+    assert big.size > 50_000 and solver_method(big, "auto") == "kinetic"
+
+
+def test_forward_kinetic_steps_and_duality():
+    """Implicit steps with the kinetic solver equal the SuperLU ones; the mean equals the adjoint MFPT."""
+    gen = _nudging(n=12, n_angle=6)
+    start = {"x": 0.0, "y": 0.0}
+    direct = arrival_time_distribution(gen, start, linear_solver="direct", survival_tol=1e-4)
+    kinetic = arrival_time_distribution(gen, start, linear_solver="kinetic", survival_tol=1e-4)
+    assert kinetic.diagnostics["linear_solver"] == "kinetic"
+    assert kinetic.diagnostics["steps"] == direct.diagnostics["steps"]
+    assert np.max(np.abs(kinetic.density - direct.density)) <= 1e-7 * np.max(direct.density)
+    adjoint = mean_first_passage_time(gen, start, method="kinetic", moments=1)
+    # The forward mean carries the adaptive stepper's error (rtol 1e-4 per step), not the solver's.
+    assert kinetic.mean == pytest.approx(adjoint.value, rel=2e-3)
+
+
+def test_failure_raises_convergence_error():
+    gen = _nudging(n=20, n_angle=8)
+    solver = KineticSolver(gen.matrix, kinetic_layout(gen), rtol=1e-14, restart=1, maxiter=1)
+    with pytest.raises(ConvergenceError, match="kinetic GMRES did not converge"):
+        solver.solve(-np.ones(gen.size), transpose=True)
+
+
+def test_singular_generator_raises():
+    gen = _nudging(n=16, n_angle=8)
+    closed = gen.matrix + sp.diags(np.asarray(gen.matrix.sum(axis=0)).ravel() * -1.0)
+    with pytest.raises(ConvergenceError):
+        KineticSolver(closed, kinetic_layout(gen), maxiter=2).solve(np.ones(gen.size), transpose=True)
+
+
+def test_validation_of_new_keywords():
+    gen = _nudging(n=16, n_angle=8)
+    layout = kinetic_layout(gen)
+    with pytest.raises(ParameterError, match="backend"):
+        KineticSolver(gen.matrix, layout, backend="fortran")
+    with pytest.raises(ParameterError, match="restart"):
+        KineticSolver(gen.matrix, layout, restart=0)
+    with pytest.raises(ParameterError, match="rtol"):
+        KineticSolver(gen.matrix, layout, rtol=0.0)
+    with pytest.raises(ParameterError, match="layout"):
+        KineticSolver(gen.matrix[:10, :10], layout)
+    with pytest.raises(ParameterError, match="coarse_cells"):
+        kinetic_layout(gen, coarse_cells=0)
+    with pytest.raises(ParameterError, match="layout"):
+        make_solver(gen.matrix, method="kinetic")
+    with pytest.raises(ParameterError, match="method"):
+        mean_first_passage_time(gen, {"x": 0.0, "y": 0.0}, method="sweepy")
+    with pytest.raises(ParameterError, match="linear_solver"):
+        propagate(gen, {"x": 0.0, "y": 0.0}, linear_solver="cg")
+    two_axes = optical_trap_generator(OpticalTrapParameters(beta=10, L=100), closure="linear", coords="x,phi",
+                                      resolution=Resolution(16, 8))
+    with pytest.raises(ParameterError, match="three axes"):
+        mean_first_passage_time(two_axes, {"x": 0.0}, method="kinetic")
