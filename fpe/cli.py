@@ -95,8 +95,12 @@ def _add_mc_flags(p: argparse.ArgumentParser) -> None:
     g.add_argument("--dt", type=float, help="time step (delta); delay/dt must be an integer (default 0.01)")
     g.add_argument("--seed", type=int, help="root random seed (default 1)")
     g.add_argument("--t-max", dest="t_max", type=float, help="censoring time (delta)")
-    g.add_argument("--workers", type=int, help="worker processes (results do not depend on it)")
+    g.add_argument("--workers", type=int,
+                   help="worker processes (default: the number of cores; results do not depend on it)")
+    g.add_argument("--backend", choices=("auto", "numpy", "numba"),
+                   help="time loop: compiled numba kernels when installed (auto, default), numpy, or numba")
     g.add_argument("--checkpoint", help="directory for resumable per-chunk files")
+    g.add_argument("--quiet", action="store_true", default=None, help="no progress bar on stderr")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -165,7 +169,8 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--seed", type=int, help="root random seed of every ensemble (default 1)")
     g.add_argument("--t-max", dest="t_max", type=float, help="censoring time (delta)")
     g.add_argument("--clip", choices=("zero", "raise"), help="negative intensity: clip at 0 (default) or raise")
-    g.add_argument("--workers", type=int, help="worker processes per ensemble (results do not depend on it)")
+    g.add_argument("--workers", type=int,
+                   help="worker processes per ensemble (default: the number of cores; results do not depend on it)")
     p.add_argument("--strict", action="store_true", default=None,
                    help="exit with code 3 if any FPE solve disagrees with Monte Carlo of its own Markov model "
                    "by more than 4 standard errors")
@@ -201,7 +206,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--only", help="comma-separated figure names (default: all)")
     p.add_argument("--quick", action="store_true", help="small ensembles and coarse grids (~2 minutes in total)")
     p.add_argument("--out", default="figures", help="output directory (default ./figures)")
-    p.add_argument("--workers", type=int, default=1, help="worker processes per Monte Carlo ensemble (default 1)")
+    p.add_argument("--workers", type=int, help="worker processes per Monte Carlo ensemble (default: the number of "
+                   "cores)")
+    p.add_argument("--quiet", action="store_true", help="no progress bars on stderr")
     p.add_argument("--list", action="store_true", help="list the figures and exit")
 
     p = sub.add_parser("info", help="versions, defaults and where results go")
@@ -417,9 +424,16 @@ def _cmd_validate(args: argparse.Namespace) -> int:
     start = time.perf_counter()
     settings = _settings(args, (*MODEL_DEST, "n", "dt", "seed", "t_max", "clip", "workers", "strict", "quiet",
                                 "out", "force", "json"))
+    from langevin_check.progress import progress_bars
+    from langevin_check.runner import default_workers
+
     from .validate import format_table, run_validation, stderr_progress, write_tables
 
-    report = run_validation(settings, progress=stderr_progress(bool(settings.get("quiet"))))
+    if settings.get("workers") is None:
+        settings["workers"] = default_workers()
+    quiet = bool(settings.get("quiet")) or bool(args.json)
+    with progress_bars(not quiet):
+        report = run_validation(settings, progress=stderr_progress(bool(settings.get("quiet"))))
     code = _finish(args, settings, report, start, lambda d: write_tables(d, report), format_table(report))
     if settings.get("strict") and report["alarms"]:
         print(f"fpe validate: --strict: {', '.join(report['alarms'])} disagree(s) with Monte Carlo of the same "
@@ -463,7 +477,12 @@ def _cmd_figures(args: argparse.Namespace) -> int:
         return EXIT_OK
     only = [n.strip() for n in args.only.split(",") if n.strip()] if args.only else None
     command = "fpe " + " ".join(sys.argv[1:]) if sys.argv[1:2] == ["figures"] else None
-    run_figures(args.out, only=only or list(FIGURES), quick=args.quick, workers=args.workers, command=command)
+    from langevin_check.progress import progress_bars
+    from langevin_check.runner import default_workers
+
+    workers = default_workers() if args.workers is None else args.workers
+    with progress_bars(not args.quiet):
+        run_figures(args.out, only=only or list(FIGURES), quick=args.quick, workers=workers, command=command)
     return EXIT_OK
 
 

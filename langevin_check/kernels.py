@@ -21,16 +21,20 @@ block of normals ``z`` of shape (k1 - k0, rows, W)) and returns
 from __future__ import annotations
 
 import functools
+from collections.abc import Iterator
+from contextlib import contextmanager
+from contextvars import ContextVar
 from pathlib import Path
 
 import numpy as np
 
 from . import physics
 
-__all__ = ["BACKENDS", "compiled", "numba_available", "resolve_backend"]
+__all__ = ["BACKENDS", "compiled", "numba_available", "resolve_backend", "use_backend"]
 
 #: Accepted values of the ``backend`` keyword.
 BACKENDS = ("auto", "numpy", "numba")
+_DEFAULT_BACKEND: ContextVar[str] = ContextVar("langevin_check_backend", default="auto")
 
 # Plain-Python bindings of the formulas; compiled() rebinds them to njit dispatchers
 # before compiling the kernels, which resolve these globals at compile time.
@@ -68,16 +72,34 @@ def numba_available() -> bool:
     return True
 
 
-def resolve_backend(backend: str, *, dynamics_supported: bool = True) -> str:
-    """``"numba"`` or ``"numpy"`` for the requested backend.
-
-    ``"auto"`` picks numba when it is installed and the dynamics has a kernel;
-    ``"numba"`` raises :class:`~fpe.errors.ParameterError` if it is not installed.
-    """
+@contextmanager
+def use_backend(backend: str) -> Iterator[None]:
+    """Within this context, ``backend="auto"`` means ``backend`` (for applications such as ``fpe mc --backend``)."""
     from fpe.errors import ParameterError
 
     if backend not in BACKENDS:
         raise ParameterError("backend", backend, f"one of {BACKENDS}")
+    token = _DEFAULT_BACKEND.set(backend)
+    try:
+        yield
+    finally:
+        _DEFAULT_BACKEND.reset(token)
+
+
+def resolve_backend(backend: str, *, dynamics_supported: bool = True) -> str:
+    """``"numba"`` or ``"numpy"`` for the requested backend.
+
+    ``"auto"`` picks numba when it is installed and the dynamics has a kernel
+    (or the backend set by :func:`use_backend`); ``"numba"`` raises
+    :class:`~fpe.errors.ParameterError` if numba is not installed, and a
+    dynamics without a kernel (the Markov closures) then runs on numpy.
+    """
+    from fpe.errors import ParameterError
+
+    if backend not in BACKENDS:
+        raise ParameterError("backend", backend, f"one of {BACKENDS}", 'use "auto", "numpy" or "numba"')
+    if backend == "auto":
+        backend = _DEFAULT_BACKEND.get()
     if backend == "numpy":
         return "numpy"
     if not numba_available():

@@ -124,7 +124,8 @@ def _run_chunks(config: SimulationConfig, indices: list[int], *, workers: int,
     if not groups:
         return {}
     results: dict[int, ChunkOutcome] = {}
-    if executor is None and workers == 1:
+    if executor is None and (workers == 1 or len(groups) == 1):
+        # One group: a worker process would only add its start-up (imports, kernel loading).
         for group in groups:
             results.update(compute_group(config, group, checkpoint_dir, backend, progress))
         return results
