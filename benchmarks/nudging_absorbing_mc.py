@@ -26,8 +26,9 @@ import time
 import numpy as np
 
 from fpe.models.parameters import PhotonNudgingParameters
-from langevin_check.engine import run_particles
+from langevin_check.engine import ChunkSpec, run_group
 from langevin_check.nudging import NudgedParticles
+from langevin_check.orientation import initial_orientations
 
 
 class _AbsorbingOuterCircle:
@@ -41,41 +42,33 @@ class _AbsorbingOuterCircle:
     ``captured`` is indexed by the original particle number.
     """
 
-    def __init__(self, params: PhotonNudgingParameters, *, n: int, dt: float, seed: int) -> None:
+    kernel = None
+
+    def __init__(self, params: PhotonNudgingParameters, *, n: int, dt: float, rng: np.random.Generator) -> None:
         free = params.replace(outer_radius=None, outer_boundary="reflecting")  # no wall: absorption is done here
-        self.inner = NudgedParticles(free, orientation="true", n=n, dt=dt, rng=np.random.default_rng(seed),
-                                     phi0=None)
+        self.inner = NudgedParticles(free, orientation="true", width=n, dt=dt,
+                                     initial=initial_orientations(rng, n, "2d", None))
+        self.dt, self.noise_rows = dt, self.inner.noise_rows
         self.centre, self.r_out = (params.L, 0.0), params.effective_outer_radius
-        self.ids = np.arange(n)
         self.captured = np.zeros(n, dtype=bool)
 
-    @property
-    def active(self) -> np.ndarray:
-        return self.inner.active
+    def fresh(self, rows: np.ndarray, particles: np.ndarray) -> None:
+        self.inner.fresh(rows, particles)
 
-    @property
-    def clipped_steps(self) -> int:
-        return self.inner.clipped_steps
+    def step(self, z: np.ndarray, step: int, table) -> None:
+        self.inner.step(z, step, table)
 
-    @property
-    def breakdown_steps(self) -> int:
-        return self.inner.breakdown_steps
-
-    def step(self) -> None:
-        self.inner.step()
-
-    def arrivals(self) -> tuple[np.ndarray, np.ndarray]:
-        rows, fraction = self.inner.arrivals()
-        self.captured[self.ids[rows]] = True
+    def hits(self, step: int, table) -> tuple[np.ndarray, np.ndarray]:
+        rows, fraction = self.inner.hits(step, table)
+        self.captured[table.pid[rows]] = True
         x, y = self.inner.positions()
-        out = self.inner.active & (np.hypot(x - self.centre[0], y - self.centre[1]) > self.r_out)
+        out = table.active & (np.hypot(x - self.centre[0], y - self.centre[1]) > self.r_out)
         out[rows] = False
         exits = np.flatnonzero(out)
         return np.concatenate([rows, exits]), np.concatenate([fraction, np.ones(exits.size)])
 
     def compact(self, keep: np.ndarray) -> None:
         self.inner.compact(keep)
-        self.ids = self.ids[keep]
 
     def positions(self) -> tuple[np.ndarray, np.ndarray]:
         return self.inner.positions()
@@ -86,8 +79,10 @@ class _AbsorbingOuterCircle:
 
 def simulate(params: PhotonNudgingParameters, *, n: int, dt: float, seed: int) -> dict[str, float]:
     """Exit times through the capture disk or the outer circle; returns mean, SE and the capture fraction."""
-    model = _AbsorbingOuterCircle(params, n=n, dt=dt, seed=seed)
-    times = run_particles(model, n=n, dt=dt, t_max=None).arrival_times
+    rng = np.random.default_rng(seed)
+    model = _AbsorbingOuterCircle(params, n=n, dt=dt, rng=rng)
+    spec = ChunkSpec(index=0, size=n, width=n, rng=rng, key=0)
+    times = run_group(model, [spec], t_max=None)[0].arrival_times
     p = float(model.captured.mean())
     return {"mfpt": float(times.mean()), "sem": float(times.std(ddof=1) / math.sqrt(n)),
             "p_target": p, "p_target_se": math.sqrt(p * (1.0 - p) / n), "n": n, "dt": dt, "seed": seed,
