@@ -42,8 +42,9 @@ from fpe.errors import ParameterError
 from fpe.models.parameters import PhotonNudgingParameters
 
 from .config import steps_per_delay
+from .first_passage import disk_crossings
 from .orientation import make_orientation
-from .physics import disk_entry, free_abp_move, heading_angle, nudging_motility, outer_wall_radius
+from .physics import free_abp_move, heading_angle, nudging_motility, outer_wall_radius
 
 __all__ = ["NudgedParticles"]
 
@@ -130,14 +131,7 @@ class NudgedParticles:
     def hits(self, step: int, table) -> tuple[np.ndarray, np.ndarray]:
         """Active rows whose last step entered the capture disk, and the entry fraction."""
         p = self.params
-        x_old, y_old, x, y = self.x_old, self.y_old, self.x, self.y
-        # Cheap pre-selection: only segments starting within radius + step length can hit.
-        fx, fy, dx, dy = x_old - p.L, y_old, x - x_old, y - y_old
-        near = np.flatnonzero(fx * fx + fy * fy <= (p.capture_radius + np.sqrt(dx * dx + dy * dy)) ** 2)
-        near = near[table.active[near]]
-        inside, s = disk_entry(x_old[near], y_old[near], x[near], y[near], p.L, 0.0, p.capture_radius)
-        hit = inside | ((s >= 0.0) & (s <= 1.0))
-        return near[hit], np.where(inside[hit], 0.0, s[hit])
+        return disk_crossings(self.x_old, self.y_old, self.x, self.y, (p.L, 0.0), p.capture_radius, table.active)
 
     def positions(self) -> tuple[np.ndarray, np.ndarray]:
         """Current (x, y)."""
