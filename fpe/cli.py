@@ -306,7 +306,9 @@ def _cmd_arrival(args: argparse.Namespace) -> int:
                "survival_end": dist.survival_end, "t_end": float(dist.t[-1]),
                "mass_balance": dist.mass_balance, "min_probability": dist.min_probability,
                "splitting": dist.splitting, "status": dist.status, "message": dist.message,
-               "params": dist.provenance.parameters, "grid": dist.provenance.grid}
+               "params": dist.provenance.parameters, "grid": dist.provenance.grid,
+               "linear_solver": dist.diagnostics.get("linear_solver"),
+               "peak_rss_mb": dist.diagnostics.get("peak_rss_mb")}
 
     def write(directory: Path) -> None:
         dist.to_csv(directory / "arrival.csv")

@@ -33,7 +33,7 @@ import scipy.sparse as sp
 from numpy.typing import NDArray
 
 from .assembly import Generator
-from .backward import resolve_initial, solver_method
+from .backward import peak_rss_mb, resolve_initial, solver_method
 from .errors import (
     MassBalanceError,
     NegativeProbabilityError,
@@ -420,7 +420,7 @@ def propagate(
     return rec.solution(history[-1][1], *stop, {
         "method": method, "adaptive": adaptive, "steps": steps, "rejected": rejected,
         "factorisations": cache.factorisations, "factor_seconds": cache.factor_seconds,
-        "linear_solver": linear_solver,
+        "linear_solver": linear_solver, "peak_rss_mb": peak_rss_mb(),
         "first_step": float(first_step or (dt if dt else 0.05 / rate_max)), "last_step": h,
         "rtol": rtol, "atol": atol, "wall_seconds": time.perf_counter() - start,
     })

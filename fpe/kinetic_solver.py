@@ -181,8 +181,8 @@ def downwind_order(block: sp.spmatrix, groups: IntArray | None = None) -> IntArr
             continue
         offsets = np.repeat(starts - np.concatenate([[0], np.cumsum(counts)[:-1]]), counts)
         targets = downstream.indices[np.arange(counts.sum()) + offsets]
-        np.subtract.at(pending, targets, 1)
-        candidates = np.unique(targets)
+        candidates, hits = np.unique(targets, return_counts=True)
+        pending[candidates] -= hits
         front = candidates[(pending[candidates] == 0) & ~placed[candidates]]
     keys = (np.arange(n), level) if groups is None else (np.arange(n), level, groups)
     return np.lexsort(keys).astype(np.int64)
@@ -360,7 +360,7 @@ def _periodic_lines(coo: sp.coo_matrix, same_space: NDArray[np.bool_],
         hit = k_col == (k_row + shift) % m
         matched |= hit
         band = np.zeros(shape)
-        np.add.at(band, (k_row[hit], line[hit]), val[hit])
+        band[k_row[hit], line[hit]] = val[hit]  # canonical CSR: one entry per position
         bands.append(band)
     if not matched.all():
         return None
@@ -424,6 +424,7 @@ class KineticSolver:
         # C-order cells, angle fastest, was 10-15x slower through cache misses at 1e6 cells).
         self.permutation = np.lexsort((layout.space, layout.angle)).astype(np.int64)
         self.matrix = matrix[self.permutation][:, self.permutation].tocsr()
+        self.matrix.sum_duplicates()
         p = self.permutation
         self.layout = KineticLayout(angle=layout.angle[p], space=layout.space[p], aggregate=layout.aggregate[p],
                                     phase=layout.phase[p], n_angle=layout.n_angle, n_aggregates=layout.n_aggregates,

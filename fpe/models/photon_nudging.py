@@ -89,10 +89,20 @@ NUDGING_RESOLUTIONS = {
 }
 
 
-def _resolve(resolution: str | NudgingResolution) -> NudgingResolution:
+#: Presets on (x, y, phi): 32 angles (64 moved the MFPT by -0.1 to -0.2 %, docs/models.md), so
+#: that the 3-axis solve (fpe.kinetic_solver) finishes in well under a minute.
+XYPHI_NUDGING_RESOLUTIONS = {
+    "coarse": NudgingResolution(n_rho=16, n_angle=32, n_xy=64),
+    "default": NudgingResolution(n_rho=16, n_angle=32, n_xy=128),
+    "fine": NudgingResolution(n_rho=16, n_angle=32, n_xy=192),
+}
+
+
+def _resolve(resolution: str | NudgingResolution, coords: str = "rho,chi") -> NudgingResolution:
     if isinstance(resolution, NudgingResolution):
         return resolution
-    return NUDGING_RESOLUTIONS[require_choice("resolution", resolution, tuple(NUDGING_RESOLUTIONS))]
+    presets = XYPHI_NUDGING_RESOLUTIONS if coords == "x,y,phi" else NUDGING_RESOLUTIONS
+    return presets[require_choice("resolution", resolution, tuple(presets))]
 
 
 def photon_nudging_model(params: PhotonNudgingParameters, *, coords: str = "rho,chi") -> DriftDiffusionModel:
@@ -164,7 +174,7 @@ def photon_nudging_generator(params: PhotonNudgingParameters, *, coords: str = "
     :func:`_lattice_with_walls`) and extra absorbing target disks, each with
     its own sink label and the exact crossing point like the capture disk.
     """
-    res = _resolve(resolution)
+    res = _resolve(resolution, coords)
     model = photon_nudging_model(params, coords=coords)
     r_c, r_out, L = params.capture_radius, params.effective_outer_radius, params.L
     require_choice("plane_transport", plane_transport, ("auto", "faces", "lattice"))
@@ -321,7 +331,7 @@ def photon_nudging_mfpt(params: PhotonNudgingParameters, *, coords: str = "rho,c
     :func:`photon_nudging_generator`).
     """
     start = time.perf_counter()
-    res = _resolve(resolution)
+    res = _resolve(resolution, coords)
     half_angles = None
     if extrapolate and coords == "rho,chi" and res.n_angle >= 8:
         half = NudgingResolution(res.n_rho, res.n_angle // 2, res.n_xy)

@@ -20,6 +20,7 @@ from ..spectrum import stationary_distribution
 from ..validation import require_choice
 from .delayed_closure import memory_velocity_law
 from .optical_trap import (
+    RESOLUTIONS,
     TRAP_CLOSURES,
     Resolution,
     default_coordinates,
@@ -29,6 +30,8 @@ from .optical_trap import (
 from .parameters import OpticalTrapParameters
 
 __all__ = [
+    "PRESET_CELL_LIMIT_3D",
+    "XYPHI_TRAP_RESOLUTIONS",
     "ChannelStatistics",
     "ModelMFPT",
     "optical_trap_arrival",
@@ -136,6 +139,7 @@ class ModelMFPT:
             "params": r.provenance.parameters, "grid": r.provenance.grid, "scheme": r.provenance.scheme,
             "wall_layer_fraction": r.diagnostics.get("wall_layer_fraction"),
             "residual": r.residual, "version": r.provenance.version, "wall_s": self.wall_seconds,
+            "linear_solver": r.diagnostics.get("solver"), "peak_rss_mb": r.diagnostics.get("peak_rss_mb"),
         }
 
 
@@ -200,7 +204,7 @@ def optical_trap_mfpt(
     start = time.perf_counter()
     require_choice("closure", closure, TRAP_CLOSURES)
     coords = coords or default_coordinates(params.rotation, closure)
-    res = resolve_resolution(resolution)
+    res = trap_resolution(resolution, coords)
     try:
         formula = paper_formula_for(params)
     except ParameterError:
@@ -221,6 +225,34 @@ def optical_trap_mfpt(
     return replace(result, closure_error_estimate=abs(result.mfpt - lower.mfpt),
                    grid_error_estimate=result.grid_error_estimate + abs(result.mfpt) * law.memory_grid_error,
                    wall_seconds=time.perf_counter() - start)
+
+
+#: Presets of the full (x, y, phi) trap.  The arrival at x = L does not depend on y
+#: (the x-equation involves only x and phi), so the discrete T(x, y, phi) equals the
+#: (x, phi) one on every y-grid (4e-15, docs/models.md); n_y = 8 keeps the 3-axis
+#: solves inside the one-minute budget.  Pass a Resolution for a finer y-field.
+XYPHI_TRAP_RESOLUTIONS = {name: replace(res, n_y=8) for name, res in RESOLUTIONS.items()}
+
+#: Largest finest grid (active cells) a named preset may solve on three coupled axes:
+#: beyond it the refinement would take more than about a minute (benchmarks/bench_kinetic.py),
+#: so it is refused; an explicit Resolution runs anyway.
+PRESET_CELL_LIMIT_3D = 1_500_000
+
+
+def trap_resolution(resolution: str | Resolution, coords: str) -> Resolution:
+    """The trap grid preset for ``coords`` (:data:`XYPHI_TRAP_RESOLUTIONS` on x,y,phi)."""
+    if coords == "x,y,phi" and isinstance(resolution, str):
+        return XYPHI_TRAP_RESOLUTIONS[require_choice("resolution", resolution, tuple(XYPHI_TRAP_RESOLUTIONS))]
+    return resolve_resolution(resolution)
+
+
+def _refuse_slow_preset(gen: Generator, resolution: str) -> None:
+    if resolution != "custom" and sum(n > 1 for n in gen.grid.shape) >= 3 and gen.size > PRESET_CELL_LIMIT_3D:
+        raise ParameterError("resolution", resolution,
+                             f"a preset whose finest 3-axis grid has <= {PRESET_CELL_LIMIT_3D:,} cells",
+                             f"this one has {gen.size:,} cells (shape {gen.grid.shape}) and would run for "
+                             "minutes; use a coarser --resolution, the exact reduction, or pass a grid "
+                             "explicitly (Python API) to run it anyway")
 
 
 def refined_mfpt(
@@ -247,10 +279,15 @@ def refined_mfpt(
     """
     refinement: list[dict[str, Any]] = []
     result: MFPTResult | None = None
+    # The finest grid is built first so that a preset too large to finish is refused before any solve.
+    t_finest = time.perf_counter()
+    finest_gen = build(factors[-1])
+    _refuse_slow_preset(finest_gen, resolution)
+    finest_build = time.perf_counter() - t_finest
     for factor in factors:
-        t0 = time.perf_counter()
-        gen = build(factor)
         finest = factor == factors[-1]
+        t0 = time.perf_counter() - (finest_build if finest else 0.0)
+        gen = finest_gen if finest else build(factor)
         result = mean_first_passage_time(gen, start_spec, moments=moments if finest else 1, method=method,
                                          wall_diagnostics=finest)
         refinement.append({"dx": float(gen.grid.axes[0].widths.max()), "cells": gen.size,
@@ -297,7 +334,7 @@ def optical_trap_arrival(
     require_choice("forward", forward, ("generator", "split"))
     coords = coords or default_coordinates(params.rotation, closure)
     law = memory_velocity_law(params) if closure == "delayed" else None
-    gen = optical_trap_generator(params, closure=closure, coords=coords, resolution=resolve_resolution(resolution),
+    gen = optical_trap_generator(params, closure=closure, coords=coords, resolution=trap_resolution(resolution, coords),
                                  velocity_law=law)
     if forward == "split":
         from ..transport import split_arrival_time_distribution
