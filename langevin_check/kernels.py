@@ -377,9 +377,10 @@ def compiled() -> dict:
     import numba
 
     # numba's on-disk cache checks only the file of the cached function, not the
-    # formulas it inlines from physics.py; skip the cache while physics.py is newer.
+    # formulas it inlines from physics.py; skip the cache while physics.py is newer
+    # (by more than the few seconds an installer takes to write both files).
     here = Path(__file__)
-    cache = here.stat().st_mtime >= (here.parent / "physics.py").stat().st_mtime
+    cache = (here.parent / "physics.py").stat().st_mtime <= here.stat().st_mtime + 5.0
     namespace = globals()
     for name in _FORMULAS:
         namespace[f"_{name}"] = numba.njit(cache=cache)(getattr(physics, name))
