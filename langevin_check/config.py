@@ -49,9 +49,9 @@ NUDGING_ORIENTATIONS = ("estimated", "true")
 #: Closure law of :mod:`fpe.models.closures` behind each Markov dynamics name.
 CLOSURE_OF_DYNAMICS = {"small-delay": "linear", "self-consistent": "self-consistent"}
 
-#: Default particles per chunk: small enough that n = 1e4 splits into 10 chunks that balance
-#: over 1, 2 or 5 workers; a worker runs all its chunks side by side (langevin_check.engine).
-DEFAULT_CHUNK_SIZE = 1024
+#: Default particles per chunk: small enough that n = 1000 splits into 2 chunks (two workers) and
+#: n = 1e4 into 20 that balance over 1, 2, 4 or 5 workers; a worker runs its chunks side by side.
+DEFAULT_CHUNK_SIZE = 512
 
 # Relative tolerance on delay/dt being an integer: generous enough for decimal
 # step sizes such as 0.01 (1/0.01 = 100.00000000000001), far below one step.
