@@ -57,9 +57,9 @@ sphinx_gallery_conf = {
     "show_memory": False,
 }
 
-# quick figures: worker processes per Monte Carlo ensemble (0 = the `fpe figures` default);
-# the figures do not depend on it.
-quick_figures_workers = int(os.environ.get("FPE_DOCS_WORKERS", "0"))
+# quick figures: number of `fpe figures --quick` processes run side by side (0 = the number of
+# cores, at most 4); the figures do not depend on it.
+quick_figures_jobs = int(os.environ.get("FPE_DOCS_JOBS", "0"))
 
 # MyST: $...$ and $$...$$ math, ::: fences, definition lists, anchors for ## headings
 myst_enable_extensions = ["dollarmath", "amsmath", "colon_fence", "deflist"]

@@ -1,12 +1,15 @@
 """Sphinx extension: build the ``fpe figures --quick`` figures during the docs build and embed them.
 
-At ``builder-inited`` the extension runs ``python -m fpe figures --quick --out figures`` in
-``docs/_generated/`` (a subprocess, so the figure code's matplotlib state and memory stay out of
-the Sphinx process).  The result is cached: ``docs/_generated/figures/stamp.json`` records a hash
-of the installed ``fpe`` and ``langevin_check`` sources and the figure names, and a build whose
-hash matches reuses the files.  When the hash differs the folder is removed first, so no Monte
-Carlo checkpoint of older code is reused.  A failing ``fpe figures`` run raises
-:class:`sphinx.errors.ExtensionError`: the build fails, it never silently goes without a figure.
+At ``builder-inited`` the extension starts ``python -m fpe figures --quick --only ... --out figures``
+in ``docs/_generated/``, split over a few processes (as many as cores, at most 4; the figures are
+independent and do not depend on the split), which run while sphinx-gallery executes the examples;
+the build waits for them before it reads the pages.  Subprocesses keep the figure code's
+matplotlib state and memory out of the Sphinx process.  The result is cached:
+``docs/_generated/figures/stamp.json`` records a hash of the installed ``fpe`` and
+``langevin_check`` sources and the figure names, and a build whose hash matches reuses the files.
+When the hash differs the folder is removed first, so no Monte Carlo checkpoint of older code is
+reused.  A failing ``fpe figures`` run raises :class:`sphinx.errors.ExtensionError`: the build
+fails, it never silently goes without a figure.
 
 Pages embed a figure with the ``fpe-figure`` directive (MyST)::
 
@@ -21,6 +24,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import re
 import shutil
 import subprocess
@@ -34,6 +38,11 @@ from docutils.parsers.rst import directives
 from sphinx.errors import ExtensionError
 from sphinx.util import logging
 from sphinx.util.docutils import SphinxDirective
+
+try:
+    import fcntl  # POSIX; without it (Windows) concurrent builds of one tree are not serialised
+except ImportError:  # pragma: no cover
+    fcntl = None
 
 logger = logging.getLogger(__name__)
 
@@ -67,37 +76,119 @@ def _complete(out: Path, names: list[str]) -> bool:
     return all((out / f"fig_{name}.{ext}").is_file() for name in names for ext in ("png", "md"))
 
 
-def build_quick_figures(app) -> None:
-    """``builder-inited``: make sure ``_generated/figures`` holds the current quick figures."""
+# Relative cost of each quick figure (wall seconds of one clean build, shared 2-core machine); the
+# previous build's fig_<name>.json times replace them when present.  Only the balance depends on them.
+DEFAULT_COST = {"et": 42, "2et": 2, "3et": 32, "3d": 16, "5et": 56, "6et": 21, "arrival_densities": 26,
+                "validity_map": 15, "grid_convergence": 20, "channel_width": 71, "translational_noise": 15}
+# 2et redraws the trajectories of et from its Monte Carlo checkpoints: same process, after et.
+TOGETHER = (("et", "2et"),)
+
+
+def _groups(names: list[str], cost: dict[str, float], jobs: int) -> list[list[str]]:
+    """Split the figures over ``jobs`` processes, longest first onto the least loaded (LPT), keeping
+    TOGETHER figures in one process and the registry order inside each process."""
+    units: list[list[str]] = []
+    for name in names:
+        partner = next((u for u in units for pair in TOGETHER if name in pair and set(pair) & set(u)), None)
+        if partner is None:
+            units.append([name])
+        else:
+            partner.append(name)
+    loads: list[tuple[float, list[str]]] = [(0.0, []) for _ in range(max(1, min(jobs, len(units))))]
+    for unit in sorted(units, key=lambda u: -sum(cost.get(n, 30.0) for n in u)):
+        index = min(range(len(loads)), key=lambda i: loads[i][0])
+        loads[index] = (loads[index][0] + sum(cost.get(n, 30.0) for n in unit), loads[index][1] + unit)
+    return [sorted(group, key=names.index) for _, group in loads if group]
+
+
+def _previous_cost(out: Path, names: list[str]) -> dict[str, float]:
+    cost = dict(DEFAULT_COST)
+    for name in names:
+        try:
+            cost[name] = float(json.loads((out / f"fig_{name}.json").read_text())["wall_s"])
+        except (OSError, ValueError, KeyError, TypeError):
+            pass
+    return cost
+
+
+def start_quick_figures(app) -> None:
+    """``builder-inited`` (before sphinx-gallery): start ``fpe figures --quick`` unless the cache is current.
+
+    The figures are split over a few processes (one Monte Carlo worker each) that run while
+    sphinx-gallery executes the examples; :func:`finish_quick_figures` waits for them.
+    """
     out = Path(app.srcdir) / OUT
     names = _figure_names()
     key = _source_hash(names)
     stamp = out / "stamp.json"
+    app.quick_figures_run = None
+    # Two builds of the same source tree share the folder: the second waits here until the first
+    # has finished its figures (the lock is released in finish_quick_figures), then reuses them.
+    out.parent.mkdir(parents=True, exist_ok=True)
+    lock = (out.parent / "figures.lock").open("w")
+    if fcntl is not None:
+        try:
+            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            logger.info("quick figures: another docs build is making them; waiting ...")
+            fcntl.flock(lock, fcntl.LOCK_EX)
     if stamp.is_file() and _complete(out, names):
         try:
             if json.loads(stamp.read_text())["hash"] == key:
                 logger.info("quick figures: up to date in %s", OUT)
+                lock.close()
                 return
         except (ValueError, KeyError):
             pass  # unreadable stamp: rebuild
+    cost = _previous_cost(out, names)
     if out.exists():
         shutil.rmtree(out)  # code changed: drop the old figures and their Monte Carlo checkpoints
-    out.parent.mkdir(parents=True, exist_ok=True)
-    command = [sys.executable, *COMMAND]
-    workers = app.config.quick_figures_workers
-    if workers:
-        command += ["--workers", str(workers)]
-    logger.info("quick figures: running %s (about 1-2 minutes) ...", " ".join(["python", *command[1:]]))
-    start = time.perf_counter()
-    proc = subprocess.run(command, cwd=out.parent, capture_output=True, text=True, check=False)
-    wall = time.perf_counter() - start
-    if proc.returncode != 0 or not _complete(out, names):
-        missing = [n for n in names if not (out / f"fig_{n}.png").is_file()]
-        tail = "\n".join((proc.stdout + proc.stderr).splitlines()[-40:])
-        raise ExtensionError(f"`fpe figures --quick` failed (exit {proc.returncode}, {wall:.0f} s); "
-                             f"missing figures: {missing or 'none'}\n{tail}")
-    stamp.write_text(json.dumps({"hash": key, "names": names, "wall_s": round(wall, 1)}, indent=1))
-    logger.info("quick figures: %d figures in %.0f s", len(names), wall)
+    out.mkdir(parents=True)
+    jobs = app.config.quick_figures_jobs or min(os.cpu_count() or 1, 4)
+    runs = []
+    for index, group in enumerate(_groups(names, cost, jobs)):
+        command = [sys.executable, *COMMAND, "--only", ",".join(group), "--workers", "1"]
+        log = out / f"build-{index}.log"
+        with log.open("w") as handle:  # a file, not a pipe: a full pipe would block the child
+            runs.append((group, log, subprocess.Popen(command, cwd=out.parent, stdout=handle,
+                                                      stderr=subprocess.STDOUT)))
+        logger.info("quick figures: started `fpe figures --quick --only %s`", ",".join(group))
+    app.quick_figures_run = {"key": key, "names": names, "runs": runs, "start": time.perf_counter(), "lock": lock}
+
+
+def finish_quick_figures(app, *args) -> None:
+    """``env-before-read-docs``: wait for the figure processes; any failure fails the build."""
+    run = getattr(app, "quick_figures_run", None)
+    if not run:
+        return
+    app.quick_figures_run = None
+    out = Path(app.srcdir) / OUT
+    failed = []
+    try:
+        for group, log, proc in run["runs"]:
+            if proc.wait() != 0 or not _complete(out, group):
+                tail = "\n".join(log.read_text(errors="replace").splitlines()[-40:])
+                failed.append(f"`fpe figures --quick --only {','.join(group)}` exit {proc.returncode}:\n{tail}")
+        wall = time.perf_counter() - run["start"]
+        if failed:
+            raise ExtensionError(f"quick figures failed after {wall:.0f} s:\n" + "\n\n".join(failed))
+        (out / "stamp.json").write_text(json.dumps({"hash": run["key"], "names": run["names"],
+                                                    "wall_s": round(wall, 1)}, indent=1))
+    finally:
+        if run.get("lock") is not None:
+            run["lock"].close()  # releases the flock
+    logger.info("quick figures: %d figures in %.0f s (%d processes)", len(run["names"]), wall, len(run["runs"]))
+
+
+def _stop_quick_figures(app, exception) -> None:
+    """``build-finished``: a build that failed elsewhere does not leave figure processes behind."""
+    run = getattr(app, "quick_figures_run", None)
+    for _, _, proc in (run or {}).get("runs", []):
+        if proc.poll() is None:
+            proc.terminate()
+            proc.wait()
+    if run and run.get("lock") is not None:
+        run["lock"].close()
 
 
 def _caption(markdown: str, name: str) -> str:
@@ -178,8 +269,11 @@ def _check_all_embedded(app, env) -> None:
 
 
 def setup(app):
-    app.add_config_value("quick_figures_workers", 0, "env", types=[int])
-    app.connect("builder-inited", build_quick_figures)
+    app.add_config_value("quick_figures_jobs", 0, "env", types=[int])
+    # priority 400: start before sphinx-gallery's builder-inited (500) so that both run at once
+    app.connect("builder-inited", start_quick_figures, priority=400)
+    app.connect("env-before-read-docs", finish_quick_figures, priority=100)
+    app.connect("build-finished", _stop_quick_figures)
     app.connect("env-before-read-docs", _init_env)
     app.connect("env-purge-doc", _purge)
     app.connect("env-merge-info", _merge)
