@@ -144,3 +144,26 @@ def test_validation_of_new_keywords():
                                       resolution=Resolution(16, 8))
     with pytest.raises(ParameterError, match="three axes"):
         mean_first_passage_time(two_axes, {"x": 0.0}, method="kinetic")
+
+
+def test_trap_xyphi_with_kinetic_solver_equals_the_x_phi_reduction():
+    """The trap's arrival at x = L does not depend on y: (x, y, phi) reproduces (x, phi) on any y-grid."""
+    from fpe.models.solve import XYPHI_TRAP_RESOLUTIONS
+
+    params = OpticalTrapParameters(beta=10, L=100, x_min=-50)
+    res = Resolution(48, 12, 8)
+    full = optical_trap_generator(params, closure="linear", coords="x,y,phi", resolution=res)
+    reduced = optical_trap_generator(params, closure="linear", coords="x,phi", resolution=res)
+    t_full = mean_first_passage_time(full, {"x": 0.0, "y": 0.0}, method="kinetic", moments=1).value
+    t_reduced = mean_first_passage_time(reduced, {"x": 0.0}, method="direct", moments=1).value
+    assert t_full == pytest.approx(t_reduced, rel=1e-9)  # solver tolerance 1e-10 on the residual
+    assert all(r.n_y == 8 for r in XYPHI_TRAP_RESOLUTIONS.values())
+
+
+def test_named_preset_too_large_for_three_axes_is_refused(monkeypatch):
+    import fpe.models.solve as solve
+
+    monkeypatch.setattr(solve, "PRESET_CELL_LIMIT_3D", 1000)
+    with pytest.raises(ParameterError, match="resolution"):
+        solve.optical_trap_mfpt(OpticalTrapParameters(beta=10, L=100, x_min=-50), coords="x,y,phi",
+                                resolution="coarse")
