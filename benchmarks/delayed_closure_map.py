@@ -116,9 +116,9 @@ def run_fpe(out: Path) -> dict:
 def table(mc: dict, fpe: dict, dt: float) -> str:
     """Markdown table of the map (relative errors in %).
 
-    The reference is the MC at ``dt``; where the 2 dt run exists, also the first-order
-    extrapolation to dt -> 0, 2 T(dt) - T(2 dt) (the Euler scheme has weak order 1), with
-    its standard error.
+    The reference is the MC at ``dt``; where a second step size exists, also the first-order
+    extrapolation to dt -> 0 from the two finest of dt/2, dt, 2 dt, 2 T(h) - T(2 h) (the Euler
+    scheme has weak order 1), with its standard error.
     """
     lines = [f"| δ/τ_R | βσ | delayed MC, dt = {dt:g} | dt/2 | 2 dt | extrapolated dt → 0 | self-consistent | "
              "delayed | delayed vs extrapolated | error estimate | s |",
@@ -135,17 +135,18 @@ def table(mc: dict, fpe: dict, dt: float) -> str:
             m, f = run(beta, tau_r, dt), fpe.get(f"{beta:g},{tau_r:g}")
             if m is None or f is None:
                 continue
-            coarse = run(beta, tau_r, 2 * dt)
+            half, coarse = run(beta, tau_r, dt / 2), run(beta, tau_r, 2 * dt)
             t = m["mfpt"]
             rel = {c: 100.0 * (f[c] / t - 1.0) for c in ("self-consistent", "delayed")}
             extrapolated, versus = "", ""
-            if coarse:
-                t0 = 2.0 * t - coarse["mfpt"]
-                se0 = math.hypot(2.0 * m["sem"], coarse["sem"])
+            pair = (half, m) if half else ((m, coarse) if coarse else None)
+            if pair:
+                t0 = 2.0 * pair[0]["mfpt"] - pair[1]["mfpt"]
+                se0 = math.hypot(2.0 * pair[0]["sem"], pair[1]["sem"])
                 extrapolated = f"{t0:.1f} ± {se0:.1f}"
                 versus = f"{100.0 * (f['delayed'] / t0 - 1.0):+.1f} ± {100.0 * se0 / t0:.1f} %"
             est = 100.0 * f["closure_error_estimate"] / f["delayed"]
-            lines.append(f"| 1/{tau_r:g} | {beta:g} | {cell(m)} | {cell(run(beta, tau_r, dt / 2))} | {cell(coarse)} | "
+            lines.append(f"| 1/{tau_r:g} | {beta:g} | {cell(m)} | {cell(half)} | {cell(coarse)} | "
                          f"{extrapolated} | {rel['self-consistent']:+.1f} % | {rel['delayed']:+.1f} % | {versus} | "
                          f"±{est:.1f} % | {f['seconds']:.1f} |")
     return "\n".join(lines)
@@ -221,8 +222,9 @@ def diagnose(out: Path, mc: dict, dt: float) -> str:
     from fpe.models.delayed_closure import memory_velocity_law
 
     rows = ["| δ/τ_R | βσ | v̄ delayed (stationary) | v̄ self-consistent | v̄ delayed closure | "
-            "mean E[Δ|φ] | mean sd(Δ|φ) | start-up delay (δ) | MFPT, measured E[ẋ|φ] on (x, φ) | delayed MC |",
-            "|---|---|---|---|---|---|---|---|---|---|"]
+            "mean E[Δ|φ] | mean sd(Δ|φ) | memory closure: mean sd(w|φ) | start-up delay (δ) | "
+            "MFPT, measured E[ẋ|φ] on (x, φ) | delayed MC |",
+            "|---|---|---|---|---|---|---|---|---|---|---|"]
     n, step, bins = 8000, 0.01, 64
     for beta, tau_r in DIAGNOSE_POINTS:
         params = _params(beta, tau_r)
@@ -252,10 +254,11 @@ def diagnose(out: Path, mc: dict, dt: float) -> str:
         offset = float(np.mean(np.asarray(means)[late] - v_bar * np.asarray(times)[late]) / v_bar)
         law = memory_velocity_law(params)
         projected = _projected_mfpt(params, centres, measured)
-        ref = mc.get(f"{beta:g},{tau_r:g},{dt:g}")
+        ref = mc.get(f"{beta:g},{tau_r:g},{dt:g}") or mc.get(f"{beta:g},{tau_r:g},{2 * dt:g}")
         ref_s = f"{ref['mfpt']:.1f} ± {ref['sem']:.1f}" if ref else ""
         rows.append(f"| 1/{tau_r:g} | {beta:g} | {v_bar:.3f} | {law.self_consistent_mean_velocity:.3f} | "
-                    f"{law.mean_velocity:.3f} | {float(mean_window.mean()):.2f} | {spread:.2f} | {-offset:+.2f} | "
+                    f"{law.mean_velocity:.3f} | {float(mean_window.mean()):.2f} | {spread:.2f} | "
+                    f"{law.memory_spread:.2f} | {-offset:+.2f} | "
                     f"{projected:.1f} | {ref_s} |")
         print(rows[-1], flush=True)
     text = "\n".join(rows)

@@ -106,6 +106,9 @@ class MemoryVelocityLaw:
         [w_min, w_max] of the memory grid (sigma).
     edge_mass : float
         Stationary probability in the outermost memory cells (should be ~0: the interval is invariant).
+    memory_spread : float
+        Orientation average of the conditional standard deviation of w given the orientation (sigma),
+        to compare with that of the delayed model's window displacement.
     memory_grid_error : float
         |1 - v(n_memory/2)/v(n_memory)|, the relative change of the mean velocity when the memory
         cells are halved (an estimate of the memory-grid error of the MFPT, relative).
@@ -122,6 +125,7 @@ class MemoryVelocityLaw:
     self_consistent_mean_velocity: float
     memory_range: tuple[float, float]
     edge_mass: float
+    memory_spread: float
     memory_grid_error: float
     shape: tuple[int, int]
     seconds: float
@@ -137,7 +141,7 @@ class MemoryVelocityLaw:
         return {"mean_velocity": self.mean_velocity,
                 "self_consistent_mean_velocity": self.self_consistent_mean_velocity,
                 "memory_range": list(self.memory_range), "edge_mass": self.edge_mass,
-                "memory_grid_error": self.memory_grid_error,
+                "memory_spread": self.memory_spread, "memory_grid_error": self.memory_grid_error,
                 "shape": list(self.shape), "seconds": self.seconds}
 
 
@@ -176,7 +180,7 @@ def memory_velocity_law(params: OpticalTrapParameters, *, n_angle: int = DEFAULT
         raise ParameterError("n_angle/n_memory", (n_angle, n_memory), ">= 8 cells each")
     if params.rotation == "2d" and n_angle % 2:
         raise ParameterError("n_angle", n_angle, "even in 2d", "the table uses the phi -> -phi symmetry")
-    nodes, table, mean, edge, (w_lo, w_hi) = _stationary_law(params, n_angle, n_memory)
+    nodes, table, mean, edge, (w_lo, w_hi), spread = _stationary_law(params, n_angle, n_memory)
     coarse_mean = _stationary_law(params, n_angle, max(8, n_memory // 2))[2]
     sc = closure_law("self-consistent", params)
     if params.rotation == "2d":
@@ -187,6 +191,7 @@ def memory_velocity_law(params: OpticalTrapParameters, *, n_angle: int = DEFAULT
         sc_mean = float(sc.x_velocity(u).mean())
     return MemoryVelocityLaw(params=params, nodes=nodes, velocity=table, mean_velocity=mean,
                              self_consistent_mean_velocity=sc_mean, memory_range=(w_lo, w_hi), edge_mass=edge,
+                             memory_spread=spread,
                              memory_grid_error=abs(1.0 - coarse_mean / mean) if mean != 0 else float("nan"),
                              shape=(n_angle, n_memory), seconds=time.perf_counter() - start)
 
@@ -210,7 +215,7 @@ def _memory_axis(p: OpticalTrapParameters, w_lo: float, w_hi: float, n: int) -> 
 
 
 def _stationary_law(p: OpticalTrapParameters, n_angle: int, n_memory: int):
-    """(nodes, h at nodes, mean velocity, edge mass, invariant interval) of one stationary memory solve."""
+    """(nodes, h at nodes, mean velocity, edge mass, invariant interval, spread) of one stationary memory solve."""
     sc = closure_law("self-consistent", p)
     w_lo = -p.v0 * p.delay
     w_hi = p.delay * float(sc.x_velocity(1.0))
@@ -238,6 +243,8 @@ def _stationary_law(p: OpticalTrapParameters, n_angle: int, n_memory: int):
     # of a slaved memory sits within a cell or two, so the cell average converges erratically, while
     # mu is a smooth first moment.
     mu = (density * memory.centers[None, :]).sum(axis=1) / density.sum(axis=1)
+    second = (density * memory.centers[None, :] ** 2).sum(axis=1) / density.sum(axis=1)
+    spread = float(np.mean(np.sqrt(np.maximum(second - mu**2, 0.0))))
     if p.rotation == "2d":
         step = angle.widths[0]
         curvature = (np.roll(mu, -1) - 2.0 * mu + np.roll(mu, 1)) / step**2
@@ -256,4 +263,4 @@ def _stationary_law(p: OpticalTrapParameters, n_angle: int, n_memory: int):
         nodes, table = angle.centers, h
         mean = float(np.sum(h * angle.widths) / 2.0)
     edge = float(density[:, 0].sum() + density[:, -1].sum())
-    return np.asarray(nodes, float), np.asarray(table, float), mean, edge, (w_lo, w_hi)
+    return np.asarray(nodes, float), np.asarray(table, float), mean, edge, (w_lo, w_hi), spread
