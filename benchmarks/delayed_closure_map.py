@@ -41,7 +41,7 @@ BETAS = (2.5, 5.0, 10.0, 15.0, 20.0)
 TAU_RS = (130.0, 65.0, 26.0, 13.0, 6.5)
 L, X_MIN = 200.0, -100.0
 N, DT, SEED = 10_000, 0.01, 151
-DT_CHECK = ((20.0, 6.5), (5.0, 13.0), (10.0, 65.0))
+DT_CHECK = ((20.0, 6.5), (5.0, 13.0), (20.0, 13.0), (10.0, 65.0))
 
 
 DIAGNOSE_POINTS = ((5.0, 6.5), (20.0, 6.5), (5.0, 65.0), (20.0, 65.0))
@@ -74,7 +74,7 @@ def load_mc(out: Path) -> dict:
 def run_mc(out: Path, n: int, dt: float) -> dict:
     """Delayed MC at every grid point (dt) and at the DT_CHECK points (dt/2)."""
     path = out / f"mc_dt{dt:g}.json"
-    done = json.loads(path.read_text()) if path.exists() else {}
+    done = load_mc(out)  # results of earlier runs at any step size count as done
     # Shortest arrival times (largest delta/tau_R) first: the informative rows finish early.
     jobs = [(b, t, dt, SEED) for t in sorted(TAU_RS) for b in BETAS]
     jobs[10:10] = [(b, t, dt / 2, SEED + 1) for b, t in DT_CHECK]
