@@ -41,12 +41,16 @@ and h -> g: the closure reduces to ``self-consistent``.
 Where the state stays: w is confined to [-v0 delta, delta g(1)] (g the
 self-consistent velocity): below -v0 delta the velocity F >= -v0 makes w grow,
 and above the larger fixed point of F(1, w) = w/delta it makes w shrink.  The
-memory grid covers exactly this interval.
+memory grid covers this interval plus a 5 % margin, with a quarter of its cells
+in the band just above the clipping kink w = -1/beta where backward-pointing
+particles sit.
 
 What it neglects (measured on the validation page): the window is a box, not
-an exponential, and the velocity fluctuations around h(e) at fixed
-orientation.  The error estimate offered by the solvers is the spread between
-this closure and its lower level (``self-consistent``, w slaved).
+an exponential (the one-state memory underestimates the spread of Delta at
+fixed orientation, most at large beta where the delayed velocity rings with
+period delta), and the velocity fluctuations around h(e) at fixed orientation.
+The error estimate offered by the solvers is the spread between this closure
+and its lower level (``self-consistent``, w slaved); it is not a bound.
 """
 
 from __future__ import annotations
@@ -115,7 +119,7 @@ class MemoryVelocityLaw:
     shape : tuple of int
         (angle cells, memory cells) of the stationary solve.
     seconds : float
-        Wall time of the stationary solve.
+        Wall time of the two stationary solves (n_memory and n_memory/2 cells).
     """
 
     params: OpticalTrapParameters
