@@ -107,10 +107,11 @@ class _FactorCache:
     """LRU cache of linear solvers of (c I - h Q), keyed by (c, h).
 
     ``linear_solver="direct"`` factorises each with SuperLU;
-    ``"kinetic"`` builds a :class:`~fpe.kinetic_solver.KineticSolver` per key
-    that reuses the first one's sweep order (c I - h Q has the pattern and the
-    downwind dominance of Q for every h), so only the triangular blocks, the
-    angular lines and the coarse operator are rebuilt.
+    ``"kinetic"`` derives a :class:`~fpe.kinetic_solver.KineticSolver` per key
+    from one built for Q (:meth:`~fpe.kinetic_solver.KineticSolver.shifted`: the
+    cell order, layout and sweep order are shared, since c I - h Q has the
+    pattern and the downwind dominance of Q for every h), so only the triangular
+    blocks, the angular lines and the coarse operator are rebuilt.
     """
 
     def __init__(self, matrix: sp.csr_matrix, capacity: int = 6, *, linear_solver: str = "direct",
@@ -122,8 +123,7 @@ class _FactorCache:
         self.cache: OrderedDict[tuple[float, float], Any] = OrderedDict()
         self.factorisations = 0
         self.factor_seconds = 0.0
-        self.iterations = 0
-        self._order: Any = None
+        self._base: Any = None
 
     def solver(self, c: float, h: float) -> Any:
         key = (round(c, 12), h)
@@ -132,10 +132,11 @@ class _FactorCache:
             return self.cache[key]
         start = time.perf_counter()
         if self.linear_solver == "kinetic":
-            from .kinetic_solver import KineticSolver
+            if self._base is None:
+                from .kinetic_solver import KineticSolver
 
-            solver: Any = KineticSolver(c * self.eye - h * self.matrix, self.layout, rtol=self.rtol, order=self._order)
-            self._order = solver.sweep_order
+                self._base = KineticSolver(self.matrix, self.layout, rtol=self.rtol)
+            solver: Any = self._base.shifted(c, h)
         else:
             solver = DirectSolver(c * self.eye - h * self.matrix)
         self.factorisations += 1

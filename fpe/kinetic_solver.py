@@ -32,6 +32,7 @@ faces, to Q, Q^T and the implicit-step matrices c I - h Q alike.
 
 from __future__ import annotations
 
+import copy
 import functools
 import time
 from dataclasses import dataclass
@@ -442,6 +443,22 @@ class KineticSolver:
         if self._order is None:
             self._order = downwind_order(self.matrix, self.layout.angle)
         return self._order
+
+    def shifted(self, c: float, h: float) -> KineticSolver:
+        """A solver for c I - h A that shares this one's cell order, layout and sweep order.
+
+        The implicit steps of :func:`fpe.propagate` solve with c I - h Q for a few
+        step sizes h: the pattern and the downwind dominance of the couplings are
+        those of Q, so only the preconditioner's blocks are rebuilt.
+        """
+        other = copy.copy(self)
+        n = self.matrix.shape[0]
+        other.matrix = (c * sp.identity(n, format="csr") - h * self.matrix).tocsr()
+        other.matrix.sum_duplicates()
+        other._order = self.sweep_order
+        other._preconditioners = {}
+        other.factor_seconds, other.solves, other.iterations, other.max_residual = 0.0, 0, [], 0.0
+        return other
 
     def _preconditioner(self, transpose: bool) -> _Preconditioner:
         if transpose not in self._preconditioners:
