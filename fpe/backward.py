@@ -148,7 +148,8 @@ def mean_first_passage_time(
         Required relative residual of every solve (checked; ConvergenceError otherwise).
     wall_diagnostics : bool
         Also solve Q G = -P0 for the occupation density and report the expected
-        time spent in the first cell layer of each reflecting wall.
+        time spent in the first cell layer of each reflecting wall (with an
+        iterative solver and no reflecting wall this solve is skipped).
     **solver_options
         Passed to the solver: :class:`~fpe.linalg.IterativeSolver` (drop_tol, fill_factor,
         maxiter, restart), :class:`~fpe.kinetic_solver.KineticSolver` (restart, maxiter,
@@ -181,9 +182,13 @@ def mean_first_passage_time(
         split_fields = {label: solver.solve(-rates, transpose=True) for label, rates in generator.sinks.items()}
     splitting = {label: float(p0 @ f) for label, f in split_fields.items()}
     diagnostics: dict[str, Any] = dict(solver.info())
-    if wall_diagnostics:
+    layers = _reflecting_layer_cells(generator) if wall_diagnostics else {}
+    if wall_diagnostics and not layers and solver.kind == "iterative":
+        # No reflecting wall to report on: skip the extra Krylov solve (a direct
+        # solver reuses its factorisation, so it still gives occupation_total).
+        diagnostics["wall_layer_time"], diagnostics["wall_layer_fraction"] = {}, {}
+    elif wall_diagnostics:
         occupation = solver.solve(-p0, transpose=False)
-        layers = _reflecting_layer_cells(generator)
         diagnostics["wall_layer_time"] = {name: float(occupation[m].sum()) for name, m in layers.items()}
         diagnostics["wall_layer_fraction"] = {
             name: float(occupation[m].sum() / values[0]) if values[0] > 0 else float("nan")
