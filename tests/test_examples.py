@@ -17,8 +17,9 @@ import pytest
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "docs" / "examples"
 SCRIPTS = sorted(EXAMPLES.glob("[0-9][0-9]_*.py"))
-# scripts measured above ~15 s on the CI machine (2 cores) run only with -m slow
-SLOW: set[str] = set()
+# Scripts measured above ~15 s on the CI machine (2 cores) run here only with -m slow; CI's docs
+# build still runs every script (sphinx-gallery), so a slow one is not run twice in CI.
+SLOW: set[str] = {"05_obstacle.py"}  # "about half a minute" (its docstring)
 
 # Runs the script as __main__ on the Agg backend, as sphinx-gallery does, then reports the open figures.
 RUNNER = """
