@@ -204,3 +204,19 @@ def test_free_abp_in_a_channel_stays_between_the_walls():
     assert m.msd[-1] > 10.0
     with pytest.raises(ParameterError, match="start"):
         simulate_free_abp(params, n=10, dt=0.01, t_max=1.0, seed=1, geometry=Geometry((Wall(0, -0.5, 0, 1),)))
+
+
+@pytest.mark.slow
+def test_fpe_matches_monte_carlo_past_an_obstacle():
+    # L = 6, R_out = 10 (absorbing), a reflecting disk of radius 1 at (3, 0), D_T = 0.005.
+    # Measured: FPE n_xy = 24 / 48 / 96: P(target) 0.1686 / 0.1903 / 0.2012, mean 89.61 / 89.37 / 88.90;
+    # MC N = 4000, dt = 0.05, seed 5: 0.2075 +- 0.0064, 88.50 +- 1.04.
+    params = _params(L=6.0, outer_radius=10.0)
+    geometry = Geometry((Disk(3.0, 0.0, 1.0),))
+    fpe_result = photon_nudging_mfpt(params, coords="x,y,phi", resolution=NudgingResolution(8, 24, 96),
+                                     geometry=geometry, moments=1, method="amg")
+    mc = simulate_geometry(params, geometry, n=4000, dt=0.05, seed=5, orientation="true")
+    # 3 SE: the FPE's first-order grid error at n_xy = 96 (~0.011 in P from the n = 48 -> 96 step)
+    # is below the MC's 3 SE of 0.019.
+    assert abs(fpe_result.result.splitting["target"] - mc.splitting["target"]) < 3 * mc.splitting_se["target"]
+    assert abs(fpe_result.mfpt - mc.mfpt) < 3 * mc.sem
