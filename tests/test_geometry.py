@@ -74,14 +74,17 @@ def test_cli_rejects_bad_shape_text_and_other_models(capsys):
 
 # --- the FPE ------------------------------------------------------------------------------------------------------
 
-def test_obstacle_generator_is_conservative_m_matrix_with_inactive_disk():
-    geometry = Geometry((Disk(5, 0, 2),), (Target(5, 6, 1, "target2"),))
-    gen = photon_nudging_generator(_params(), coords="x,y,phi", resolution=SMALL, geometry=geometry)
+@pytest.mark.parametrize("transport", ["faces", "lattice"])
+def test_obstacle_generator_is_conservative_m_matrix_with_inactive_disk_and_wall(transport):
+    geometry = Geometry((Disk(5, 0, 2), Wall(0, 9, 0, 1)), (Target(5, 6, 1, "target2"),))
+    gen = photon_nudging_generator(_params(), coords="x,y,phi", resolution=SMALL, geometry=geometry,
+                                   plane_transport=transport)
     assert gen.is_m_matrix
     assert gen.column_sum_residual() < 1e-12
     assert set(gen.sinks) == {"target", "target2", "outer"}
     x, y, _ = (np.broadcast_to(c, gen.grid.shape).ravel()[gen.active] for c in gen.grid.center_coordinates())
     assert not np.any(np.hypot(x - 5, y) < 2.0)  # no active cell centre inside the obstacle
+    assert y.max() < 9.0  # nor beyond the wall y = 9
 
 
 def test_far_obstacle_without_cells_leaves_the_face_generator_unchanged():

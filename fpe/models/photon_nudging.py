@@ -218,7 +218,14 @@ def photon_nudging_generator(params: PhotonNudgingParameters, *, coords: str = "
         # square's face between their centre and the circle, so those faces must
         # absorb too (reflecting, a D_T = 0 particle would stick there).
         square = {"x": (Absorbing("outer"), Absorbing("outer")), "y": (Absorbing("outer"), Absorbing("outer"))}
-        regions["outer"] = outside
+        if solid is None:
+            regions["outer"] = outside
+        else:
+            # A wall reaching beyond the circle: its solid side stays solid (no flux), not absorbing.
+            def outer_free(x: Any, y: Any, phi: Any) -> Any:
+                return outside(x, y, phi) & ~solid(x, y, phi)
+
+            regions["outer"] = outer_free
     else:
         def inactive(x: Any, y: Any, phi: Any) -> Any:
             return outside(x, y, phi) | (solid(x, y, phi) if solid is not None else False)
