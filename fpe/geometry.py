@@ -4,7 +4,7 @@ One :class:`Geometry` is read by both the Fokker--Planck (x, y, phi) assembly
 (:func:`fpe.models.photon_nudging.photon_nudging_generator`) and the Monte
 Carlo (:mod:`langevin_check.obstacles`), so the two solve the same problem:
 
-* :class:`Disk` -- a reflecting obstacle |r - c| < R.  In the FPE its cells
+* :class:`Disk` -- a reflecting obstacle ``|r - c| < R``.  In the FPE its cells
   (centre inside) are inactive, so every flux into them is cancelled: a
   no-flux (staircase) wall.  In the MC a particle that ends a step inside is
   put back on the circle along the normal (D_T = 0: it slides along the
@@ -41,7 +41,7 @@ _RESERVED = (MAIN_TARGET, "outer")
 
 @dataclass(frozen=True)
 class Disk:
-    """Reflecting disk |r - (x, y)| < radius (sigma)."""
+    """Reflecting disk ``|r - (x, y)| < radius`` (sigma)."""
 
     x: float
     y: float
@@ -99,7 +99,7 @@ class Wall:
 
 @dataclass(frozen=True)
 class Target:
-    """Extra absorbing disk |r - (x, y)| <= radius with sink ``label`` (not "target" or "outer")."""
+    """Extra absorbing disk ``|r - (x, y)| <= radius`` with sink ``label`` (not "target" or "outer")."""
 
     x: float
     y: float
