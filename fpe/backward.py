@@ -45,6 +45,11 @@ FloatArray = NDArray[np.float64]
 #: 64^2 x 64 = 2.6e5 cells took > 5 min with SuperLU, AMG-BiCGSTAB seconds).
 DIRECT_LIMIT_3D = 50_000
 
+#: On (plane, plane, periodic angle) grids the transport-sweep solver takes over from SuperLU
+#: already above this many cells (measured, photon nudging x,y,phi, one adjoint solve:
+#: 1.0e4 cells 3.4 s vs 6.7 s, 3.1e4 cells 6.0 s vs 58.9 s, benchmarks/bench_kinetic.py).
+KINETIC_LIMIT = 10_000
+
 
 def _has_angle_axis(generator: Generator) -> bool:
     """Three axes with more than one cell, one of them periodic (the kinetic solver's layout)."""
@@ -55,13 +60,15 @@ def _has_angle_axis(generator: Generator) -> bool:
 def solver_method(generator: Generator, method: str) -> str:
     """``method`` with ``"auto"`` resolved for this generator.
 
-    Above :data:`DIRECT_LIMIT_3D` cells a 3-axis generator goes to the
-    transport-sweep Krylov solver (``"kinetic"``) if one axis is a periodic
-    angle, else to AMG; smaller and 1-2 axis problems keep the rule of
-    :func:`fpe.linalg.make_solver` (SuperLU up to 4e5 cells).
+    A generator on three axes, one a periodic angle, goes to the transport-sweep
+    Krylov solver (``"kinetic"``) above :data:`KINETIC_LIMIT` cells; other 3-axis
+    generators go to AMG above :data:`DIRECT_LIMIT_3D`; smaller and 1-2 axis
+    problems keep the rule of :func:`fpe.linalg.make_solver` (SuperLU up to 4e5 cells).
     """
+    if method == "auto" and _has_angle_axis(generator) and generator.size > KINETIC_LIMIT:
+        return "kinetic"
     if method == "auto" and sum(n > 1 for n in generator.grid.shape) >= 3 and generator.size > DIRECT_LIMIT_3D:
-        return "kinetic" if _has_angle_axis(generator) else "amg"
+        return "amg"
     return method
 
 
@@ -139,10 +146,10 @@ def mean_first_passage_time(
     moments : int
         Number of raw moments <tau^n>, n = 1..moments (>= 1).
     method : {"auto", "direct", "iterative", "gmres", "bicgstab", "amg", "kinetic"}
-        Linear solver; ``"auto"`` is SuperLU up to 4e5 cells (5e4 when three axes
-        are coupled), above that the transport-sweep GMRES ``"kinetic"``
-        (:mod:`fpe.kinetic_solver`) on (plane, plane, periodic angle) grids and
-        AMG-preconditioned BiCGSTAB otherwise;
+        Linear solver; ``"auto"`` is the transport-sweep GMRES ``"kinetic"``
+        (:mod:`fpe.kinetic_solver`) on (plane, plane, periodic angle) grids above
+        1e4 cells, otherwise SuperLU up to 4e5 cells (5e4 when three axes are
+        coupled) and AMG-preconditioned BiCGSTAB above;
         ``"iterative"``/``"gmres"``/``"bicgstab"`` use an ILU preconditioner.
     rtol : float
         Required relative residual of every solve (checked; ConvergenceError otherwise).

@@ -88,9 +88,9 @@ def test_mfpt_method_kinetic_matches_direct_and_auto_rule():
     assert kinetic.moments[1] == pytest.approx(direct.moments[1], rel=1e-8)
     assert kinetic.diagnostics["solver"].startswith("iterative (GMRES + transport sweeps")
     assert kinetic.diagnostics["peak_rss_mb"] > 0
-    assert solver_method(gen, "auto") == "auto"  # below DIRECT_LIMIT_3D: make_solver's SuperLU rule
-    big = _nudging(n=72, n_angle=16)
-    assert big.size > 50_000 and solver_method(big, "auto") == "kinetic"
+    assert gen.size < 10_000 and solver_method(gen, "auto") == "auto"  # make_solver's SuperLU rule
+    big = _nudging(n=40, n_angle=16)
+    assert big.size > 10_000 and solver_method(big, "auto") == "kinetic"
 
 
 def test_forward_kinetic_steps_and_duality():
