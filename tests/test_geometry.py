@@ -8,7 +8,12 @@ import pytest
 from fpe.errors import ParameterError
 from fpe.geometry import Disk, Geometry, Target, Wall, channel
 from fpe.models.parameters import PhotonNudgingParameters
-from fpe.models.photon_nudging import NudgingResolution, photon_nudging_generator, photon_nudging_mfpt
+from fpe.models.photon_nudging import (
+    NudgingResolution,
+    photon_nudging_arrival,
+    photon_nudging_generator,
+    photon_nudging_mfpt,
+)
 from langevin_check.obstacles import reflect_into_free_space, simulate_geometry
 
 SMALL = NudgingResolution(8, 16, 32)
@@ -223,3 +228,16 @@ def test_fpe_matches_monte_carlo_past_an_obstacle():
     # is below the MC's 3 SE of 0.019.
     assert abs(fpe_result.result.splitting["target"] - mc.splitting["target"]) < 3 * mc.splitting_se["target"]
     assert abs(fpe_result.mfpt - mc.mfpt) < 3 * mc.sem
+
+
+def test_forward_arrival_among_shapes_matches_the_adjoint_solve():
+    # Duality: integral of S dt = adjoint MFPT, and the sink fluxes' totals = splitting probabilities.
+    params = _params(L=6.0, outer_radius=10.0, v0=1.0)
+    geometry = Geometry((Disk(3, 0, 1),), (Target(3, 4, 1, "target2"),))
+    res = NudgingResolution(8, 8, 16)
+    dist = photon_nudging_arrival(params, coords="x,y,phi", resolution=res, geometry=geometry)
+    adjoint = photon_nudging_mfpt(params, coords="x,y,phi", resolution=res, geometry=geometry, moments=1)
+    assert abs(dist.mean / adjoint.mfpt - 1.0) < 1e-3  # the forward run stops at S < 1e-6 (tail truncation)
+    for label, p in adjoint.result.splitting.items():
+        assert abs(dist.splitting[label] - p) < 1e-5
+    assert dist.mass_balance < 1e-10
