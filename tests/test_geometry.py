@@ -241,3 +241,18 @@ def test_forward_arrival_among_shapes_matches_the_adjoint_solve():
     for label, p in adjoint.result.splitting.items():
         assert abs(dist.splitting[label] - p) < 1e-5
     assert dist.mass_balance < 1e-10
+
+
+def test_cli_mc_with_shapes_reports_every_sink(capsys):
+    import json
+
+    from fpe.cli import main
+
+    code = main(["mc", "--model", "photon-nudging", "--orientation", "true", "--L", "6", "--outer-radius", "8",
+                 "--outer-boundary", "absorbing", "--v0", "1", "--obstacle", "3,0,1", "--target", "3,4,1",
+                 "--n", "50", "--dt", "0.1", "--seed", "2", "--json"])
+    assert code == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert set(summary["splitting"]) == {"target", "target2", "outer"}
+    assert abs(sum(summary["splitting"].values()) - 1.0) < 1e-12
+    assert summary["geometry"]["obstacles"][0] == {"type": "Disk", "x": 3.0, "y": 0.0, "radius": 1.0}
