@@ -233,10 +233,12 @@ def optical_trap_mfpt(
 #: solves inside the one-minute budget.  Pass a Resolution for a finer y-field.
 XYPHI_TRAP_RESOLUTIONS = {name: replace(res, n_y=8) for name, res in RESOLUTIONS.items()}
 
-#: Largest finest grid (active cells) a named preset may solve on three coupled axes:
-#: beyond it the refinement would take more than about a minute (benchmarks/bench_kinetic.py),
-#: so it is refused; an explicit Resolution runs anyway.
-PRESET_CELL_LIMIT_3D = 1_500_000
+#: Largest finest grid (active cells) a named preset may solve on three coupled axes.
+#: Measured (shared machine, CPU time): one kinetic adjoint solve of 1e6 cells takes
+#: ~22 s and the finest grid gets 3-4 solves, so the trap's and nudging's "fine"
+#: presets (1.05e6 and 7.3e5 cells) would need 70-90 s; they are refused, "default"
+#: (2.6e5 / 4.1e5 cells, 28-36 s whole process) runs.  An explicit Resolution runs anyway.
+PRESET_CELL_LIMIT_3D = 600_000
 
 
 def trap_resolution(resolution: str | Resolution, coords: str) -> Resolution:
