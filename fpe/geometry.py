@@ -149,10 +149,10 @@ class Geometry:
         for shape in self.obstacles:
             if not isinstance(shape, Disk | Wall):
                 raise ParameterError("obstacles", type(shape).__name__, "Disk or Wall instances")
-        labels = [t.label for t in self.targets]
         for t in self.targets:
             if not isinstance(t, Target):
                 raise ParameterError("targets", type(t).__name__, "Target instances")
+        labels = [t.label for t in self.targets]
         if len(set(labels)) != len(labels):
             raise ParameterError("target label", labels, "unique labels", "give each extra target its own label")
         for i, a in enumerate(self.targets):

@@ -43,6 +43,8 @@ def test_geometry_refuses_duplicate_or_overlapping_targets():
         Geometry(targets=(Target(5, 5, 1, "a"), Target(5, 6, 1, "b")))
     with pytest.raises(ParameterError, match="obstacles"):
         Geometry(obstacles=("disk",))
+    with pytest.raises(ParameterError, match="targets"):
+        Geometry(targets=((5, 5, 1),))
 
 
 @pytest.mark.parametrize("geometry, match", [
