@@ -380,9 +380,10 @@ def _geometry(settings: dict[str, Any], *, mc: bool = False) -> Any:
     if not mc and settings.get("coords") != "x,y,phi":
         raise ParameterError("--coords", settings.get("coords"), "x,y,phi with shapes",
                              "obstacles break the rotational symmetry of (rho, chi)")
-    for key in ("phi0", "closure") if not mc else ("phi0",):
-        if settings.get(key) is not None:
-            raise ParameterError(key, settings[key], "not set with shapes", "the start heading is uniform")
+    for key in ("phi0", "closure", "forward") if not mc else ("phi0",):
+        if settings.get(key) not in (None, "generator"):
+            raise ParameterError(key, settings[key], "not set with shapes",
+                                 "the start heading is uniform; the forward solve is the generator's")
     return geometry
 
 
