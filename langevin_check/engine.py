@@ -112,7 +112,9 @@ class ChunkSpec:
 class SlotTable:
     """Bookkeeping of a group's slots: which particle sits where, since when, and the queues.
 
-    Attributes (all numpy arrays, shared with the compiled kernels)
+    All attributes are numpy arrays, shared with the compiled kernels.
+
+    Attributes
     ----------
     pid : int64 (W,)
         Group particle index in each slot (chunk offset + index in chunk).
