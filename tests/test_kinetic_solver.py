@@ -167,3 +167,10 @@ def test_named_preset_too_large_for_three_axes_is_refused(monkeypatch):
     with pytest.raises(ParameterError, match="resolution"):
         solve.optical_trap_mfpt(OpticalTrapParameters(beta=10, L=100, x_min=-50), coords="x,y,phi",
                                 resolution="coarse")
+
+
+def test_named_preset_forward_run_on_three_axes_is_refused():
+    from fpe.models.solve import optical_trap_arrival
+
+    with pytest.raises(ParameterError, match="forward"):
+        optical_trap_arrival(OpticalTrapParameters(beta=10, L=100, x_min=-50), coords="x,y,phi", resolution="coarse")

@@ -45,7 +45,7 @@ from ..model import DriftDiffusionModel
 from ..results import ArrivalTimeDistribution
 from ..validation import require_choice
 from .parameters import PhotonNudgingParameters
-from .solve import ModelMFPT, refined_mfpt
+from .solve import ModelMFPT, refined_mfpt, refuse_slow_forward_preset
 
 __all__ = [
     "NUDGING_RESOLUTIONS",
@@ -361,4 +361,5 @@ def photon_nudging_arrival(params: PhotonNudgingParameters, *, coords: str = "rh
                            **options: Any) -> ArrivalTimeDistribution:
     """Capture-time distribution of nudging with the true orientation (``geometry``: x, y, phi only)."""
     gen = photon_nudging_generator(params, coords=coords, resolution=resolution, geometry=geometry)
+    refuse_slow_forward_preset(gen, resolution)
     return arrival_time_distribution(gen, _start(coords, params), **options)

@@ -30,6 +30,7 @@ from .optical_trap import (
 from .parameters import OpticalTrapParameters
 
 __all__ = [
+    "FORWARD_PRESET_CELL_LIMIT_3D",
     "PRESET_CELL_LIMIT_3D",
     "XYPHI_TRAP_RESOLUTIONS",
     "ChannelStatistics",
@@ -257,6 +258,25 @@ def _refuse_slow_preset(gen: Generator, resolution: str) -> None:
                              "explicitly (Python API) to run it anyway")
 
 
+#: Largest 3-axis grid a named preset may propagate forward (arrival-time densities):
+#: the implicit steps need one Krylov solve each (hundreds of steps), measured > 60 s
+#: CPU already at 9.8e4 cells (trap x,y,phi, --resolution coarse), so every named
+#: (x, y, phi) preset is refused; an explicit grid runs anyway.
+FORWARD_PRESET_CELL_LIMIT_3D = 50_000
+
+
+def refuse_slow_forward_preset(gen: Generator, resolution: Any) -> None:
+    """ParameterError if a named preset's 3-axis grid is too large for a forward run of about a minute."""
+    if (isinstance(resolution, str) and sum(n > 1 for n in gen.grid.shape) >= 3
+            and gen.size > FORWARD_PRESET_CELL_LIMIT_3D):
+        raise ParameterError("resolution", resolution,
+                             f"a preset whose 3-axis grid has <= {FORWARD_PRESET_CELL_LIMIT_3D:,} cells for a "
+                             "forward (arrival-time) run",
+                             f"this one has {gen.size:,} cells and the implicit steps would run for minutes; "
+                             "use the exact reduction (default --coords), fpe mfpt for the mean and moments, "
+                             "or pass a grid explicitly (Python API) to run it anyway")
+
+
 def refined_mfpt(
     build: Callable[[int], Generator],
     start_spec: Mapping[str, Any],
@@ -338,6 +358,8 @@ def optical_trap_arrival(
     law = memory_velocity_law(params) if closure == "delayed" else None
     gen = optical_trap_generator(params, closure=closure, coords=coords, resolution=trap_resolution(resolution, coords),
                                  velocity_law=law)
+    if forward != "split":
+        refuse_slow_forward_preset(gen, resolution)
     if forward == "split":
         from ..transport import split_arrival_time_distribution
 
