@@ -222,8 +222,8 @@ def diagnose(out: Path, mc: dict, dt: float) -> str:
     from fpe.models.delayed_closure import memory_velocity_law
 
     rows = ["| δ/τ_R | βσ | v̄ delayed (stationary) | v̄ self-consistent | v̄ delayed closure | "
-            "mean E[Δ|φ] | mean sd(Δ|φ) | memory closure: mean sd(w|φ) | start-up delay (δ) | "
-            "MFPT, measured E[ẋ|φ] on (x, φ) | delayed MC |",
+            "mean E[Δ\\|φ] | mean sd(Δ\\|φ) | memory closure: mean sd(w\\|φ) | start-up delay (δ) | "
+            "MFPT, measured E[ẋ\\|φ] on (x, φ) | delayed MC |",
             "|---|---|---|---|---|---|---|---|---|---|---|"]
     n, step, bins = 8000, 0.01, 64
     for beta, tau_r in DIAGNOSE_POINTS:
