@@ -350,7 +350,14 @@ def _cmd_mc(args: argparse.Namespace) -> int:
     geometry = _geometry(settings, mc=True)
     if geometry is not None:
         return _geometry_mc(args, settings, geometry, start)
-    result = run_monte_carlo(settings)
+    from langevin_check.kernels import use_backend
+    from langevin_check.progress import progress_bars
+    from langevin_check.runner import default_workers
+
+    if settings.get("workers") is None:
+        settings["workers"] = default_workers()
+    with progress_bars(not (args.json or args.quiet)), use_backend(args.backend or "auto"):
+        result = run_monte_carlo(settings)
     summary = result.to_dict()
 
     def write(directory: Path) -> None:
