@@ -164,13 +164,18 @@ def test_named_preset_too_large_for_three_axes_is_refused(monkeypatch):
     import fpe.models.solve as solve
 
     monkeypatch.setattr(solve, "PRESET_CELL_LIMIT_3D", 1000)
+    monkeypatch.setitem(solve.XYPHI_TRAP_RESOLUTIONS, "coarse", Resolution(32, 8, 8))  # 2048 cells: cheap
     with pytest.raises(ParameterError, match="resolution"):
         solve.optical_trap_mfpt(OpticalTrapParameters(beta=10, L=100, x_min=-50), coords="x,y,phi",
                                 resolution="coarse")
 
 
-def test_named_preset_forward_run_on_three_axes_is_refused():
-    from fpe.models.solve import optical_trap_arrival
+def test_named_preset_forward_run_on_three_axes_is_refused(monkeypatch):
+    import fpe.models.solve as solve
 
+    monkeypatch.setattr(solve, "FORWARD_PRESET_CELL_LIMIT_3D", 1000)
+    monkeypatch.setitem(solve.XYPHI_TRAP_RESOLUTIONS, "coarse", Resolution(32, 8, 8))
     with pytest.raises(ParameterError, match="forward"):
-        optical_trap_arrival(OpticalTrapParameters(beta=10, L=100, x_min=-50), coords="x,y,phi", resolution="coarse")
+        solve.optical_trap_arrival(OpticalTrapParameters(beta=10, L=100, x_min=-50), coords="x,y,phi",
+                                   resolution="coarse")
+    assert solve.FORWARD_PRESET_CELL_LIMIT_3D < 32 * 8 * 8 < solve.PRESET_CELL_LIMIT_3D
