@@ -78,10 +78,11 @@ def test_backend_validation():
 def test_refilled_slots_give_the_same_statistics_as_a_full_working_set():
     # Slots < chunk size refill from the queue: different streams, same law.
     params = OpticalTrapParameters(beta=10.0, L=5.0, d_trans=0.05)
+    # The wall at x = -2 keeps the slow tail short (no particle wanders far back).
     full = simulate_first_passage(params, dynamics="delayed", n=600, dt=0.05, seed=3, backend="numpy",
-                                  chunk_size=300)
+                                  chunk_size=300, x_min=-2.0)
     refill = simulate_first_passage(params, dynamics="delayed", n=600, dt=0.05, seed=3, backend="numpy",
-                                    chunk_size=300, slots=30)
+                                    chunk_size=300, slots=30, x_min=-2.0)
     assert refill.particle_steps > 0 and not np.array_equal(full.times, refill.times)
     # Independent ensembles: the means agree within 4 combined standard errors.
     assert abs(full.mfpt - refill.mfpt) < 4 * np.hypot(full.sem, refill.sem)
