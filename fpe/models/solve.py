@@ -259,8 +259,8 @@ def _refuse_slow_preset(gen: Generator, resolution: str) -> None:
 
 
 #: Largest 3-axis grid a named preset may propagate forward (arrival-time densities):
-#: the implicit steps need one Krylov solve each (hundreds of steps), measured > 60 s
-#: CPU already at 9.8e4 cells (trap x,y,phi, --resolution coarse), so every named
+#: the implicit steps need one Krylov solve each (hundreds of steps), measured 154 s
+#: CPU at 9.8e4 cells (trap x,y,phi, --resolution coarse), so every named
 #: (x, y, phi) preset is refused; an explicit grid runs anyway.
 FORWARD_PRESET_CELL_LIMIT_3D = 50_000
 
