@@ -145,9 +145,8 @@ def downwind_order(block: sp.spmatrix, groups: IntArray | None = None) -> IntArr
 
     ``groups`` (e.g. the angle slice of each cell, when no coupling crosses
     groups) sorts the cells group by group, wavefront by wavefront inside a
-    group: a sweep then touches one slice's memory at a time (measured: a
-    wavefront order across all slices made the compiled sweep of 1e6 cells
-    ~20x slower through cache misses).
+    group: with the cells held angle-major (:class:`KineticSolver`) a sweep
+    then touches one slice's memory at a time.
 
     Returns
     -------
@@ -276,8 +275,8 @@ class _Preconditioner:
         self.upper_fraction = float(np.abs(coo.data[same_angle][~lower]).sum()
                                     / max(np.abs(coo.data[same_angle]).sum(), 1e-300))
         # The slice blocks in downwind order; their lower triangle is the whole block when
-        # D_T = 0.  Stored in sweep order so the substitution streams through it (a row
-        # gather in the original order was 4x slower at 1e6 cells, cache misses).
+        # D_T = 0.  Stored in sweep order so the substitution streams through it (reading
+        # the rows in place, in sweep order, was 5x slower at 1e6 cells: cache misses).
         rows, cols, vals = rows[lower], cols[lower], coo.data[same_angle][lower]
         if kernels is None:
             # SuperLU with the natural order and no pivoting factorises a triangular matrix
@@ -421,8 +420,8 @@ class KineticSolver:
             raise ParameterError("backend", backend, "'auto' or 'scipy' (numba is not installed)",
                                  "pip install numba")
         self.backend = "numba" if self.kernels is not None else "scipy"
-        # Angle-major cell order: each slice contiguous in memory (measured: sweeping the
-        # C-order cells, angle fastest, was 10-15x slower through cache misses at 1e6 cells).
+        # Angle-major cell order: each slice contiguous in memory (measured at 1e6 cells: the
+        # compiled sweep over the C-order cells, angle fastest, took 0.4-0.9 s against 0.05 s).
         self.permutation = np.lexsort((layout.space, layout.angle)).astype(np.int64)
         self.matrix = matrix[self.permutation][:, self.permutation].tocsr()
         self.matrix.sum_duplicates()
