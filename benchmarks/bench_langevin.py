@@ -1,158 +1,135 @@
-"""Throughput of the delayed optical-trap Monte Carlo (particle-steps per second).
+"""Monte Carlo throughput on real first-passage runs: numpy vs numba, 1 and 2 workers, vs the normal-variate limit.
 
-Run with ``python benchmarks/bench_langevin.py [--quick]``.  Measures
+Run::
 
-1. the vectorised kernel alone (full working set, no arrivals: the steady state);
-2. ``simulate_first_passage`` end to end with 1 and 2 workers (target far away,
-   so every particle runs for the whole ``t_max``);
-3. ``simulate_first_passage`` on a real first-passage problem (L = 100), where
-   the shrinking working set of the arrival tail lowers the average rate;
-4. a naive per-particle Python loop of the same equations;
-5. jitcdde and sdeint, if installed (reported as "not installed" otherwise),
+    python benchmarks/bench_langevin.py            # every dynamics, ~10-20 min on 2 cores
+    python benchmarks/bench_langevin.py --quick    # smaller ensembles
+    python benchmarks/bench_langevin.py --target   # the delayed-trap run of docs/langevin_check.md only
+    python benchmarks/bench_langevin.py --only delayed-2d,nudging-true --workers 1
 
-and prints the ratios.  Timing is deliberately not a unit test.
+Every row is a whole ``simulate_first_passage`` call on a first-passage
+problem (the working set empties as particles arrive, so the long tail
+counts), timed end to end including process start-up for 2 workers.  The
+rate is active particle-steps per second of wall time.
+
+The *normal limit* is the physical floor of this Monte Carlo: the time numpy
+needs to draw the standard normals alone (SFC64, blocks of (32, rows, 4096),
+rows normals per particle-step), measured in the same process right after
+each run, so machine load affects both alike.  ``ratio`` = rate / limit rate
+(1.0 would mean the physics, arrivals and bookkeeping cost nothing).
+Timing is deliberately not a unit test.
 """
 
 from __future__ import annotations
 
 import argparse
-import math
-import random
 import time
-from collections import deque
+from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
-from fpe.models.parameters import OpticalTrapParameters
-from langevin_check import simulate_first_passage
-from langevin_check.delayed import DelayedTrap
-from langevin_check.streams import chunk_generator
-
-PAPER = OpticalTrapParameters(beta=10.0, L=100.0)
-DT = 0.01
+from fpe.models.parameters import FreeABPParameters, OpticalTrapParameters, PhotonNudgingParameters
+from langevin_check import simulate_first_passage, simulate_free_abp
+from langevin_check.kernels import numba_available
 
 
-def kernel_rate(n: int, steps: int) -> float:
-    """Particle-steps/s of DelayedTrap.step + arrival check on n particles."""
-    model = DelayedTrap(PAPER.replace(L=1e9), n=n, dt=DT, rng=chunk_generator(0, 0),
-                        clip="zero", x_min=None, phi0=None)
-    with np.errstate(all="ignore"):
-        for _ in range(50):
-            model.step()
-        start = time.perf_counter()
-        for _ in range(steps):
-            model.step()
-            model.arrivals()
-        elapsed = time.perf_counter() - start
-    return n * steps / elapsed
+@dataclass(frozen=True)
+class Case:
+    """One benchmark problem: dynamics, parameters, options and normals per particle-step."""
+
+    name: str
+    dynamics: str
+    params: Any
+    options: dict
+    normals: int
+    compiled: bool = True
 
 
-def end_to_end_rate(n: int, t_max: float, workers: int, params=None) -> tuple[float, object]:
-    """Particle-steps/s of simulate_first_passage including chunking and process start-up."""
-    params = PAPER.replace(L=1e9) if params is None else params
+def _cases(scale: float) -> list[Case]:
+    trap = OpticalTrapParameters(beta=5.0, L=100.0)
+    nudging = PhotonNudgingParameters()
+    n = int(4000 * scale)
+    wall = {"x_min": -50.0, "dt": 0.01, "n": n}
+    return [
+        Case("delayed-2d", "delayed", trap, wall, 1),
+        Case("delayed-2d-noise", "delayed", trap.replace(d_trans=0.05), wall, 3),
+        Case("delayed-3d", "delayed", trap.replace(rotation="3d"), wall, 3),
+        Case("small-delay", "small-delay", trap, wall, 1, compiled=False),
+        Case("self-consistent", "self-consistent", trap, wall, 1, compiled=False),
+        Case("coarse-grained", "coarse-grained", trap, wall, 2),
+        Case("nudging-estimated", "nudging", nudging, {"orientation": "estimated", "dt": 0.01, "n": n // 2}, 1),
+        Case("nudging-true", "nudging", nudging, {"orientation": "true", "dt": 0.01, "n": n // 2}, 1),
+        Case("free-abp", "free-abp", FreeABPParameters(v0=1.0, tau_r=65.0), {"n": n, "dt": 0.01, "t_max": 200.0}, 1),
+    ]
+
+
+def _target_case() -> Case:
+    """``fpe mc --model optical-trap --x-min -50 --dynamics delayed --beta 5 --L 1000 --n 10000 --dt 0.01``."""
+    return Case("target delayed L=1000", "delayed", OpticalTrapParameters(beta=5.0, L=1000.0),
+                {"x_min": -50.0, "dt": 0.01, "n": 10000}, 1)
+
+
+def normal_limit_rate(rows: int, seconds: float = 1.0) -> float:
+    """Particle-steps/s if a step cost only its ``rows`` standard normals (numpy SFC64, blocks of 32 steps)."""
+    rng = np.random.Generator(np.random.SFC64(0))
+    block = np.empty((32, rows, 4096))
+    count, start = 0, time.perf_counter()
+    while time.perf_counter() - start < seconds:
+        rng.standard_normal(out=block)
+        count += 1
+    return count * 32 * 4096 / (time.perf_counter() - start)
+
+
+def run_case(case: Case, backend: str, workers: int) -> tuple[float, int, str]:
+    """(wall seconds, particle-steps, result summary) of one whole run."""
     start = time.perf_counter()
-    result = simulate_first_passage(params, dynamics="delayed", n=n, dt=DT, seed=1,
-                                    t_max=t_max, workers=workers)
-    return result.particle_steps / (time.perf_counter() - start), result
-
-
-def naive_rate(steps: int) -> float:
-    """Particle-steps/s of a plain Python loop over one particle (math + deque history)."""
-    p, rng = PAPER, random.Random(0)
-    m = round(p.delay / DT)
-    history = deque([0.0] * m, maxlen=m)
-    x = y = 0.0
-    phi = rng.uniform(0.0, 2.0 * math.pi)
-    kick = math.sqrt(2.0 * p.d_rot * DT)
-    start = time.perf_counter()
-    for _ in range(steps):
-        dx = x - history[0]
-        history.append(x)
-        intensity = max(1.0 + p.beta * dx, 0.0)
-        x += intensity * (p.v0 * math.cos(phi) - p.eta0 * dx) * DT
-        y += intensity * (p.v0 * math.sin(phi) - p.eta0 * y) * DT
-        phi += kick * rng.gauss(0.0, 1.0)
-    return steps / (time.perf_counter() - start)
-
-
-def jitcdde_rate(steps: int) -> str | float:
-    """Deterministic delayed trap with frozen orientation phi = 0 through jitcdde."""
-    try:
-        from jitcdde import jitcdde, t, y
-    except ImportError:
-        return "not installed"
-    p = PAPER
-    dx = y(0) - y(0, t - p.delay)
-    intensity = 1 + p.beta * dx
-    system = jitcdde([intensity * (p.v0 - p.eta0 * dx)])
-    system.constant_past([0.0])
-    system.step_on_discontinuities()
-    start = time.perf_counter()
-    for time_point in system.t + DT * np.arange(1, steps + 1):
-        system.integrate(time_point)
-    return steps / (time.perf_counter() - start)
-
-
-def sdeint_rate(steps: int) -> str | float:
-    """The small-delay (Markov) closure of one particle, (x, y, phi), through sdeint.itoint."""
-    try:
-        import sdeint
-    except ImportError:
-        return "not installed"
-    from fpe.models.closures import closure_law
-
-    p, law = PAPER, closure_law("linear", PAPER)
-
-    def drift(state, _t):
-        _, yy, phi = state
-        e = math.cos(phi)
-        return np.array([float(law.x_velocity(e)),
-                         float(law.intensity(e)) * (p.v0 * math.sin(phi) - p.eta0 * yy), 0.0])
-
-    def diffusion(_state, _t):
-        return np.diag([0.0, 0.0, math.sqrt(2.0 * p.d_rot)])
-
-    times = DT * np.arange(steps + 1)
-    start = time.perf_counter()
-    sdeint.itoint(drift, diffusion, np.zeros(3), times)
-    return steps / (time.perf_counter() - start)
-
-
-def _fmt(rate) -> str:
-    return rate if isinstance(rate, str) else f"{rate:12.4g} particle-steps/s"
+    if case.dynamics == "free-abp":
+        moments = simulate_free_abp(case.params, seed=1, backend=backend, stride=1000, **case.options)
+        wall = time.perf_counter() - start
+        steps = case.options["n"] * round(case.options["t_max"] / case.options["dt"])
+        return wall, steps, f"<x(T)> = {moments.mean_x[-1]:.4g}"
+    result = simulate_first_passage(case.params, dynamics=case.dynamics, seed=1, backend=backend, workers=workers,
+                                    **case.options)
+    wall = time.perf_counter() - start
+    return wall, result.particle_steps, f"MFPT {result.mfpt:.5g} +- {result.sem:.2g}"
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="smaller problem sizes")
+    parser.add_argument("--quick", action="store_true", help="quarter-size ensembles")
+    parser.add_argument("--target", action="store_true", help="only the delayed-trap run with L = 1000, N = 1e4")
+    parser.add_argument("--only", help="comma-separated case names")
+    parser.add_argument("--workers", default="1,2", help="comma-separated worker counts (default 1,2)")
+    parser.add_argument("--backends", default="numpy,numba", help="comma-separated backends (default numpy,numba)")
     args = parser.parse_args()
-    scale = 1 if args.quick else 4
-    print(f"delayed optical trap (eq. bl), beta={PAPER.beta}, dt={DT}, "
-          f"history m={round(PAPER.delay / DT)} steps, D_T={PAPER.d_trans}")
-    rates: dict[str, float | str] = {}
-    for n in (1000, 4096, 16384):
-        rates[f"kernel n={n}"] = kernel_rate(n, 500 * scale)
-    rates["end-to-end, 1 worker"], _ = end_to_end_rate(8192 * scale, 25.0, 1)
-    rates["end-to-end, 2 workers"], _ = end_to_end_rate(8192 * scale, 25.0, 2)
-    rate, result = end_to_end_rate(1000 * scale, 1e4, 1, params=PAPER)
-    rates["first passage L=100, 1 worker"] = rate
-    rates["naive Python loop"] = naive_rate(20000 * scale)
-    rates["jitcdde (deterministic, 1 particle)"] = jitcdde_rate(2000)
-    rates["sdeint (small-delay Markov, 1 particle)"] = sdeint_rate(2000)
-    for name, value in rates.items():
-        print(f"  {name:42s} {_fmt(value)}")
-    print(f"  (first passage: MFPT = {result.mfpt:.4g} +- {result.sem:.2g}, "
-          f"clipped fraction = {result.clipped_fraction:.3g})")
-    reference = rates["kernel n=4096"]
-    print("ratios (kernel n=4096 / other):")
-    for name, value in rates.items():
-        if isinstance(value, float) and name != "kernel n=4096":
-            print(f"  vs {name:39s} {reference / value:10.3g}x")
-        elif isinstance(value, str):
-            print(f"  vs {name:39s} {value}")
-    target = 2e7
-    verdict = "meets" if reference >= target else "MISSES"
-    print(f"kernel at n=4096 {verdict} the 2e7 particle-steps/s target")
+    cases = [_target_case()] if args.target else _cases(0.25 if args.quick else 1.0)
+    if args.only:
+        wanted = set(args.only.split(","))
+        cases = [c for c in cases if c.name in wanted]
+    backends = [b for b in args.backends.split(",") if b != "numba" or numba_available()]
+    workers_list = [int(w) for w in args.workers.split(",")]
+    if numba_available():
+        # Load numba and the cached kernels once, outside the timings of the in-process runs.
+        run_case(Case("warm-up", "delayed", OpticalTrapParameters(L=1.0), {"dt": 0.05, "n": 8}, 1), "numba", 1)
+    header = (f"{'case':24s} {'backend':7s} {'workers':>7s} {'wall s':>8s} {'particle-steps/s':>17s} "
+              f"{'normal limit /s':>16s} {'ratio':>6s}  result")
+    print(header)
+    print("-" * len(header))
+    for case in cases:
+        for backend in backends:
+            if backend == "numba" and not case.compiled:
+                print(f"{case.name:24s} {backend:7s} {'':>7s} {'(no kernel: runs on numpy)':>33s}")
+                continue
+            for workers in workers_list:
+                if case.dynamics == "free-abp" and workers > 1:
+                    continue
+                wall, steps, summary = run_case(case, backend, workers)
+                rate = steps / wall
+                # The limit of w workers is w times the one-core limit on a machine with >= w free cores.
+                limit = normal_limit_rate(case.normals) * workers
+                print(f"{case.name:24s} {backend:7s} {workers:7d} {wall:8.2f} {rate:17.4g} {limit:16.4g} "
+                      f"{rate / limit:6.2f}  {summary}", flush=True)
 
 
 if __name__ == "__main__":
