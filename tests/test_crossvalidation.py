@@ -83,7 +83,7 @@ def test_fast_mean_matches_reference(fast_case):
 
 
 def test_fast_distribution_matches_fpe(fast_case):
-    # The criterion: KS p > 0.01 on the whole distribution (a correct model fails it
+    # Criterion: KS p > 0.01 on the whole distribution (a correct model fails it
     # with probability 0.01 for a fixed seed).  With D_T = 0 the generator's upwinded x-transport
     # smears the ballistic arrival front (FPE CDF there 0.058 / 0.048 / 0.040 at n_x = 128 / 256 /
     # 512 against the MC's 0.0002), so the 2d closures are compared with the split solver's
@@ -150,7 +150,7 @@ def test_slow_markov_crossvalidation(index, point, model):
     assert mc.arrived == mc.n
     # Non-vacuity: at N = 1e4 (SE 0.25-1.4 %) a 5 % error is a > 3 SE deviation.
     assert 0.05 * ref["mfpt"] > 3.0 * mc.sem
-    # The criterion: means within 3 SE (SE and FPE grid error combined).
+    # Criterion: means within 3 SE (SE and FPE grid error combined).
     assert abs(row["z"]) < 3.0, row
     # KS at the 1 % level on the whole distribution (the split solver's CDF for the 2d/3d
     # closures, see test_fast_distribution_matches_fpe), beyond the ballistic front, and the
@@ -172,4 +172,4 @@ def test_slow_short_self_consistent_front():
                                 chunk_size=FAST_N["self-consistent"])
     dist = optical_trap_arrival(params, closure="self-consistent", resolution=Resolution(n_x=512, n_angle=48, n_y=8),
                                 forward="split", courant=2.0, survival_tol=1e-4)
-    assert compare_with_distribution(mc, dist).ks_pvalue > 0.01  # the 1 % level
+    assert compare_with_distribution(mc, dist).ks_pvalue > 0.01  # KS at the 1 % level

@@ -131,7 +131,7 @@ def test_x_y_phi_converges_towards_rho_chi():
     """alpha0 = 30 deg, L = 20, R_c = 1, absorbing outer circle at R_out = 25: (x, y, phi) vs (rho, chi).
 
     Measured (docs/models.md): 229.48 (100^2 x 32) and 236.21 (200^2 x 32) vs (rho, chi) 249.17 -- monotone from
-    below, gap ratio 0.66 for halved dx (observed order ~0.5).  The issue's 1 % is NOT reached at affordable
+    below, gap ratio 0.66 for halved dx (observed order ~0.5).  1 % agreement is NOT reached at affordable
     grids; this asserts the measured convergence: below the reference, and the gap shrinks by at least 20 %.
     """
     ref = mean_first_passage_time(photon_nudging_generator(_absorbing(), resolution=NudgingResolution(512, 128, 16)),
@@ -150,7 +150,7 @@ def test_x_y_phi_agrees_with_rho_chi_at_stokes_einstein_translational_noise():
     """D_T = 0.005 (~ sigma^2 D_R / 3): the layers have a physical width, the circles are cut cells.
 
     Measured (docs/models.md): n = 100 / 150 / 200 / 256 -> -3.35 / -2.09 / -1.33 / -0.88 % against
-    (rho, chi) 235.43, monotone from below.  The issue's 1 % at n = 256 (1.6 M cells, ~2 min); the
+    (rho, chi) 235.43, monotone from below.  1 % agreement at n = 256 (1.6 M cells, ~2 min); the
     coarse grid must be farther off and below (the convergence is real, not a cancellation).
     """
     params = _absorbing(d_trans=0.005)

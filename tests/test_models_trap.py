@@ -49,7 +49,7 @@ def test_xyphi_mfpt_equals_xphi_mfpt(closure):
     field = t3.field
     assert np.abs(field - field[:, :1, :]).max() <= 1e-10 * field.max()
     # Against the converged (x, phi) value (Richardson, "default"): the 128-cell
-    # x-grid is first order, error ~ dx / (2 L) ~ 0.4-0.7 %; the issue asks for 1 %.
+    # x-grid is first order, error ~ dx / (2 L) ~ 0.4-0.7 %; 1 % is asserted.
     ref = optical_trap_mfpt(p, closure=closure, resolution="default").mfpt
     assert t3.value == pytest.approx(ref, rel=1e-2)
 
@@ -81,7 +81,7 @@ def test_closed_xyphi_y_marginal_equals_yphi_stationary(closure):
 def test_channel_width_beta0_matches_exact():
     """<y^2> = v0^2 tau_r / (2 eta0 (1 + eta0 tau_r)) = 43.33 at the paper's parameters, beta = 0.
 
-    Measured -0.18 % at "default" (Richardson in dy); the issue asks 0.5 %.
+    Measured -0.18 % at "default" (Richardson in dy); 0.5 % is asserted.
     Both closures coincide at beta = 0 (intensity 1), so one solve suffices.
     """
     p = OpticalTrapParameters(beta=0.0)
