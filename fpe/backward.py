@@ -52,9 +52,14 @@ KINETIC_LIMIT = 10_000
 
 
 def _has_angle_axis(generator: Generator) -> bool:
-    """Three axes with more than one cell, one of them periodic (the kinetic solver's layout)."""
-    axes = [axis for axis in generator.grid.axes if axis.n > 1]
-    return len(axes) == 3 and any(axis.periodic for axis in axes)
+    """(plane, plane, periodic angle): two bounded axes then a periodic one, each with more than one cell.
+
+    This is the layout the kinetic solver's coarse modes (1, cos, sin of the last axis) are built
+    for; other 3-axis grids with a periodic axis can still ask for ``method="kinetic"`` explicitly.
+    """
+    axes = generator.grid.axes
+    return (len(axes) == 3 and all(axis.n > 1 for axis in axes) and axes[2].periodic
+            and not axes[0].periodic and not axes[1].periodic)
 
 
 def solver_method(generator: Generator, method: str) -> str:

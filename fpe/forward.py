@@ -137,6 +137,8 @@ class _FactorCache:
 
                 self._base = KineticSolver(self.matrix, self.layout, rtol=self.rtol)
             solver: Any = self._base.shifted(c, h)
+            # build the preconditioner inside the timed section: the set-up is the factorisation's analogue
+            solver.prepare()
         else:
             solver = DirectSolver(c * self.eye - h * self.matrix)
         self.factorisations += 1
@@ -279,7 +281,7 @@ def propagate(
         transport-sweep GMRES of :mod:`fpe.kinetic_solver` (relative residual
         1e-12 per step, checked).  ``"auto"`` takes ``"kinetic"`` on
         (plane, plane, periodic angle) grids above
-        :data:`fpe.backward.DIRECT_LIMIT_3D` cells, as the adjoint solves do.
+        :data:`fpe.backward.KINETIC_LIMIT` cells, as the adjoint solves do.
 
     Returns
     -------
@@ -351,7 +353,12 @@ def propagate(
     if linear_solver == "kinetic":
         from .kinetic_solver import kinetic_layout
 
-        layout = kinetic_layout(generator)
+        try:
+            layout = kinetic_layout(generator)
+        except ParameterError:
+            raise ParameterError("linear_solver", "kinetic", "a generator on (plane, plane, periodic angle) axes",
+                                 f"this grid has axes {generator.grid.names} with shape {generator.grid.shape}; "
+                                 "use linear_solver='direct'") from None
     cache = _FactorCache(generator.matrix, linear_solver=linear_solver, layout=layout)
     rates = rec.rates
     adaptive = dt is None

@@ -440,7 +440,13 @@ class KineticSolver:
     def sweep_order(self) -> IntArray:
         """Sweep order of the (untransposed, angle-major) matrix."""
         if self._order is None:
-            self._order = downwind_order(self.matrix, self.layout.angle)
+            # Only the couplings inside an angle slice decide the order: the angular ones are
+            # handled by the lines, and an asymmetric angular coupling (an angular drift) would
+            # otherwise create cross-slice cycles that the cycle breaker resolves inside a slice.
+            coo = self.matrix.tocoo()
+            same = self.layout.angle[coo.row] == self.layout.angle[coo.col]
+            block = sp.csr_matrix((coo.data[same], (coo.row[same], coo.col[same])), shape=self.matrix.shape)
+            self._order = downwind_order(block, self.layout.angle)
         return self._order
 
     def shifted(self, c: float, h: float) -> KineticSolver:
@@ -468,6 +474,10 @@ class KineticSolver:
             self._preconditioners[transpose] = _Preconditioner(a, self.layout, order, kernels=self.kernels)
             self.factor_seconds += time.perf_counter() - start
         return self._preconditioners[transpose]
+
+    def prepare(self, *, transpose: bool = False) -> None:
+        """Build the preconditioner of A (or A^T) now, not at the first solve (its time goes to factor_seconds)."""
+        self._preconditioner(transpose)
 
     def solve(self, b: Any, *, transpose: bool = False) -> FloatArray:
         """Solve A x = b (or A^T x = b); raise ConvergenceError if the true residual exceeds rtol."""

@@ -68,15 +68,37 @@ def test_sweep_is_exact_for_pure_advection():
     gen = _nudging(transport="lattice")
     layout = kinetic_layout(gen)
     a = gen.matrix.T.tocsr()
-    same_angle = a.multiply(sp.csr_matrix((np.ones(a.nnz), a.indices, a.indptr), shape=a.shape))
     coo = sp.coo_matrix(a)
     keep = layout.angle[coo.row] == layout.angle[coo.col]
+    assert not keep.all()  # the angular couplings are there, and must not enter the order
     block = sp.csr_matrix((coo.data[keep], (coo.row[keep], coo.col[keep])), shape=a.shape)
     order = downwind_order(block, layout.angle)
     permuted = block[order][:, order]
     assert sp.triu(permuted, 1).nnz == 0
-    assert same_angle.nnz == a.nnz
     assert np.array_equal(np.sort(order), np.arange(gen.size))
+
+
+@pytest.mark.parametrize("transpose", [False, True])
+def test_solver_sweep_stays_exact_with_asymmetric_angular_couplings(transpose):
+    """An angular drift makes the phi couplings asymmetric: the solver's own sweep must stay triangular."""
+    gen = _nudging(transport="lattice")
+    layout = kinetic_layout(gen)
+    coo = sp.coo_matrix(gen.matrix)
+    cross = layout.angle[coo.row] != layout.angle[coo.col]
+    scale = np.where(cross, np.random.default_rng(5).uniform(0.3, 1.7, coo.nnz), 1.0)
+    data = coo.data * scale
+    off = coo.row != coo.col
+    matrix = sp.csr_matrix((data, (coo.row, coo.col)), shape=coo.shape)
+    # restore zero column sums (conservation) after rescaling the off-diagonal rates
+    loss = np.bincount(coo.col[off], weights=data[off], minlength=gen.size) + np.asarray(
+        sum(gen.sinks.values())).ravel()
+    matrix = (matrix - sp.diags(matrix.diagonal()) - sp.diags(loss)).tocsr()
+    solver = KineticSolver(matrix, layout)
+    solver.prepare(transpose=transpose)
+    assert solver.info()["sweep_upper_fraction"] == 0.0
+    x = solver.solve(-np.ones(gen.size), transpose=transpose)
+    direct = DirectSolver(matrix).solve(-np.ones(gen.size), transpose=transpose)
+    assert np.allclose(x, direct, rtol=1e-8)
 
 
 def test_mfpt_method_kinetic_matches_direct_and_auto_rule():
@@ -114,11 +136,20 @@ def test_failure_raises_convergence_error():
         solver.solve(-np.ones(gen.size), transpose=True)
 
 
-def test_singular_generator_raises():
+def test_unconverged_solve_raises_convergence_error():
     gen = _nudging(n=16, n_angle=8)
     closed = gen.matrix + sp.diags(np.asarray(gen.matrix.sum(axis=0)).ravel() * -1.0)
-    with pytest.raises(ConvergenceError):
+    with pytest.raises(ConvergenceError, match="did not converge"):
         KineticSolver(closed, kinetic_layout(gen), maxiter=2).solve(np.ones(gen.size), transpose=True)
+
+
+def test_forward_kinetic_refusal_names_linear_solver():
+    gen = _trap()
+    two_axis = optical_trap_generator(OpticalTrapParameters(beta=10, L=100, x_min=-50), closure="linear",
+                                      coords="x,phi", resolution=Resolution(24, 12, 8))
+    with pytest.raises(ParameterError, match="linear_solver"):
+        propagate(two_axis, {"x": 0.0}, t_max=1.0, linear_solver="kinetic")
+    assert gen.grid.axes[2].periodic
 
 
 def test_validation_of_new_keywords():
