@@ -31,10 +31,11 @@ forward operator, uniform orientation marginal) by w and integrating over w give
 
 which needs only the smooth first moment of w, not F at the kink w = -1/beta.
 
-The arrival problem is then solved on (x, phi) / (x, u) with ``xdot = h(e_x)``:
-the Markov process with the conditional-mean drift has the same one-time
-(x, orientation) marginals as the process it projects (Gyöngy's mimicking
-theorem), so in particular the same mean velocity.  As D_R delta -> 0 the
+The arrival problem is then solved on (x, phi) / (x, u) with ``xdot = h(e_x)``,
+the *stationary* conditional mean: an approximation that keeps the stationary
+mean velocity exactly but ignores the correlation of w with x and the start-up
+transient (w(0) = 0 is not stationary); it is not Gyöngy's exact mimicking
+projection, which would condition on the reduced process's whole state.  As D_R delta -> 0 the
 stationary w concentrates on the self-consistent fixed point w = delta g(e)
 and h -> g: the closure reduces to ``self-consistent``.
 
