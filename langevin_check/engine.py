@@ -257,7 +257,8 @@ def _numpy_step(model, table: SlotTable, z: np.ndarray, step: int, max_steps: in
 
 def run_group(model, specs: list[ChunkSpec], *, t_max: float | None, backend: str = "numpy",
               record: int = 0, stride: int = 1,
-              progress: Callable[[int], None] | None = None) -> list[ChunkOutcome]:
+              progress: Callable[[int], None] | None = None,
+              on_chunk_done: Callable[[int, ChunkOutcome], None] | None = None) -> list[ChunkOutcome]:
     """Advance a group of chunks until every particle arrived or was censored.
 
     Parameters
@@ -277,6 +278,10 @@ def run_group(model, specs: list[ChunkSpec], *, t_max: float | None, backend: st
         Recording stride (steps).
     progress : callable, optional
         Called with the number of particles finished since the last call (at most every 0.5 s).
+    on_chunk_done : callable, optional
+        Called as ``on_chunk_done(position, outcome)`` (position in ``specs``) as soon as a chunk's
+        last particle has finished, checked at every noise block, so that a checkpoint can keep
+        the finished chunks of a group that is interrupted later.
     """
     dt = model.dt
     table = SlotTable(specs)
@@ -298,11 +303,25 @@ def run_group(model, specs: list[ChunkSpec], *, t_max: float | None, backend: st
         samples.append((time, *frame))
 
     kernel = model.kernel if backend == "numba" else None
+    emitted = np.zeros(len(specs), dtype=bool)
+    # The recorded chunk's trajectory is complete only at the end, so it is reported last.
     if record:
+        emitted[0] = on_chunk_done is None
         snapshot(0.0)
+
+    def emit_finished() -> None:
+        finished = ~emitted & (table.next_pid == table.end_pid) & (table.active_count == 0)
+        if record:
+            finished[0] = False
+        for c in np.flatnonzero(finished):
+            emitted[c] = True
+            on_chunk_done(int(c), _chunk_outcome(table, int(c), specs[c], None))
+
     step, reported, next_report = 0, table.remaining, time.monotonic() + _REPORT_EVERY_S
     while table.remaining:
         if step % BLOCK == 0:
+            if on_chunk_done is not None:
+                emit_finished()
             keep = table.compaction()
             if keep is not None:
                 model.compact(keep)
@@ -328,7 +347,6 @@ def run_group(model, specs: list[ChunkSpec], *, t_max: float | None, backend: st
         progress(reported - table.remaining)
     outcomes = []
     for c, spec in enumerate(specs):
-        start = int(table.offset[c])
         trajectory = None
         if record and c == 0:
             trajectory = {
@@ -337,7 +355,15 @@ def run_group(model, specs: list[ChunkSpec], *, t_max: float | None, backend: st
                 "y": np.array([s[2] for s in samples]),
                 "phi": np.array([s[3] for s in samples]),
             }
-        steps, clipped, breakdown = (int(v) for v in table.counts[c])
-        outcomes.append(ChunkOutcome(table.arrival[start:start + spec.size].copy(), clipped, steps,
-                                     breakdown, trajectory))
+        outcome = _chunk_outcome(table, c, spec, trajectory)
+        outcomes.append(outcome)
+        if on_chunk_done is not None and not emitted[c]:
+            on_chunk_done(c, outcome)
     return outcomes
+
+
+def _chunk_outcome(table: SlotTable, c: int, spec: ChunkSpec, trajectory: dict | None) -> ChunkOutcome:
+    """The finished chunk ``c``'s arrival times and step counts (copies: the table keeps running)."""
+    start = int(table.offset[c])
+    steps, clipped, breakdown = (int(v) for v in table.counts[c])
+    return ChunkOutcome(table.arrival[start:start + spec.size].copy(), clipped, steps, breakdown, trajectory)

@@ -19,7 +19,7 @@ import time
 from collections.abc import Callable
 from concurrent.futures import FIRST_COMPLETED, Executor, ProcessPoolExecutor, wait
 from pathlib import Path
-from queue import Empty
+from queue import Empty, SimpleQueue
 from typing import Any
 
 import numpy as np
@@ -45,6 +45,8 @@ __all__ = ["default_workers", "dt_convergence", "record_trajectories", "simulate
 
 # A group's arrays (history m x slots, positions, a block of normals) stay within a few tens of MB.
 _MAX_GROUP_SLOTS = 16384
+# With a checkpoint, a run is split into at least this many groups (when it has that many chunks).
+_CHECKPOINT_GROUPS = 8
 #: Dynamics with a compiled kernel (langevin_check.kernels); the others run on numpy.
 COMPILED_DYNAMICS = ("delayed", "coarse-grained", "nudging")
 
@@ -83,8 +85,9 @@ def compute_group(config: SimulationConfig, indices: list[int], checkpoint_dir: 
     """Simulate chunks ``indices`` of ``config`` side by side (top-level, hence picklable for process pools).
 
     Each chunk's numbers depend only on the configuration and its index, not on
-    which chunks share the group (see :mod:`langevin_check.engine`).  Finished
-    chunks are saved to ``checkpoint_dir`` (if given) before returning.
+    which chunks share the group (see :mod:`langevin_check.engine`).  Each chunk is
+    saved to ``checkpoint_dir`` (if given) as soon as its last particle has finished,
+    so an interrupted group keeps its finished chunks.
     ``progress`` is a callable or a queue (``put``) receiving finished-particle counts.
     """
     specs = [ChunkSpec(index=i, size=config.chunk_bounds(i)[1], width=config.chunk_width(i),
@@ -98,21 +101,32 @@ def compute_group(config: SimulationConfig, indices: list[int], checkpoint_dir: 
         model = _build_model(config, sum(s.width for s in specs), initial)
         if backend == "numba" and not record:
             model.kernel = model.numba_kernel()
+        save = None
+        if checkpoint_dir is not None:
+            fingerprint = config.fingerprint()
+
+            def save(position: int, outcome: ChunkOutcome) -> None:
+                save_chunk(checkpoint_dir, indices[position], outcome, fingerprint)
+
         outcomes = run_group(model, specs, t_max=config.t_max, record=record, stride=config.stride,
-                             backend=backend if not record else "numpy", progress=report)
-    result = dict(zip(indices, outcomes, strict=True))
-    if checkpoint_dir is not None:
-        for index, outcome in result.items():
-            save_chunk(checkpoint_dir, index, outcome, config.fingerprint())
-    return result
+                             backend=backend if not record else "numpy", progress=report, on_chunk_done=save)
+    return dict(zip(indices, outcomes, strict=True))
 
 
-def _groups(config: SimulationConfig, indices: list[int], workers: int) -> list[list[int]]:
-    """Split chunk indices into contiguous groups: about one per worker, at most _MAX_GROUP_SLOTS slots each."""
+def _groups(config: SimulationConfig, indices: list[int], workers: int, *,
+            checkpointing: bool = False) -> list[list[int]]:
+    """Split chunk indices into contiguous groups: about one per worker, at most _MAX_GROUP_SLOTS slots each.
+
+    The chunks of a group run side by side and so finish together, near the group's end.  With a
+    checkpoint, groups hold at most 1/_CHECKPOINT_GROUPS of the chunks, so that an interrupted run
+    has saved most of its finished work (at the price of more narrow group tails).
+    """
     if not indices:
         return []
     per_group = max(1, _MAX_GROUP_SLOTS // max(1, config.slots))
     size = min(per_group, -(-len(indices) // workers))
+    if checkpointing:
+        size = min(size, max(1, -(-len(indices) // _CHECKPOINT_GROUPS)))
     groups = [indices[i:i + size] for i in range(0, len(indices), size)]
     return groups
 
@@ -120,7 +134,8 @@ def _groups(config: SimulationConfig, indices: list[int], workers: int) -> list[
 def _run_chunks(config: SimulationConfig, indices: list[int], *, workers: int,
                 executor: Executor | None, checkpoint_dir: str | None, backend: str,
                 progress) -> dict[int, ChunkOutcome]:
-    groups = _groups(config, indices, 1 if executor is None and workers == 1 else workers)
+    groups = _groups(config, indices, 1 if executor is None and workers == 1 else workers,
+                     checkpointing=checkpoint_dir is not None)
     if not groups:
         return {}
     results: dict[int, ChunkOutcome] = {}
@@ -134,9 +149,13 @@ def _run_chunks(config: SimulationConfig, indices: list[int], *, workers: int,
     if owned:
         executor = ProcessPoolExecutor(max_workers=workers, mp_context=context)
     manager = queue = None
-    if progress is not None:
+    if progress is not None and isinstance(executor, ProcessPoolExecutor):
+        # Worker processes report through a manager queue; threads share the caller's memory
+        # (and a manager process would need a __main__ guard in the user's script).
         manager = context.Manager()
         queue = manager.Queue()
+    elif progress is not None:
+        queue = SimpleQueue()
     try:
         futures = [executor.submit(compute_group, config, group, checkpoint_dir, backend, queue)
                    for group in groups]
