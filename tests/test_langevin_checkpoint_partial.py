@@ -1,4 +1,4 @@
-"""An interrupted Monte Carlo group keeps the chunks that had finished, and the resumed run is bit-identical."""
+"""Checkpoint granularity of interrupted Monte Carlo runs, and the backend fallback without numba."""
 
 import os
 
@@ -32,3 +32,16 @@ def test_interrupted_group_keeps_finished_chunks_and_resumes_bit_identically(tmp
     resumed = simulate_first_passage(params, checkpoint_dir=tmp_path, **KW)
     assert np.array_equal(resumed.times, reference.times)
     assert resumed.mfpt == reference.mfpt
+
+
+def test_without_numba_auto_falls_back_to_numpy_and_numba_is_refused(monkeypatch):
+    import langevin_check.kernels as kernels
+    from fpe.errors import ParameterError
+
+    monkeypatch.setattr(kernels, "numba_available", lambda: False)
+    assert kernels.resolve_backend("auto") == "numpy"
+    with pytest.raises(ParameterError, match="numba is not installed"):
+        kernels.resolve_backend("numba")
+    result = simulate_first_passage(OpticalTrapParameters(beta=10, L=5.0), dynamics="delayed", n=50, dt=0.02,
+                                    seed=2, backend="auto", workers=1)
+    assert result.arrived == 50
