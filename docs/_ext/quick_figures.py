@@ -2,8 +2,9 @@
 
 At ``builder-inited`` the extension starts ``python -m fpe figures --quick --only ... --out figures``
 in ``docs/_generated/``, split over a few processes (as many as cores, at most 4; the figures are
-independent and do not depend on the split), which run while sphinx-gallery executes the examples;
-the build waits for them before it reads the pages.  Subprocesses keep the figure code's
+independent and do not depend on the split), which run while sphinx-gallery executes the examples
+and Sphinx reads the pages; the first page that embeds a figure waits for them.  Subprocesses keep
+the figure code's
 matplotlib state and memory out of the Sphinx process.  The result is cached:
 ``docs/_generated/figures/stamp.json`` records a hash of the installed ``fpe`` and
 ``langevin_check`` sources and the figure names, and a build whose hash matches reuses the files.
@@ -115,7 +116,8 @@ def start_quick_figures(app) -> None:
     """``builder-inited`` (before sphinx-gallery): start ``fpe figures --quick`` unless the cache is current.
 
     The figures are split over a few processes (one Monte Carlo worker each) that run while
-    sphinx-gallery executes the examples; :func:`finish_quick_figures` waits for them.
+    sphinx-gallery executes the examples and Sphinx reads the first pages; :func:`finish_quick_figures`
+    waits for them.
     """
     out = Path(app.srcdir) / OUT
     names = _figure_names()
@@ -157,7 +159,13 @@ def start_quick_figures(app) -> None:
 
 
 def finish_quick_figures(app, *args) -> None:
-    """``env-before-read-docs``: wait for the figure processes; any failure fails the build."""
+    """Wait for the figure processes; any failure fails the build.
+
+    Called by the first ``{fpe-figure}`` directive, so that the pages before it (the API reference,
+    the gallery) are read while the figures are drawn; at ``env-updated`` in case no page that embeds
+    a figure was read; and at ``env-before-read-docs`` when the pages are read in parallel processes
+    (``-j``), which cannot wait for children of the main process.
+    """
     run = getattr(app, "quick_figures_run", None)
     if not run:
         return
@@ -178,6 +186,11 @@ def finish_quick_figures(app, *args) -> None:
         if run.get("lock") is not None:
             run["lock"].close()  # releases the flock
     logger.info("quick figures: %d figures in %.0f s (%d processes)", len(run["names"]), wall, len(run["runs"]))
+
+
+def _finish_if_parallel(app, env, docnames) -> None:
+    if app.parallel > 1:
+        finish_quick_figures(app)
 
 
 def _stop_quick_figures(app, exception) -> None:
@@ -220,6 +233,7 @@ class FpeFigure(SphinxDirective):
         names = _figure_names()
         if name not in names:
             raise ExtensionError(f"{self.env.docname}: fpe-figure {name!r} is not one of {', '.join(names)}")
+        finish_quick_figures(self.env.app)  # no-op once the figures are done
         out = Path(self.env.srcdir) / OUT
         png, md = out / f"fig_{name}.png", out / f"fig_{name}.md"
         if not (png.is_file() and md.is_file()):
@@ -272,7 +286,8 @@ def setup(app):
     app.add_config_value("quick_figures_jobs", 0, "env", types=[int])
     # priority 400: start before sphinx-gallery's builder-inited (500) so that both run at once
     app.connect("builder-inited", start_quick_figures, priority=400)
-    app.connect("env-before-read-docs", finish_quick_figures, priority=100)
+    app.connect("env-before-read-docs", _finish_if_parallel, priority=100)
+    app.connect("env-updated", finish_quick_figures)
     app.connect("build-finished", _stop_quick_figures)
     app.connect("env-before-read-docs", _init_env)
     app.connect("env-purge-doc", _purge)
