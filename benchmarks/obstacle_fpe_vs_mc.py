@@ -43,7 +43,8 @@ def main() -> None:
     ap.add_argument("--case", choices=tuple(CASES), default="obstacle")
     ap.add_argument("--n-xy", type=int, nargs="+", default=[48, 96, 192], help="FPE cells along x and y")
     ap.add_argument("--n-angle", type=int, default=32, help="FPE cells along phi")
-    ap.add_argument("--method", default="amg", help="linear solver of fpe.mean_first_passage_time (the table in docs/models.md: amg)")
+    ap.add_argument("--method", default="amg",
+                    help="linear solver of fpe.mean_first_passage_time (the table in docs/models.md: amg)")
     ap.add_argument("--mc-n", type=int, default=10000)
     ap.add_argument("--dt", type=float, default=0.05)
     ap.add_argument("--seed", type=int, default=11)
