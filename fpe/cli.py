@@ -426,7 +426,8 @@ def _geometry_mc(args: argparse.Namespace, settings: dict[str, Any], geometry: A
     split = ", ".join(f"{k} {v:.4f} +- {result.splitting_se[k]:.4f}" for k, v in result.splitting.items())
     table = f"mean exit time {result.mfpt:.6g} +- {result.sem:.2g} (n={result.n}); splitting: {split}"
     if result.censored:
-        table += f"\nwarning: {result.censored} particles censored at t_max (not in the mean)"
+        table += (f"\nwarning: {result.censored} particles censored at t_max; the mean is "
+                  f"{result.mfpt_method}; restricted mean {result.restricted_mean:.6g} +- {result.restricted_sem:.2g}")
     return _finish(args, settings, summary, start, write, table)
 
 

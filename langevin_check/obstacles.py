@@ -38,6 +38,7 @@ from fpe.validation import require_choice, require_positive, require_positive_in
 
 from .config import steps_per_delay
 from .first_passage import disk_crossings
+from .statistics import censored_mean, mean_and_sem
 from .streams import chunk_generator
 
 __all__ = ["GeometryMonteCarlo", "reflect_into_free_space", "simulate_geometry"]
@@ -185,7 +186,14 @@ class GeometryMonteCarlo:
     sinks : ndarray of str, shape (n,)
         Sink label of each particle ("" if censored).
     mfpt, sem : float
-        Mean absorption time over the absorbed particles and its standard error (delta).
+        Mean absorption time and its standard error (delta).  Without censoring the sample
+        mean; with censored particles the restricted mean plus an exponential tail fitted to
+        the late arrivals (:func:`langevin_check.statistics.censored_mean`), NaN if no tail
+        can be fitted -- never the mean of the absorbed particles alone, which is biased low.
+    mfpt_method : str
+        How ``mfpt`` was estimated.
+    restricted_mean, restricted_sem : float
+        E[min(tau, t_max)] and its standard error (delta); equal to ``mfpt`` without censoring.
     splitting, splitting_se : dict of str to float
         Fraction of all particles ending in each sink, and its binomial standard error.
     censored : int
@@ -211,10 +219,15 @@ class GeometryMonteCarlo:
     params: dict[str, Any]
     geometry: dict[str, Any]
     wall_seconds: float
+    mfpt_method: str = "sample mean"
+    restricted_mean: float = math.nan
+    restricted_sem: float = math.nan
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready summary (used by ``fpe mc --obstacle/--target``)."""
-        return {"mfpt": self.mfpt, "sem": self.sem, "splitting": self.splitting, "splitting_se": self.splitting_se,
+        return {"mfpt": self.mfpt, "sem": self.sem, "mfpt_method": self.mfpt_method,
+                "restricted_mean": self.restricted_mean, "restricted_sem": self.restricted_sem,
+                "splitting": self.splitting, "splitting_se": self.splitting_se,
                 "censored": self.censored, "n": self.n, "dt": self.dt, "seed": self.seed, "params": self.params,
                 "geometry": self.geometry, "wall_s": self.wall_seconds}
 
@@ -266,9 +279,19 @@ def simulate_geometry(params: PhotonNudgingParameters, geometry: Geometry, *, n:
     done = arrival[np.isfinite(arrival)]
     present = labels if params.outer_boundary == "absorbing" else labels[:-1]
     splitting = {str(k): float(np.mean(sink == k)) for k in present}
+    censored = int(n - done.size)
+    if censored == 0:
+        mfpt, sem = mean_and_sem(done)
+        method, restricted, restricted_sem = "sample mean", mfpt, sem
+    else:
+        summary = censored_mean(done, censored=censored, t_max=float(t_max))
+        mfpt, sem = summary.extrapolated_mean, summary.extrapolated_sem
+        restricted, restricted_sem = summary.restricted_mean, summary.restricted_sem
+        method = ("restricted mean + exponential tail (extrapolated)" if math.isfinite(mfpt)
+                  else "unavailable (see restricted_mean)")
     return GeometryMonteCarlo(
-        arrival_times=arrival, sinks=sink, mfpt=float(done.mean()) if done.size else float("nan"),
-        sem=float(done.std(ddof=1) / math.sqrt(done.size)) if done.size > 1 else float("nan"),
+        arrival_times=arrival, sinks=sink, mfpt=mfpt, sem=sem, mfpt_method=method,
+        restricted_mean=restricted, restricted_sem=restricted_sem,
         splitting=splitting, splitting_se={k: math.sqrt(p * (1.0 - p) / n) for k, p in splitting.items()},
-        censored=int(n - done.size), n=n, dt=dt, seed=seed, params=params.to_dict(), geometry=geometry.describe(),
+        censored=censored, n=n, dt=dt, seed=seed, params=params.to_dict(), geometry=geometry.describe(),
         wall_seconds=time.perf_counter() - start)

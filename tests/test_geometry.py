@@ -258,3 +258,17 @@ def test_cli_mc_with_shapes_reports_every_sink(capsys):
     assert set(summary["splitting"]) == {"target", "target2", "outer"}
     assert abs(sum(summary["splitting"].values()) - 1.0) < 1e-12
     assert summary["geometry"]["obstacles"][0] == {"type": "Disk", "x": 3.0, "y": 0.0, "radius": 1.0}
+
+
+def test_censored_geometry_mc_is_not_the_mean_of_the_absorbed():
+    params = PhotonNudgingParameters(L=5.0, outer_radius=12.0, outer_boundary="absorbing", d_trans=0.005)
+    geometry = Geometry(obstacles=(Disk(2.0, 1.5, 0.5),))
+    full = simulate_geometry(params, geometry, n=300, dt=0.05, seed=1)
+    cut = simulate_geometry(params, geometry, n=300, dt=0.05, seed=1, t_max=0.5 * full.mfpt)
+    assert full.censored == 0 and full.mfpt_method == "sample mean"
+    assert cut.censored > 0
+    absorbed_only = float(np.nanmean(cut.arrival_times))
+    # the restricted mean counts the censored at t_max; the absorbed-only mean is biased low
+    assert cut.restricted_mean > absorbed_only
+    assert cut.mfpt_method != "sample mean"
+    assert not (cut.mfpt == pytest.approx(absorbed_only))
