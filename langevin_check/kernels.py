@@ -110,6 +110,15 @@ def resolve_backend(backend: str, *, dynamics_supported: bool = True) -> str:
     return "numba" if dynamics_supported else "numpy"
 
 
+def _count_steps(counts, active_count):
+    """Add this step's particle-steps (one per active slot) to each chunk's count; return the active total."""
+    remaining = 0
+    for c in range(active_count.shape[0]):
+        counts[c, 0] += active_count[c]
+        remaining += active_count[c]
+    return remaining
+
+
 def _free_slot(j, k, c, pid, chunk, birth, active, next_pid, end_pid, active_count):
     """Refill slot j after step k from chunk c's queue; True if a new particle entered."""
     if next_pid[c] < end_pid[c]:
@@ -150,11 +159,7 @@ def delayed_trap_kernel(x, y, history, o0, o1, o2, initial, sphere, fast, kick, 
     variance = amplitude * amplitude
     finished = 0
     for k in range(k0, k1):
-        remaining = 0
-        for c in range(active_count.shape[0]):
-            counts[c, 0] += active_count[c]
-            remaining += active_count[c]
-        if remaining == 0:
+        if _count_steps(counts, active_count) == 0:
             return k, _OK, finished
         ring = history[k % m]
         zk = z[k - k0]
@@ -222,11 +227,7 @@ def coarse_grained_kernel(x, y, drift_dt, eta0_dt, amplitude, target, x_min, has
     variance = amplitude * amplitude
     finished = 0
     for k in range(k0, k1):
-        remaining = 0
-        for c in range(active_count.shape[0]):
-            counts[c, 0] += active_count[c]
-            remaining += active_count[c]
-        if remaining == 0:
+        if _count_steps(counts, active_count) == 0:
             return k, _OK, finished
         zk = z[k - k0]
         for j in range(width):
@@ -263,11 +264,7 @@ def nudging_kernel(x, y, history_x, history_y, phi, ex, ey, initial, fast, kick,
     width = x.shape[0]
     finished = 0
     for k in range(k0, k1):
-        remaining = 0
-        for c in range(active_count.shape[0]):
-            counts[c, 0] += active_count[c]
-            remaining += active_count[c]
-        if remaining == 0:
+        if _count_steps(counts, active_count) == 0:
             return k, _OK, finished
         ring_x = history_x[k % m]
         ring_y = history_y[k % m]
@@ -384,7 +381,7 @@ def compiled() -> dict:
     namespace = globals()
     for name in _FORMULAS:
         namespace[f"_{name}"] = numba.njit(cache=cache)(getattr(physics, name))
-    for name in ("_free_slot", "_line_arrival"):
+    for name in ("_count_steps", "_free_slot", "_line_arrival"):
         namespace[name] = numba.njit(cache=cache)(namespace[name])
     return {
         "delayed": numba.njit(cache=cache)(delayed_trap_kernel),
