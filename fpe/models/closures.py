@@ -57,9 +57,9 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ..errors import ParameterError
-from ..validation import require_choice
-from .parameters import OpticalTrapParameters
+from fpe.engine.checks import require_choice
+from fpe.engine.errors import ParameterError
+from fpe.models.parameters import OpticalTrapParameters
 
 __all__ = [
     "CLOSURES",

@@ -62,15 +62,15 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ..assembly import assemble_generator
-from ..boundary import Reflecting
-from ..errors import ParameterError
-from ..grid import Axis, Grid, uniform_axis
-from ..model import DriftDiffusionModel
-from ..spectrum import stationary_distribution
-from ..validation import require_positive_int
-from .closures import closure_law
-from .parameters import OpticalTrapParameters
+from fpe.engine.assembly import assemble_generator
+from fpe.engine.boundary import Reflecting
+from fpe.engine.checks import require_positive_int
+from fpe.engine.drift_diffusion import DriftDiffusionModel
+from fpe.engine.errors import ParameterError
+from fpe.engine.grid import Axis, Grid, uniform_axis
+from fpe.engine.spectrum import stationary_distribution
+from fpe.models.closures import closure_law
+from fpe.models.parameters import OpticalTrapParameters
 
 __all__ = ["MemoryVelocityLaw", "clipped_velocity", "memory_velocity_law"]
 

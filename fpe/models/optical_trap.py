@@ -29,15 +29,15 @@ from typing import Any
 
 import numpy as np
 
-from ..assembly import Generator, assemble_generator
-from ..boundary import Absorbing, Reflecting
-from ..errors import ParameterError
-from ..grid import Grid, uniform_axis
-from ..model import DriftDiffusionModel
-from ..validation import require_choice
-from .closures import CLOSURES, closure_law, coarse_grained_diffusion, coarse_grained_drift
-from .delayed_closure import MemoryVelocityLaw, memory_velocity_law
-from .parameters import OpticalTrapParameters
+from fpe.engine.assembly import Generator, assemble_generator
+from fpe.engine.boundary import Absorbing, Reflecting
+from fpe.engine.checks import require_choice
+from fpe.engine.drift_diffusion import DriftDiffusionModel
+from fpe.engine.errors import ParameterError
+from fpe.engine.grid import Grid, uniform_axis
+from fpe.models.closures import CLOSURES, closure_law, coarse_grained_diffusion, coarse_grained_drift
+from fpe.models.delayed_closure import MemoryVelocityLaw, memory_velocity_law
+from fpe.models.parameters import OpticalTrapParameters
 
 __all__ = [
     "COORDINATES",
@@ -112,7 +112,7 @@ def channel_half_width(params: OpticalTrapParameters) -> float:
     """Half-width Y of the y-domain: 8 standard deviations of the beta = 0 channel, at least 20 sigma.
 
     The stationary <y^2> at beta = 0 is v0^2 tau_r / (2 eta0 (1 + eta0 tau_r)) + D_T/eta0
-    (see :mod:`fpe.formulas`); with eta0 = 0 there is no channel and Y = 40 sigma.
+    (see :mod:`fpe.models.formulas`); with eta0 = 0 there is no channel and Y = 40 sigma.
     """
     if params.eta0 <= 0:
         return 40.0

@@ -3,7 +3,7 @@
 Units follow the paper: lengths in the particle size sigma, times in the delay
 delta (so ``delay = 1`` by default).  Every class is a frozen, keyword-only
 dataclass; construction validates every field and raises
-:class:`~fpe.errors.ParameterError` naming the offending one.
+:class:`~fpe.engine.errors.ParameterError` naming the offending one.
 
 Rotational diffusion follows the paper's convention: ``tau_r`` is the
 orientation relaxation time, so D_R = 1/tau_r for disk-like (2d) rotation and
@@ -16,13 +16,13 @@ import math
 from dataclasses import asdict, dataclass
 from typing import Any, Literal
 
-from ..errors import ParameterError
-from ..validation import (
+from fpe.engine.checks import (
     require_choice,
     require_nonnegative,
     require_positive,
     require_real,
 )
+from fpe.engine.errors import ParameterError
 
 __all__ = [
     "FreeABPParameters",

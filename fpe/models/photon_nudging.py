@@ -35,17 +35,17 @@ from typing import Any
 
 import numpy as np
 
-from ..assembly import Generator, assemble_generator
-from ..boundary import Absorbing, Reflecting
-from ..errors import BoundaryError, ParameterError
-from ..forward import arrival_time_distribution
-from ..geometry import Geometry
-from ..grid import Axis, Grid, stretched_axis, uniform_axis
-from ..model import DriftDiffusionModel
-from ..results import ArrivalTimeDistribution
-from ..validation import require_choice
-from .parameters import PhotonNudgingParameters
-from .solve import ModelMFPT, refined_mfpt, refuse_slow_forward_preset
+from fpe.engine.assembly import Generator, assemble_generator
+from fpe.engine.boundary import Absorbing, Reflecting
+from fpe.engine.checks import require_choice
+from fpe.engine.drift_diffusion import DriftDiffusionModel
+from fpe.engine.errors import BoundaryError, ParameterError
+from fpe.engine.forward import arrival_time_distribution
+from fpe.engine.geometry import Geometry
+from fpe.engine.grid import Axis, Grid, stretched_axis, uniform_axis
+from fpe.engine.results import ArrivalTimeDistribution
+from fpe.models.parameters import PhotonNudgingParameters
+from fpe.models.solve import ModelMFPT, refined_mfpt, refuse_slow_forward_preset
 
 __all__ = [
     "NUDGING_RESOLUTIONS",
@@ -90,7 +90,7 @@ NUDGING_RESOLUTIONS = {
 
 
 #: Presets on (x, y, phi): 32 angles (64 moved the MFPT by -0.1 to -0.2 %, docs/models.md), so
-#: that the 3-axis solve (fpe.kinetic_solver) finishes in well under a minute.
+#: that the 3-axis solve (fpe.engine.kinetic_solver) finishes in well under a minute.
 XYPHI_NUDGING_RESOLUTIONS = {
     "coarse": NudgingResolution(n_rho=16, n_angle=32, n_xy=64),
     "default": NudgingResolution(n_rho=16, n_angle=32, n_xy=128),
@@ -161,14 +161,14 @@ def photon_nudging_generator(params: PhotonNudgingParameters, *, coords: str = "
     exact crossing point (``region_boundary="crossing"``, see
     :func:`fpe.assemble_generator`); a reflecting outer circle is a staircase
     of inactive cells.  ``plane_transport="lattice"`` moves the (x, y) drift
-    to lattice jumps with little crosswind diffusion (see :mod:`fpe.lattice`);
+    to lattice jumps with little crosswind diffusion (see :mod:`fpe.engine.lattice`);
     measured against (rho, chi) at D_T = 0 it cuts the error 2-3x at equal n
     and reaches -0.85 % at n = 500 (docs/models.md); D_T = 0 only, except
     with obstacles, where D_T is added by drift-free face fluxes.
     ``"auto"`` (default) is the lattice when there are obstacles, else the
     faces.
 
-    ``geometry`` (:class:`fpe.geometry.Geometry`, (x, y, phi) only) adds
+    ``geometry`` (:class:`fpe.engine.geometry.Geometry`, (x, y, phi) only) adds
     reflecting obstacles (their cells inactive: a staircase no-flux wall; on
     the lattice the velocity next to them slides along the true surface, see
     :func:`_lattice_with_walls`) and extra absorbing target disks, each with
@@ -250,7 +250,7 @@ def _lattice_with_walls(params: PhotonNudgingParameters, model: DriftDiffusionMo
     active cells with the same sinks, so their sum is too.  Within one cell
     diagonal of an obstacle (the cells next to its staircase) the jumps use
     the velocity with its component into the obstacle removed
-    (:meth:`fpe.geometry.Geometry.slide`): a staircase alone blocks the
+    (:meth:`fpe.engine.geometry.Geometry.slide`): a staircase alone blocks the
     normal part *and* the tangential part that points into a step, which
     makes D_T -> 0 particles stick to an oblique wall instead of sliding.
     """
@@ -293,7 +293,7 @@ def _checked_geometry(params: PhotonNudgingParameters, coords: str, geometry: Ge
     if geometry is None:
         return None
     if not isinstance(geometry, Geometry):
-        raise ParameterError("geometry", type(geometry).__name__, "an fpe.geometry.Geometry")
+        raise ParameterError("geometry", type(geometry).__name__, "an fpe.engine.geometry.Geometry")
     if geometry.empty:
         return None
     if coords != "x,y,phi":

@@ -11,15 +11,15 @@ from typing import Any
 
 import numpy as np
 
-from ..assembly import Generator
-from ..backward import mean_first_passage_time
-from ..errors import ParameterError
-from ..forward import arrival_time_distribution
-from ..results import ArrivalTimeDistribution, MFPTResult
-from ..spectrum import stationary_distribution
-from ..validation import require_choice
-from .delayed_closure import memory_velocity_law
-from .optical_trap import (
+from fpe.engine.assembly import Generator
+from fpe.engine.backward import mean_first_passage_time
+from fpe.engine.checks import require_choice
+from fpe.engine.errors import ParameterError
+from fpe.engine.forward import arrival_time_distribution
+from fpe.engine.results import ArrivalTimeDistribution, MFPTResult
+from fpe.engine.spectrum import stationary_distribution
+from fpe.models.delayed_closure import memory_velocity_law
+from fpe.models.optical_trap import (
     RESOLUTIONS,
     TRAP_CLOSURES,
     Resolution,
@@ -27,7 +27,7 @@ from .optical_trap import (
     optical_trap_generator,
     resolve_resolution,
 )
-from .parameters import OpticalTrapParameters
+from fpe.models.parameters import OpticalTrapParameters
 
 __all__ = [
     "FORWARD_PRESET_CELL_LIMIT_3D",
@@ -67,7 +67,7 @@ def richardson(values: list[float]) -> tuple[float, float, bool, float]:
 
 def paper_formula_for(params: OpticalTrapParameters) -> float:
     """The paper's closed form for the mean arrival time: 2L/(v0^2 beta delta) (2d) or 3L/(...) (3d)."""
-    from ..formulas import paper_mean_arrival_time, paper_mean_arrival_time_3d
+    from fpe.models.formulas import paper_mean_arrival_time, paper_mean_arrival_time_3d
 
     return paper_mean_arrival_time(params) if params.rotation == "2d" else paper_mean_arrival_time_3d(params)
 
@@ -348,7 +348,7 @@ def optical_trap_arrival(
     ``forward="generator"`` (default) integrates dP/dt = Q P with the adaptive
     stepper; ``options`` go to :func:`fpe.arrival_time_distribution`
     (survival_tol, t_max, method, rtol, ...).  ``forward="split"`` uses the
-    semi-Lagrangian split solver :func:`fpe.transport.split_arrival_time_distribution`
+    semi-Lagrangian split solver :func:`fpe.engine.transport.split_arrival_time_distribution`
     (D_T = 0 and a closure whose x-velocity depends on the orientation only: linear,
     self-consistent), which keeps the ballistic arrival front sharp; ``options``
     then go to that function (dt, courant, survival_tol, t_max).
@@ -361,7 +361,7 @@ def optical_trap_arrival(
     if forward != "split":
         refuse_slow_forward_preset(gen, resolution)
     if forward == "split":
-        from ..transport import split_arrival_time_distribution
+        from fpe.engine.transport import split_arrival_time_distribution
 
         return split_arrival_time_distribution(gen, _start_spec(params, coords, phi0), **options)
     return arrival_time_distribution(gen, _start_spec(params, coords, phi0), **options)
@@ -439,7 +439,7 @@ def optical_trap_channel(
     start = time.perf_counter()
     if closure == "coarse-grained":
         raise ParameterError("closure", closure, "'linear' or 'self-consistent' for the (y, phi) channel",
-                             "the coarse-grained channel is the OU process of fpe.formulas")
+                             "the coarse-grained channel is the OU process of fpe.models.formulas")
     if params.rotation != "2d":
         raise ParameterError("rotation", params.rotation, "'2d' for the (y, phi) channel")
     res = resolve_resolution(resolution)

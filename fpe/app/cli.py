@@ -1,0 +1,551 @@
+"""The ``fpe`` command: a thin layer over the public Python API.
+
+Exit codes: 0 success, 2 bad input (one line naming the parameter, its value
+and the allowed range), 3 numerical failure (named reason).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+from fpe import __version__
+
+__all__ = ["build_parser", "main"]
+
+EXIT_OK, EXIT_BAD_INPUT, EXIT_NUMERICAL = 0, 2, 3
+
+DESCRIPTION = """\
+Arrival-time (first-passage-time) distributions of feedback-controlled active
+particles from finite-volume Fokker-Planck solves, cross-checked by Langevin
+Monte Carlo.  Units: lengths in sigma (particle size), times in delta (delay).
+
+  fpe mfpt --beta 10 --L 1000 --closure self-consistent --json
+  fpe arrival --beta 10 --L 100 --out run1
+  fpe steady --coords y,phi --beta 0 --json
+  fpe mc --dynamics delayed --beta 10 --L 100 --n 10000 --dt 0.01 --seed 1 --json
+  fpe demo
+"""
+
+
+def _add_model_flags(p: argparse.ArgumentParser, *, mc: bool = False) -> None:
+    g = p.add_argument_group("model (defaults: the paper's parameters)")
+    g.add_argument("--model", choices=("optical-trap", "photon-nudging", "free-abp") if mc
+                   else ("optical-trap", "photon-nudging"), help="physical model (default optical-trap)")
+    g.add_argument("--rotation", choices=("2d", "3d"), help="disk-like (2d) or spherical (3d) rotation")
+    if not mc:
+        g.add_argument("--closure", choices=("linear", "self-consistent", "coarse-grained", "delayed"),
+                       help="Markov closure of the delayed model (default linear = paper eq. fl; delayed = "
+                       "one memory state for the window displacement, D_T = 0, with a closure error estimate)")
+        g.add_argument("--coords", help="reduction: x,phi | x,y,phi | y,phi | x | x,y | x,u | rho,chi")
+        g.add_argument("--resolution", choices=("coarse", "default", "fine"), help="grid preset")
+    g.add_argument("--beta", type=float, help="feedback strength beta (1/sigma), default 10")
+    g.add_argument("--v0", type=float, help="motility (sigma/delta); default 1 (trap), 0.1 (nudging)")
+    g.add_argument("--eta0", type=float, help="trap stiffness (1/delta), default 0.1")
+    g.add_argument("--tau-r", dest="tau_r", type=float, help="rotational relaxation time (delta), default 65")
+    g.add_argument("--delay", type=float, help="feedback delay (delta), default 1")
+    g.add_argument("--d-trans", dest="d_trans", type=float, help="translational diffusion D_T, default 0")
+    g.add_argument("--L", dest="L", type=float, help="distance to the target (sigma)")
+    g.add_argument("--x-min", dest="x_min", type=float,
+                   help="reflecting wall behind the start (sigma); FPE default -100" +
+                   ("; MC default none" if mc else ""))
+    g.add_argument("--phi0", type=float, help="fixed start orientation (rad); default uniform")
+    g.add_argument("--f0", type=float, help="nudging motility boost, default 7")
+    g.add_argument("--alpha0", type=float, help="nudging cut-off angle (degrees), default 30")
+    g.add_argument("--capture-radius", dest="capture_radius", type=float, help="target disk radius, default 1")
+    g.add_argument("--outer-radius", dest="outer_radius", type=float,
+                   help="reflecting outer boundary distance from the target (nudging; FPE default 2L + 10 R_c"
+                   + ("; MC default none" if mc else "") + ")")
+    g.add_argument("--outer-boundary", dest="outer_boundary", choices=("reflecting", "absorbing"),
+                   help="what the outer circle does (nudging FPE): reflect (default) or absorb into sink 'outer'")
+
+
+def _add_geometry_flags(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("geometry (photon nudging, --coords x,y,phi; start (0, 0), target (L, 0))")
+    g.add_argument("--obstacle", action="append", metavar="X,Y,R",
+                   help="reflecting disk (repeatable)")
+    g.add_argument("--wall", action="append", metavar="X,Y,NX,NY",
+                   help="reflecting straight wall through (X, Y); the side of the normal (NX, NY) is solid "
+                        "(repeatable; two make a channel)")
+    g.add_argument("--target", action="append", metavar="X,Y,R",
+                   help="extra absorbing disk, sinks target2, target3, ... with their own splitting "
+                        "probabilities (repeatable)")
+
+
+def _add_output_flags(p: argparse.ArgumentParser, *, out: bool = True) -> None:
+    g = p.add_argument_group("input/output")
+    g.add_argument("--config", help="TOML file with any of these settings (flags override it)")
+    g.add_argument("--json", action="store_true", default=None, help="print the summary as one JSON object")
+    if out:
+        g.add_argument("--out", help="directory for results and the JSON provenance record")
+        g.add_argument("--force", action="store_true", default=None, help="overwrite a non-empty --out")
+
+
+def _add_mc_flags(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("Monte Carlo")
+    g.add_argument("--dynamics", choices=("delayed", "small-delay", "self-consistent", "coarse-grained"),
+                   help="equations integrated (default delayed)")
+    g.add_argument("--orientation", choices=("estimated", "true"), help="nudging heading (default estimated)")
+    g.add_argument("--clip", choices=("zero", "raise"), help="negative intensity: clip at 0 (default) or raise")
+    g.add_argument("--n", type=int, help="number of particles (default 10000)")
+    g.add_argument("--dt", type=float, help="time step (delta); delay/dt must be an integer (default 0.01)")
+    g.add_argument("--seed", type=int, help="root random seed (default 1)")
+    g.add_argument("--t-max", dest="t_max", type=float, help="censoring time (delta)")
+    g.add_argument("--workers", type=int,
+                   help="worker processes (default: the number of cores; results do not depend on it)")
+    g.add_argument("--backend", choices=("auto", "numpy", "numba"),
+                   help="time loop: compiled numba kernels when installed (auto, default), numpy, or numba")
+    g.add_argument("--checkpoint", help="directory for resumable per-chunk files")
+    g.add_argument("--quiet", action="store_true", default=None, help="no progress bar on stderr")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of the ``fpe`` command."""
+    parser = argparse.ArgumentParser(prog="fpe", description=DESCRIPTION,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--version", action="version", version=f"fpe-arrival {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub.required = True
+
+    p = sub.add_parser("mfpt", help="mean arrival time from the adjoint equation",
+                       description="Mean arrival time (and higher moments) by one sparse adjoint solve per grid; "
+                       "three x-spacings give a Richardson-extrapolated value and an error estimate.")
+    _add_model_flags(p)
+    p.add_argument("--no-extrapolate", dest="extrapolate", action="store_false", default=None,
+                   help="solve on the finest grid only")
+    p.add_argument("--plane-transport", dest="plane_transport", choices=("auto", "faces", "lattice"),
+                   help="photon nudging on x,y,phi: (x, y) transport by face fluxes or by lattice jumps with "
+                        "little crosswind diffusion (and sliding at obstacles); auto (default): lattice with "
+                        "obstacles, faces otherwise")
+    _add_geometry_flags(p)
+    _add_output_flags(p)
+
+    p = sub.add_parser("arrival", help="arrival-time distribution (density, survival, CDF) by forward propagation")
+    _add_model_flags(p)
+    p.add_argument("--survival-tol", dest="survival_tol", type=float, help="stop when S(t) < this (1e-6)")
+    p.add_argument("--forward", choices=("generator", "split"),
+                   help="optical trap: adaptive BDF2 on the generator (default) or the semi-Lagrangian split "
+                        "solver that keeps the D_T = 0 arrival front sharp")
+    p.add_argument("--t-max", dest="t_max", type=float, help="latest time (delta)")
+    _add_geometry_flags(p)
+    _add_output_flags(p)
+
+    p = sub.add_parser("steady", help="stationary channel statistics <y^2>, p(y) from the (y, phi) reduction")
+    _add_model_flags(p)
+    _add_output_flags(p)
+
+    p = sub.add_parser("mc", help="Langevin Monte Carlo of the delayed equations or a closure")
+    _add_model_flags(p, mc=True)
+    _add_mc_flags(p)
+    _add_geometry_flags(p)
+    _add_output_flags(p)
+
+    p = sub.add_parser("demo", help="the paper's optical-trap case: every closure vs delayed Monte Carlo")
+    p.add_argument("--beta", type=float, default=10.0, help="feedback strength (default 10)")
+    p.add_argument("--L", dest="L", type=float, default=1000.0, help="distance to the target (default 1000)")
+    p.add_argument("--n", type=int, default=2000, help="Monte Carlo particles (default 2000)")
+    p.add_argument("--dt", type=float, default=0.02, help="Monte Carlo time step (default 0.02)")
+    p.add_argument("--seed", type=int, default=1, help="root seed (default 1)")
+    p.add_argument("--out", default="fpe-demo", help="output directory (default ./fpe-demo)")
+    p.add_argument("--force", action="store_true", default=True, help=argparse.SUPPRESS)
+    p.add_argument("--json", action="store_true", default=None, help="print the summary as JSON")
+
+    p = sub.add_parser("validate", help="every closure vs delayed Monte Carlo and vs Monte Carlo of its own model",
+                       description="For one parameter set: every applicable FPE closure (linear, self-consistent, "
+                       "coarse-grained; true-orientation for photon nudging) and the delayed Monte Carlo, as a table "
+                       "of MFPT, relative deviation from the delayed MC with its 95% CI and KS distance of the "
+                       "arrival-time distributions; each FPE solve is also checked against Monte Carlo of its own "
+                       "Markov model (same reflecting wall x_min).  --closure restricts the table to one closure.",
+                       epilog="exit codes: 0 success; 2 bad input; 3 numerical failure, or (with --strict) an FPE "
+                       "solve that disagrees with Monte Carlo of its own Markov model by more than 4 standard errors")
+    _add_model_flags(p)
+    g = p.add_argument_group("Monte Carlo")
+    g.add_argument("--n", type=int, help="particles per ensemble (default 2000)")
+    g.add_argument("--dt", type=float, help="time step (delta); delay/dt must be an integer (default 0.02)")
+    g.add_argument("--seed", type=int, help="root random seed of every ensemble (default 1)")
+    g.add_argument("--t-max", dest="t_max", type=float, help="censoring time (delta)")
+    g.add_argument("--clip", choices=("zero", "raise"), help="negative intensity: clip at 0 (default) or raise")
+    g.add_argument("--workers", type=int,
+                   help="worker processes per ensemble (default: the number of cores; results do not depend on it)")
+    p.add_argument("--strict", action="store_true", default=None,
+                   help="exit with code 3 if any FPE solve disagrees with Monte Carlo of its own Markov model "
+                   "by more than 4 standard errors")
+    p.add_argument("--quiet", action="store_true", default=None, help="no progress messages on stderr")
+    _add_output_flags(p)
+
+    p = sub.add_parser("sweep", help="parameter grid of FPE solves / Monte Carlo from a TOML [sweep] table",
+                       description="Runs every point of the grid in a TOML [sweep] table (lists or ranges "
+                       "{start, stop, num|step} over any key) through the same solvers as mfpt/arrival/mc and "
+                       "writes one tidy CSV (OUT/sweep.csv, one row per point).  Finished points are kept in "
+                       "OUT/points/, so rerunning the same command resumes a killed sweep.  Flags override the file.",
+                       epilog="exit codes: 0 every point succeeded; 2 bad input (nothing run); 3 the table is "
+                       "complete but some points failed (see their error column)")
+    p.add_argument("--scheduler", help="pool (default; pool:N workers), serial, local:N (dask LocalCluster) or a "
+                   "dask scheduler address tcp://HOST:PORT")
+    p.add_argument("--kind", choices=("mfpt", "arrival", "mc"), help="what each point computes (default mfpt)")
+    p.add_argument("--quiet", action="store_true", default=None, help="no progress bar")
+    _add_model_flags(p)
+    g = p.add_argument_group("Monte Carlo (kind = mc)")
+    g.add_argument("--dynamics", choices=("delayed", "small-delay", "self-consistent", "coarse-grained"),
+                   help="equations integrated (default delayed)")
+    g.add_argument("--orientation", choices=("estimated", "true"), help="nudging heading (default estimated)")
+    g.add_argument("--n", type=int, help="particles per point (default 10000)")
+    g.add_argument("--dt", type=float, help="time step (delta) (default 0.01)")
+    g.add_argument("--seed", type=int, help="root seed; point i uses SeedSequence(seed, spawn_key=(i,)) (default 1)")
+    g.add_argument("--t-max", dest="t_max", type=float, help="censoring time / latest time (delta)")
+    _add_output_flags(p)
+
+    p = sub.add_parser("figures", help="the paper's figures and the diagnostic figures (PDF, PNG, caption)",
+                       description="Builds fig_<label>.pdf/.png/.md/.json in --out: the paper's et, 2et, 3et, 3d, "
+                       "5et, 6et and arrival_densities, validity_map, grid_convergence, channel_width.  Monte Carlo "
+                       "is checkpointed under OUT/checkpoints, so a rerun resumes.")
+    p.add_argument("--only", help="comma-separated figure names (default: all)")
+    p.add_argument("--quick", action="store_true", help="small ensembles and coarse grids (~2 minutes in total)")
+    p.add_argument("--out", default="figures", help="output directory (default ./figures)")
+    p.add_argument("--workers", type=int, help="worker processes per Monte Carlo ensemble (default: the number of "
+                   "cores)")
+    p.add_argument("--quiet", action="store_true", help="no progress bars on stderr")
+    p.add_argument("--list", action="store_true", help="list the figures and exit")
+
+    p = sub.add_parser("info", help="versions, defaults and where results go")
+    p.add_argument("--json", action="store_true", default=None, help="print as JSON")
+    return parser
+
+
+MODEL_DEST = ("model", "rotation", "closure", "coords", "resolution", "beta", "v0", "eta0", "tau_r", "delay",
+              "d_trans", "L", "x_min", "phi0", "f0", "alpha0", "capture_radius", "outer_radius",
+              "outer_boundary")
+
+
+GEOMETRY_DEST = ("obstacle", "wall", "target")
+
+
+def _settings(args: argparse.Namespace, allowed: Sequence[str]) -> dict[str, Any]:
+    from fpe.app.config import load_config, merge_settings
+
+    flags = {k: getattr(args, k) for k in allowed if hasattr(args, k)}
+    file_values = load_config(args.config, section=args.command, allowed=allowed) if getattr(
+        args, "config", None) else {}
+    return merge_settings(file_values, flags)
+
+
+def _finish(args: argparse.Namespace, settings: dict[str, Any], summary: dict[str, Any], start: float,
+            write: Callable[[Path], None] | None = None, table: str | None = None) -> int:
+    from fpe.app.config import json_dumps, prepare_output_dir, provenance_record, write_record
+
+    summary.setdefault("wall_s", time.perf_counter() - start)
+    out = settings.get("out")
+    if out:
+        directory = prepare_output_dir(out, force=bool(settings.get("force")))
+        if write is not None:
+            write(directory)
+        write_record(directory / "provenance.json",
+                     provenance_record(args.command, settings, summary, wall_s=time.perf_counter() - start))
+        summary["out"] = str(directory)
+    if settings.get("json"):
+        print(json_dumps(summary))
+    else:
+        print(table if table is not None else "\n".join(f"{k}: {v}" for k, v in summary.items()
+                                                         if not isinstance(v, (dict, list))))
+        if out:
+            print(f"results written to {summary['out']}/")
+    return EXIT_OK
+
+
+def _cmd_mfpt(args: argparse.Namespace) -> int:
+    start = time.perf_counter()
+    settings = _settings(args, (*MODEL_DEST, "extrapolate", "plane_transport", *GEOMETRY_DEST, "out", "force",
+                                "json"))
+    from fpe.app.commands import solve_mfpt
+
+    geometry = _geometry(settings)
+    if geometry is not None:
+        from fpe.models.photon_nudging import photon_nudging_mfpt
+
+        result = photon_nudging_mfpt(_nudging_parameters(settings), coords="x,y,phi",
+                                     resolution=settings.get("resolution") or "default",
+                                     plane_transport=settings.get("plane_transport") or "auto", geometry=geometry)
+    else:
+        result = solve_mfpt(settings)
+    summary = result.to_dict()
+
+    def write(directory: Path) -> None:
+        result.result.save(directory / "mfpt")
+
+    table = (f"mean arrival time {summary['mfpt']:.6g} delta  (grid value {summary['mfpt_grid']:.6g}, "
+             f"error estimate {summary['grid_error_estimate']:.2g}")
+    closure_error = summary.get("closure_error_estimate")
+    if closure_error is not None and closure_error == closure_error:
+        table += f", closure error estimate {closure_error:.2g}"
+    paper = summary.get("paper_formula")
+    table += f"; paper formula {paper:.6g})" if paper is not None and paper == paper else ")"
+    return _finish(args, settings, summary, start, write, table)
+
+
+def _cmd_arrival(args: argparse.Namespace) -> int:
+    start = time.perf_counter()
+    settings = _settings(args, (*MODEL_DEST, "survival_tol", "t_max", "forward", *GEOMETRY_DEST, "out", "force",
+                                "json"))
+    from fpe.app.commands import solve_arrival
+
+    geometry = _geometry(settings)
+    if geometry is not None:
+        from fpe.models.photon_nudging import photon_nudging_arrival
+
+        options = {k: settings[k] for k in ("survival_tol", "t_max") if settings.get(k) is not None}
+        dist = photon_nudging_arrival(_nudging_parameters(settings), coords="x,y,phi",
+                                      resolution=settings.get("resolution") or "default", geometry=geometry,
+                                      **options)
+    else:
+        dist = solve_arrival(settings)
+    summary = {"mean": dist.mean, "std": dist.std, "quantiles": dist.quantiles,
+               "survival_end": dist.survival_end, "t_end": float(dist.t[-1]),
+               "mass_balance": dist.mass_balance, "min_probability": dist.min_probability,
+               "splitting": dist.splitting, "status": dist.status, "message": dist.message,
+               "params": dist.provenance.parameters, "grid": dist.provenance.grid,
+               "linear_solver": dist.diagnostics.get("linear_solver"),
+               "peak_rss_mb": dist.diagnostics.get("peak_rss_mb")}
+
+    def write(directory: Path) -> None:
+        dist.to_csv(directory / "arrival.csv")
+        dist.save(directory / "arrival")
+
+    table = (f"mean {dist.mean:.6g}, std {dist.std:.6g}, median {dist.quantiles.get(0.5, float('nan')):.6g}; "
+             f"survival at t_end={dist.t[-1]:.6g}: {dist.survival_end:.2e}; mass balance {dist.mass_balance:.1e}")
+    return _finish(args, settings, summary, start, write, table)
+
+
+def _cmd_steady(args: argparse.Namespace) -> int:
+    start = time.perf_counter()
+    settings = _settings(args, (*MODEL_DEST, "out", "force", "json"))
+    from fpe.app.commands import solve_steady
+
+    stats = solve_steady(settings)
+    summary = stats.to_dict()
+
+    def write(directory: Path) -> None:
+        from fpe.engine.io import atomic_write_text
+
+        lines = ["y,density"] + [f"{y:.10g},{d:.10g}" for y, d in zip(stats.y, stats.density_y, strict=True)]
+        atomic_write_text(directory / "channel.csv", "\n".join(lines) + "\n")
+
+    table = f"stationary <y^2> = {stats.mean_y2:.6g} sigma^2 (error estimate {stats.grid_error_estimate:.2g})"
+    if stats.wall_mass > 1e-3:
+        table += (f"\nwarning: {stats.wall_mass:.1%} of the probability sits in the outermost y-cells: the channel is "
+                  "not confined (the linear closure's intensity 1 + beta delta v0 cos(phi) is negative for some "
+                  "headings) and <y^2> is set by the domain size")
+    return _finish(args, settings, summary, start, write, table)
+
+
+def _cmd_mc(args: argparse.Namespace) -> int:
+    start = time.perf_counter()
+    settings = _settings(args, (*MODEL_DEST, "dynamics", "orientation", "clip", "n", "dt", "seed", "t_max",
+                                "workers", "checkpoint", *GEOMETRY_DEST, "out", "force", "json"))
+    from fpe.app.commands import run_monte_carlo
+
+    geometry = _geometry(settings, mc=True)
+    if geometry is not None:
+        return _geometry_mc(args, settings, geometry, start)
+    from langevin_check.kernels import use_backend
+    from langevin_check.progress import progress_bars
+    from langevin_check.runner import default_workers
+
+    if settings.get("workers") is None:
+        settings["workers"] = default_workers()
+    with progress_bars(not (args.json or args.quiet)), use_backend(args.backend or "auto"):
+        result = run_monte_carlo(settings)
+    summary = result.to_dict()
+
+    def write(directory: Path) -> None:
+        from fpe.engine.io import atomic_save_npz
+
+        atomic_save_npz(directory / "arrival_times.npz", {"times": result.times})
+
+    table = (f"MFPT {summary['mfpt']} +- {summary['sem']} (n={summary['n']}, arrived {summary['arrived_fraction']}, "
+             f"clipped {summary['clipped_fraction']})")
+    if summary.get("censored"):
+        table += (f"\nwarning: {summary['censored']} of {summary['n']} particles censored at t_max; the MFPT is a "
+                  f"{summary.get('mfpt_method')} -- raise --t-max for a direct estimate")
+    return _finish(args, settings, summary, start, write, table)
+
+
+def _geometry(settings: dict[str, Any], *, mc: bool = False) -> Any:
+    """The shapes of --obstacle/--wall/--target, or None; refused outside photon nudging on x,y,phi."""
+    from fpe.app.config import build_geometry
+    from fpe.engine.errors import ParameterError
+
+    geometry = build_geometry(settings)
+    if geometry is None:
+        return None
+    if (settings.get("model") or "optical-trap") != "photon-nudging":
+        raise ParameterError("--model", settings.get("model") or "optical-trap", "photon-nudging with shapes",
+                             "--obstacle/--wall/--target need --model photon-nudging (--f0 0: a plain ABP)")
+    if not mc and settings.get("coords") != "x,y,phi":
+        raise ParameterError("--coords", settings.get("coords"), "x,y,phi with shapes",
+                             "obstacles break the rotational symmetry of (rho, chi)")
+    for key in ("phi0", "closure", "forward") if not mc else ("phi0",):
+        if settings.get(key) not in (None, "generator"):
+            raise ParameterError(key, settings[key], "not set with shapes",
+                                 "the start heading is uniform; the forward solve is the generator's")
+    return geometry
+
+
+def _nudging_parameters(settings: dict[str, Any]) -> Any:
+    from fpe.app.config import build_parameters
+
+    return build_parameters(settings)
+
+
+def _geometry_mc(args: argparse.Namespace, settings: dict[str, Any], geometry: Any, start: float) -> int:
+    """``fpe mc`` among shapes: langevin_check.obstacles (sinks target, target2, ..., outer)."""
+    from fpe.engine.errors import ParameterError
+    from langevin_check.obstacles import simulate_geometry
+
+    for key in ("dynamics", "workers", "checkpoint", "clip"):
+        if settings.get(key) not in (None, "delayed", 1, "zero"):
+            raise ParameterError(f"--{key}", settings[key], "not set with shapes",
+                                 "the shapes' Monte Carlo runs serially, without checkpoints")
+    result = simulate_geometry(_nudging_parameters(settings), geometry,
+                               n=settings.get("n") if settings.get("n") is not None else 10_000,
+                               dt=settings.get("dt") if settings.get("dt") is not None else 0.01,
+                               seed=settings.get("seed") if settings.get("seed") is not None else 1,
+                               orientation=settings.get("orientation") or "estimated", t_max=settings.get("t_max"))
+    summary = result.to_dict()
+
+    def write(directory: Path) -> None:
+        from fpe.engine.io import atomic_save_npz
+
+        atomic_save_npz(directory / "arrival_times.npz", {"times": result.arrival_times,
+                                                          "sinks": result.sinks.astype("U")})
+
+    split = ", ".join(f"{k} {v:.4f} +- {result.splitting_se[k]:.4f}" for k, v in result.splitting.items())
+    table = f"mean exit time {result.mfpt:.6g} +- {result.sem:.2g} (n={result.n}); splitting: {split}"
+    if result.censored:
+        table += (f"\nwarning: {result.censored} particles censored at t_max; the mean is "
+                  f"{result.mfpt_method}; restricted mean {result.restricted_mean:.6g} +- {result.restricted_sem:.2g}")
+    return _finish(args, settings, summary, start, write, table)
+
+
+def _cmd_validate(args: argparse.Namespace) -> int:
+    start = time.perf_counter()
+    settings = _settings(args, (*MODEL_DEST, "n", "dt", "seed", "t_max", "clip", "workers", "strict", "quiet",
+                                "out", "force", "json"))
+    from fpe.app.validate import format_table, run_validation, stderr_progress, write_tables
+    from langevin_check.progress import progress_bars
+    from langevin_check.runner import default_workers
+
+    if settings.get("workers") is None:
+        settings["workers"] = default_workers()
+    quiet = bool(settings.get("quiet")) or bool(args.json)
+    with progress_bars(not quiet):
+        report = run_validation(settings, progress=stderr_progress(bool(settings.get("quiet"))))
+    code = _finish(args, settings, report, start, lambda d: write_tables(d, report), format_table(report))
+    if settings.get("strict") and report["alarms"]:
+        print(f"fpe validate: --strict: {', '.join(report['alarms'])} disagree(s) with Monte Carlo of the same "
+              f"Markov model by more than {report['alarm_z']:g} standard errors", file=sys.stderr)
+        return EXIT_NUMERICAL
+    return code
+
+
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from fpe.app.sweep import format_summary, run_sweep
+    from fpe.app.sweep_grid import SWEEP_KEYS, load_sweep_config
+
+    flags = {k: getattr(args, k) for k in SWEEP_KEYS if getattr(args, k, None) is not None}
+    spec = load_sweep_config(args.config, overrides=flags, force=bool(args.force))
+    try:
+        summary = run_sweep(spec, command_settings={**flags, "config": args.config})
+    except KeyboardInterrupt:
+        print(f"fpe sweep: interrupted; finished points are kept in {spec.out}/points/ -- rerun the same command "
+              "to resume", file=sys.stderr)
+        return 130
+    return format_summary(summary, as_json=bool(args.json))
+
+
+def _cmd_demo(args: argparse.Namespace) -> int:
+    from fpe.app.demo import run_demo
+
+    summary = run_demo(beta=args.beta, L=args.L, n=args.n, dt=args.dt, seed=args.seed, out=args.out)
+    if args.json:
+        from fpe.app.config import json_dumps
+
+        print(json_dumps(summary))
+    return EXIT_OK
+
+
+def _cmd_figures(args: argparse.Namespace) -> int:
+    from fpe.app.figures import FIGURES, describe, run_figures
+
+    if args.list:
+        for name, text in describe().items():
+            print(f"{name:18s} {text}")
+        return EXIT_OK
+    only = [n.strip() for n in args.only.split(",") if n.strip()] if args.only else None
+    command = "fpe " + " ".join(sys.argv[1:]) if sys.argv[1:2] == ["figures"] else None
+    from langevin_check.progress import progress_bars
+    from langevin_check.runner import default_workers
+
+    workers = default_workers() if args.workers is None else args.workers
+    with progress_bars(not args.quiet):
+        run_figures(args.out, only=only or list(FIGURES), quick=args.quick, workers=workers, command=command)
+    return EXIT_OK
+
+
+def _cmd_info(args: argparse.Namespace) -> int:
+    from fpe.app.config import json_dumps
+    from fpe.models.parameters import OpticalTrapParameters, PhotonNudgingParameters
+
+    info = {"version": __version__, "python": sys.version.split()[0],
+            "defaults": {"optical-trap": OpticalTrapParameters().to_dict(),
+                         "photon-nudging": PhotonNudgingParameters().to_dict()},
+            "results": "written only where --out DIR says (atomically, with provenance.json); "
+                       "fpe demo writes ./fpe-demo/",
+            "exit_codes": {"0": "success", "2": "bad input", "3": "numerical failure"}}
+    try:
+        import numpy
+        import scipy
+
+        info["numpy"], info["scipy"] = numpy.__version__, scipy.__version__
+    except ImportError:  # pragma: no cover - both are hard dependencies
+        pass
+    if args.json:
+        print(json_dumps(info))
+    else:
+        print(f"fpe-arrival {__version__} (python {info['python']}, numpy {info.get('numpy')}, "
+              f"scipy {info.get('scipy')})")
+        for model, values in info["defaults"].items():
+            print(f"{model} defaults: " + ", ".join(f"{k}={v}" for k, v in values.items() if k != "model"))
+        print(f"results: {info['results']}")
+        print("exit codes: 0 success, 2 bad input, 3 numerical failure")
+    return EXIT_OK
+
+
+COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {
+    "mfpt": _cmd_mfpt, "arrival": _cmd_arrival, "steady": _cmd_steady, "mc": _cmd_mc,
+    "demo": _cmd_demo, "info": _cmd_info, "validate": _cmd_validate, "sweep": _cmd_sweep,
+    "figures": _cmd_figures,
+}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``fpe`` command; returns the exit code."""
+    from fpe.engine.errors import NumericalError, ParameterError
+
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return COMMANDS[args.command](args)
+    except ParameterError as exc:
+        print(f"fpe {args.command}: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except NumericalError as exc:
+        print(f"fpe {args.command}: numerical failure ({type(exc).__name__}): {exc}", file=sys.stderr)
+        return EXIT_NUMERICAL
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,282 @@
+r"""Lattice-jump transport: pure advection in the plane of the first two axes with little crosswind diffusion.
+
+Used by :func:`fpe.assemble_generator` with ``plane_transport="lattice"``.  With
+D = 0 on axes 0 and 1, first-order upwinding through the faces moves
+probability along the two axes separately; for a velocity V at angle theta to
+the grid its numerical diffusion *across* the flow is
+h |V| sin(2 theta)(|cos theta| + |sin theta|)/4.  Where the physics has
+kinetic boundary layers (grazing headings at an absorbing curve, as in photon
+nudging) that crosswind diffusion is what spoils the mean first-passage time.
+
+Here each cell instead jumps to the two lattice neighbours (among the eight
+nearest, offsets (p, q) with |p|, |q| <= 1) whose displacements E1, E2 bracket
+V, at rates a, b >= 0 with a E1 + b E2 = V: the drift is exact and the
+generator is an M-matrix.  On square cells the crosswind diffusion becomes
+h |V| sin(2 theta) ||cos theta| - |sin theta||/4: zero along the axes and the
+diagonals, and at most 0.096 h |V| against 0.354 h |V| for the faces (at 45
+degrees).  The streamwise diffusion grows instead, which matters less where
+the layers are set by grazing paths.  (Reach 2, sixteen directions, was
+measured worse on photon nudging: longer jumps add streamwise diffusion and
+cut the curves more coarsely.)
+
+Jumps that end in a callable absorbing region, or whose segment enters one
+(ten samples along it, then bisection), go to that region's sink at rate
+rate/lambda, lambda the fraction of the segment before the curve: on a
+straight path the time to the curve is then exact, as for
+``region_boundary="crossing"``.  Jumps leaving the grid through an absorbing
+face go to its sink the same way (lambda exact).  Jumps into a masked (array)
+region's cell are absorbed at the full rate.  Callable regions always get the
+crossing rule, whatever ``region_boundary`` says; a region thinner than a tenth
+of a jump can slip between the samples.
+
+A jump into an inactive cell, through a reflecting face, or diagonally through
+the corner between two inactive cells is blocked.  A blocked diagonal slides
+along the wall instead: it becomes its two axis components at the same rate
+(their drift is the diagonal's), and a component that is blocked too (the
+wall's normal reaction) is dropped.  Next to a straight wall the sliding speed
+is then the tangential velocity; a curved wall of inactive cells is still a
+staircase.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from typing import Any
+
+import numpy as np
+import scipy.sparse as sp
+from numpy.typing import NDArray
+
+from fpe.engine.advection import entry_fraction
+from fpe.engine.boundary import Absorbing, Periodic
+from fpe.engine.errors import ParameterError
+
+__all__ = ["LATTICE_OFFSETS", "lattice_transport"]
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+
+#: The eight nearest-neighbour offsets, counter-clockwise from +axis 0.
+LATTICE_OFFSETS = np.array([(1, 0), (1, 1), (0, 1), (-1, 1), (-1, 0), (-1, -1), (0, -1), (1, -1)])
+
+_SAMPLES = np.linspace(0.1, 1.0, 10)  # points tested along a jump for entering a region
+
+
+def _extended_centres(centres: FloatArray, index: IntArray) -> FloatArray:
+    """Centre coordinates for indices, continued by the end widths beyond the grid (for jumps leaving it)."""
+    h_low, h_high = centres[1] - centres[0], centres[-1] - centres[-2]
+    n = centres.size
+    inside = centres[np.clip(index, 0, n - 1)]
+    return np.where(index < 0, centres[0] + index * h_low, np.where(index >= n, centres[-1] + (index - n + 1) * h_high,
+                                                                      inside))
+
+
+def _flat_neighbour(shape: tuple[int, ...], index: tuple[IntArray, ...], cells: IntArray, p: int, q: int) -> IntArray:
+    """Flat index of the cell offset by (p, q) in the plane from each of ``cells``, -1 outside the grid."""
+    t0, t1 = index[0][cells] + p, index[1][cells] + q
+    inside = (t0 >= 0) & (t0 < shape[0]) & (t1 >= 0) & (t1 < shape[1])
+    out = np.full(cells.size, -1)
+    if inside.any():
+        out[inside] = np.ravel_multi_index((t0[inside], t1[inside], *(ix[cells][inside] for ix in index[2:])), shape)
+    return out
+
+
+def _bracketing_rates(u: FloatArray, w: FloatArray, ex: FloatArray, ey: FloatArray) -> tuple[IntArray, IntArray,
+                                                                                                FloatArray, FloatArray]:
+    """The two offsets bracketing (u, w) per cell and their rates a, b >= 0 with a E1 + b E2 = (u, w)."""
+    n_dir = len(LATTICE_OFFSETS)
+    angles = np.arctan2(ey, ex) % (2 * np.pi)  # (n_dir, cells), increasing with the offset order
+    theta = np.arctan2(w, u) % (2 * np.pi)
+    first = (np.sum(angles <= theta[None, :], axis=0) - 1) % n_dir
+    second = (first + 1) % n_dir
+    cells = np.arange(u.size)
+    e1x, e1y = ex[first, cells], ey[first, cells]
+    e2x, e2y = ex[second, cells], ey[second, cells]
+    det = e1x * e2y - e1y * e2x
+    a = np.maximum((u * e2y - w * e2x) / det, 0.0)
+    b = np.maximum((e1x * w - e1y * u) / det, 0.0)
+    return first, second, a, b
+
+
+def lattice_transport(
+    grid: Any, model: Any, boundaries: tuple[Any, ...], *, active: IntArray, region_masks: Mapping[str, NDArray],
+    region_callables: Mapping[str, Callable[..., Any]],
+) -> tuple[sp.csr_matrix, dict[str, FloatArray]]:
+    """The plane-transport part of the generator on the active cells, and its sink rates.
+
+    Parameters
+    ----------
+    grid : Grid
+        The grid; axes 0 and 1 span the plane (not periodic).
+    model : DriftDiffusionModel
+        Its drift components 0 and 1 at the cell centres are transported; D must vanish on the plane.
+    boundaries : tuple
+        Resolved (lower, upper) conditions per axis (Absorbing or Reflecting on axes 0 and 1).
+    active : ndarray of int
+        Flat indices of the active cells (the generator's order).
+    region_masks, region_callables : mapping
+        Absorbing regions by sink label: every region's cell mask, and the callables of those given as functions.
+        Cells that are neither active nor in a region are inactive: jumps into them are blocked.
+
+    Returns
+    -------
+    matrix : scipy.sparse.csr_matrix, shape (n, n)
+        Q of the jumps between active cells (columns sum to minus the sinks).
+    sinks : dict of str to ndarray, shape (n,)
+        Absorption rates of the jumps that end in a region or leave through an absorbing face.
+    """
+    for k in (0, 1):
+        axis = grid.axes[k]
+        if axis.n < 2 or axis.measure != "uniform":
+            raise ParameterError("plane_transport", "lattice",
+                                 f"at least 2 cells and the uniform measure along {axis.name!r}",
+                                 f"{axis.name!r} has {axis.n} cell(s) and measure {axis.measure!r}")
+        if any(isinstance(c, Periodic) for c in boundaries[k]):
+            raise ParameterError("plane_transport", "lattice", "non-periodic axes 0 and 1",
+                                 "the lattice jumps need walls or absorbing faces on the plane's axes")
+    shape = grid.shape
+    centres = grid.center_coordinates()
+    coords = [np.broadcast_to(c, shape).ravel()[active] for c in centres]
+    diffusion = model.diffusion_entries(centres, shape)
+    for key in ((0, 0), (0, 1), (1, 1)):
+        if key in diffusion and np.any(diffusion[key] != 0.0):
+            raise ParameterError("plane_transport", "lattice", "D = 0 on the plane (axes 0 and 1)",
+                                 "use the face fluxes (plane_transport='faces') with translational diffusion")
+    u = np.broadcast_to(model.drift_component(0, centres, shape), shape).ravel()[active]
+    w = np.broadcast_to(model.drift_component(1, centres, shape), shape).ravel()[active]
+    index = np.unravel_index(active, shape)
+    i0, i1 = index[0], index[1]
+    c0, c1 = grid.axes[0].centers, grid.axes[1].centers
+    ex = np.stack([_extended_centres(c0, i0 + p) - coords[0] for p, _ in LATTICE_OFFSETS])
+    ey = np.stack([_extended_centres(c1, i1 + q) - coords[1] for _, q in LATTICE_OFFSETS])
+    first, second, a, b = _bracketing_rates(u, w, ex, ey)
+
+    position = -np.ones(grid.size, dtype=np.int64)
+    position[active] = np.arange(active.size)
+    labels = list(region_masks)
+    region_of = -np.ones(grid.size, dtype=np.int64)
+    for r, label in enumerate(labels):
+        region_of[np.asarray(region_masks[label]).ravel()] = r
+    callables = [region_callables.get(label) for label in labels]
+    sinks: dict[str, FloatArray] = {}
+    rows: list[IntArray] = []
+    cols: list[IntArray] = []
+    vals: list[FloatArray] = []
+
+    def emit(d: int, cells: IntArray, rate: FloatArray) -> NDArray[np.bool_]:
+        """Add the jumps of offset d from ``cells`` at ``rate``; returns which were blocked."""
+        p, q = LATTICE_OFFSETS[d]
+        t0, t1 = i0[cells] + p, i1[cells] + q
+        dx, dy = ex[d, cells], ey[d, cells]
+        point = [c[cells] for c in coords]
+        # the fraction of the jump before it leaves the grid through a face (inf if it does not)
+        lam_face = np.full(cells.size, np.inf)
+        face_sink = np.full(cells.size, -1)
+        face_labels: list[Any] = []
+        for axis, (target, low, high, step) in enumerate(((t0, grid.axes[0].faces[0], grid.axes[0].faces[-1], dx),
+                                                         (t1, grid.axes[1].faces[0], grid.axes[1].faces[-1], dy))):
+            for side, beyond, wall in ((0, target < 0, low), (1, target >= shape[axis], high)):
+                sel = beyond & (step != 0.0)
+                if not sel.any():
+                    continue
+                frac = (wall - point[axis][sel]) / step[sel]
+                closer = frac < lam_face[sel]
+                idx = np.flatnonzero(sel)[closer]
+                lam_face[idx] = frac[closer]
+                face_labels.append(boundaries[axis][side])
+                face_sink[idx] = len(face_labels) - 1
+        dest = _flat_neighbour(shape, index, cells, p, q)
+        inside = dest >= 0
+        # the first callable region met along the segment (sampled), before any face
+        lam_region = np.full(cells.size, np.inf)
+        region_hit = np.full(cells.size, -1)
+        for f in _SAMPLES:
+            pending = region_hit < 0
+            if not pending.any():
+                break
+            probe = list(point)
+            probe[0] = point[0] + f * dx
+            probe[1] = point[1] + f * dy
+            for r, region in enumerate(callables):
+                if region is None:
+                    continue
+                hit = pending & (f < lam_face) & np.broadcast_to(region(*probe), (cells.size,)).astype(bool)
+                region_hit[hit] = r
+                lam_region[hit] = f
+                pending &= ~hit
+        bisect = np.flatnonzero(region_hit >= 0)
+        if bisect.size:
+            step = [np.zeros(bisect.size) for _ in point]
+            step[0], step[1] = dx[bisect], dy[bisect]
+            lam_region[bisect] = entry_fraction(
+                callables, region_hit[bisect], [c[bisect] for c in point], step,
+                np.maximum(lam_region[bisect] - (_SAMPLES[1] - _SAMPLES[0]), 0.0), lam_region[bisect])
+        src = cells  # cells index the active cells, i.e. the generator rows
+        to_region = region_hit >= 0
+        masked = ~to_region & inside & (region_of[np.maximum(dest, 0)] >= 0)
+        leaves = ~to_region & ~inside
+        if p != 0 and q != 0:
+            # a diagonal jump through the corner shared by two blocked (or two absorbing) side cells
+            side_a = _flat_neighbour(shape, index, cells, p, 0)
+            side_b = _flat_neighbour(shape, index, cells, 0, q)
+            thin = ~to_region & ~masked & inside & (side_a >= 0) & (side_b >= 0)
+            both_region = thin & (region_of[np.maximum(side_a, 0)] >= 0) & (region_of[np.maximum(side_b, 0)] >= 0)
+            masked |= both_region
+            dest = np.where(both_region, side_a, dest)
+            wall = thin & ~both_region & (position[np.maximum(side_a, 0)] < 0) & (position[np.maximum(side_b, 0)] < 0)
+        else:
+            wall = np.zeros(cells.size, dtype=bool)
+        blocked = ~to_region & inside & ~masked & ((position[np.maximum(dest, 0)] < 0) | wall)
+        moving = ~to_region & inside & ~masked & ~blocked
+        blocked |= leaves & ~np.isin(face_sink, [j for j, c in enumerate(face_labels) if isinstance(c, Absorbing)])
+        rows.append(position[dest[moving]])
+        cols.append(src[moving])
+        vals.append(rate[moving])
+        out_rate = np.zeros(cells.size)
+        for r, label in enumerate(labels):
+            sel = (to_region & (region_hit == r)) | (masked & (region_of[np.maximum(dest, 0)] == r))
+            if sel.any():
+                lam = np.where(to_region[sel], lam_region[sel], 1.0)
+                sinks.setdefault(label, np.zeros(active.size))
+                np.add.at(sinks[label], src[sel], rate[sel] / lam)
+                out_rate[sel] = rate[sel] / lam
+        for j, cond in enumerate(face_labels):
+            sel = leaves & (face_sink == j)
+            if sel.any() and isinstance(cond, Absorbing):
+                lam = np.maximum(lam_face[sel], 1e-3)
+                sinks.setdefault(cond.sink, np.zeros(active.size))
+                np.add.at(sinks[cond.sink], src[sel], rate[sel] / lam)
+                out_rate[sel] = rate[sel] / lam
+        # the diagonal loses everything that left (moved or absorbed); blocked jumps never happen
+        rows.append(src)
+        cols.append(src)
+        vals.append(-(np.where(moving, rate, 0.0) + out_rate))
+        return blocked
+
+    # Diagonals first: a blocked diagonal jump (a wall, a reflecting face) slides along the wall instead,
+    # as its two axis components at the same rate (their sum is the diagonal's drift); a component that
+    # is blocked too is the wall's normal reaction and is dropped.
+    extra = {d: [] for d in range(len(LATTICE_OFFSETS))}
+    axis_of = {(int(p), int(q)): d for d, (p, q) in enumerate(LATTICE_OFFSETS)}
+    for d, (p, q) in enumerate(LATTICE_OFFSETS):
+        if p == 0 or q == 0:
+            continue
+        rate = np.where(first == d, a, 0.0) + np.where(second == d, b, 0.0)
+        cells = np.flatnonzero(rate > 0.0)
+        if cells.size == 0:
+            continue
+        blocked = emit(d, cells, rate[cells])
+        for component in ((int(p), 0), (0, int(q))):
+            extra[axis_of[component]].append((cells[blocked], rate[cells][blocked]))
+    for d, (p, q) in enumerate(LATTICE_OFFSETS):
+        if p != 0 and q != 0:
+            continue
+        rate = np.where(first == d, a, 0.0) + np.where(second == d, b, 0.0)
+        for cells_x, rate_x in extra[d]:
+            np.add.at(rate, cells_x, rate_x)
+        cells = np.flatnonzero(rate > 0.0)
+        if cells.size:
+            emit(d, cells, rate[cells])
+    n = active.size
+    matrix = sp.coo_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(n, n)).tocsr()
+    return matrix, sinks
