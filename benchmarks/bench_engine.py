@@ -23,7 +23,7 @@ import warnings
 import numpy as np
 
 import fpe
-from fpe.grid import uniform_axis
+from fpe.engine.grid import uniform_axis
 
 THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS")
 
@@ -125,7 +125,7 @@ def reference_density(quick: bool) -> tuple[np.ndarray, dict]:
 def whole_process_seconds(nx: int, nphi: int, repeats: int = 3) -> tuple[list[float], float]:
     code = (
         "import numpy as np, fpe\n"
-        "from fpe.grid import uniform_axis\n"
+        "from fpe.engine.grid import uniform_axis\n"
         f"m = fpe.DriftDiffusionModel(('x', 'phi'), drift=lambda x, p: ({V0}*np.cos(p)"
         f" + {B * V0**2}*np.cos(p)**2, 0.0), diffusion=lambda x, p: {{(1, 1): {D_R!r}}})\n"
         f"g = fpe.Grid((uniform_axis('x', {X_MIN}, {X_MAX}, {nx}),"
@@ -160,7 +160,7 @@ def large_attempt(nx: int, ny: int, nphi: int, method: str, options: dict) -> di
         d = res.diagnostics
         out.update(value=res.value, residual=res.residual, ilu=d["factor_seconds"],
                    iterations=d["iterations"], ilu_nnz=d.get("ilu_nnz", 0))
-    except fpe.errors.ConvergenceError as exc:
+    except fpe.engine.errors.ConvergenceError as exc:
         out["error"] = str(exc)
     out["seconds"] = time.perf_counter() - start
     out["peak_gb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024**2

@@ -34,8 +34,8 @@ def _single(cells: float, method: str, d_trans: float) -> dict:
 
     import numpy as np
 
-    from fpe.backward import generator_solver
-    from fpe.linalg import single_threaded_blas
+    from fpe.engine.backward import generator_solver
+    from fpe.engine.linalg import single_threaded_blas
     from fpe.models.parameters import PhotonNudgingParameters
     from fpe.models.photon_nudging import NudgingResolution, photon_nudging_generator
 
@@ -86,7 +86,7 @@ def _exponent(points: list[dict], key: str) -> float:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--cells", default="1e5,3e5,1e6,3e6,1e7", help="comma-separated target cell counts")
-    parser.add_argument("--methods", default="kinetic,amg,direct", help="linear solvers (fpe.linalg.make_solver)")
+    parser.add_argument("--methods", default="kinetic,amg,direct", help="linear solvers (make_solver)")
     parser.add_argument("--d-trans", default="0,0.005", help="comma-separated D_T values")
     parser.add_argument("--cap", type=float, default=300.0, help="skip a method above the size where it took longer")
     parser.add_argument("--single", help=argparse.SUPPRESS)

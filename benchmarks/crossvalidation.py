@@ -10,7 +10,7 @@ plus ``report``, which writes ``<out>/tables.md`` from the finished stages):
 ``markov``
     MC of each Markov model against its reference at N = 1e4: small-delay MC vs FPE
     ``linear``, self-consistent MC vs FPE ``self-consistent``, coarse-grained MC vs the
-    analytic mean with the wall (:func:`fpe.formulas.coarse_grained_mean_arrival_time`)
+    analytic mean with the wall (:func:`fpe.models.formulas.coarse_grained_mean_arrival_time`)
     and, for the KS test, the FPE ``coarse-grained`` distribution.  MC and FPE use the
     same reflecting wall x_min = -100.
 ``dtcheck``
@@ -45,7 +45,7 @@ from typing import Any
 
 import numpy as np
 
-from fpe.formulas import coarse_grained_mean_arrival_time
+from fpe.models.formulas import coarse_grained_mean_arrival_time
 from fpe.models.optical_trap import Resolution
 from fpe.models.parameters import OpticalTrapParameters
 from fpe.models.solve import optical_trap_arrival, optical_trap_mfpt, paper_formula_for

@@ -157,7 +157,7 @@ def _projected_mfpt(params, angles, velocity) -> float:
     import numpy as np
 
     from fpe import DriftDiffusionModel, assemble_generator
-    from fpe.boundary import Absorbing, Reflecting
+    from fpe.engine.boundary import Absorbing, Reflecting
     from fpe.models.optical_trap import optical_trap_grid, resolve_resolution
     from fpe.models.solve import refined_mfpt
 

@@ -1,6 +1,6 @@
 """Photon nudging past a reflecting disk: the (x, y, phi) FPE on several grids against the obstacle Monte Carlo.
 
-Case (both solvers read the same :class:`fpe.geometry.Geometry`): true
+Case (both solvers read the same :class:`fpe.engine.geometry.Geometry`): true
 orientation, alpha0 = 45 deg, L = 10, R_c = 1, D_T = 0.005, a reflecting disk
 of radius 2 at (5, 0), absorbing outer circle R_out = 25 around the target;
 ``--case two`` adds a second absorbing target of radius 1 at (5, 6).  The FPE
@@ -25,7 +25,7 @@ import argparse
 import json
 import time
 
-from fpe.geometry import Disk, Geometry, Target
+from fpe.engine.geometry import Disk, Geometry, Target
 from fpe.models.parameters import PhotonNudgingParameters
 from fpe.models.photon_nudging import NudgingResolution, photon_nudging_mfpt
 from fpe.models.solve import richardson

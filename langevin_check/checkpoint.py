@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fpe.errors import ParameterError
+from fpe.engine.errors import ParameterError
 
 from .engine import ChunkOutcome
 

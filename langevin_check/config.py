@@ -2,7 +2,7 @@
 
 Every public entry point funnels its keyword arguments through
 :func:`make_config`, so bad input is refused with a
-:class:`~fpe.errors.ParameterError` naming the argument before any particle moves.
+:class:`~fpe.engine.errors.ParameterError` naming the argument before any particle moves.
 The frozen :class:`SimulationConfig` is also what a checkpoint is tied to:
 :meth:`SimulationConfig.fingerprint` hashes it, and a chunk file carrying a
 different hash is refused instead of being mixed into the result.
@@ -17,17 +17,17 @@ from dataclasses import asdict, dataclass
 from typing import Any
 
 from fpe import __version__ as fpe_version
-from fpe.errors import ParameterError
-from fpe.models.parameters import (
-    FreeABPParameters,
-    OpticalTrapParameters,
-    PhotonNudgingParameters,
-)
-from fpe.validation import (
+from fpe.engine.checks import (
     require_choice,
     require_positive,
     require_positive_int,
     require_real,
+)
+from fpe.engine.errors import ParameterError
+from fpe.models.parameters import (
+    FreeABPParameters,
+    OpticalTrapParameters,
+    PhotonNudgingParameters,
 )
 
 __all__ = [

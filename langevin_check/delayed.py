@@ -22,7 +22,7 @@ kernel (:func:`langevin_check.kernels.delayed_trap_kernel`).
 Positivity: I < 0 is unphysical (the laser intensity cannot be negative) and
 makes the trap repulsive, after which the delayed equations run away.  With
 ``clip="zero"`` I is replaced by max(I, 0) and the clipped particle-steps are
-counted; ``clip="raise"`` raises :class:`~fpe.errors.NegativeIntensityError`.
+counted; ``clip="raise"`` raises :class:`~fpe.engine.errors.NegativeIntensityError`.
 """
 
 from __future__ import annotations

@@ -25,7 +25,7 @@ Per step
     never silently dropped.  At block boundaries, a chunk whose queue is empty
     is compacted once at least 1/8 of its slots are idle.  |x| > 1e12 or a
     non-finite position of an active particle raises
-    :class:`~fpe.errors.BlowUpError` instead of letting a NaN into the mean.
+    :class:`~fpe.engine.errors.BlowUpError` instead of letting a NaN into the mean.
 
 Backends
     The numpy backend calls the model's ``step``/``hits`` on the whole working
@@ -43,7 +43,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fpe.errors import BlowUpError, NegativeIntensityError
+from fpe.engine.errors import BlowUpError, NegativeIntensityError
 
 __all__ = ["BLOCK", "BLOW_UP_BOUND", "ChunkOutcome", "ChunkSpec", "SlotTable", "run_group"]
 

@@ -16,10 +16,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fpe.errors import ParameterError
-from fpe.geometry import Geometry
+from fpe.engine.checks import require_positive, require_positive_int, require_real
+from fpe.engine.errors import ParameterError
+from fpe.engine.geometry import Geometry
 from fpe.models.parameters import FreeABPParameters
-from fpe.validation import require_positive, require_positive_int, require_real
 
 from .engine import BLOCK
 from .kernels import resolve_backend
@@ -127,7 +127,7 @@ def simulate_free_abp(params: FreeABPParameters, *, n: int, dt: float, t_max: fl
     backend : {"auto", "numpy", "numba"}
         Time loop (see :func:`~langevin_check.simulate_first_passage`); the
         moments agree to round-off (the sums are accumulated in a different order).
-    geometry : fpe.geometry.Geometry, optional
+    geometry : fpe.engine.geometry.Geometry, optional
         Reflecting obstacles in the (x, y) plane (e.g. a channel), applied
         after every step by :func:`langevin_check.obstacles.reflect_into_free_space`;
         they run on the numpy backend (the compiled kernel has no shapes).

@@ -75,7 +75,7 @@ def numba_available() -> bool:
 @contextmanager
 def use_backend(backend: str) -> Iterator[None]:
     """Within this context, ``backend="auto"`` means ``backend`` (for applications such as ``fpe mc --backend``)."""
-    from fpe.errors import ParameterError
+    from fpe.engine.errors import ParameterError
 
     if backend not in BACKENDS:
         raise ParameterError("backend", backend, f"one of {BACKENDS}")
@@ -91,10 +91,10 @@ def resolve_backend(backend: str, *, dynamics_supported: bool = True) -> str:
 
     ``"auto"`` picks numba when it is installed and the dynamics has a kernel
     (or the backend set by :func:`use_backend`); ``"numba"`` raises
-    :class:`~fpe.errors.ParameterError` if numba is not installed, and a
+    :class:`~fpe.engine.errors.ParameterError` if numba is not installed, and a
     dynamics without a kernel (the Markov closures) then runs on numpy.
     """
-    from fpe.errors import ParameterError
+    from fpe.engine.errors import ParameterError
 
     if backend not in BACKENDS:
         raise ParameterError("backend", backend, f"one of {BACKENDS}", 'use "auto", "numpy" or "numba"')

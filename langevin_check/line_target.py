@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from fpe.errors import NegativeIntensityError
+from fpe.engine.errors import NegativeIntensityError
 
 from .physics import BRIDGE_REACH, bridge_probability, bridge_uniform, line_fraction, wall_mirror, wall_stop
 

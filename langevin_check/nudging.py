@@ -38,7 +38,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from fpe.errors import ParameterError
+from fpe.engine.errors import ParameterError
 from fpe.models.parameters import PhotonNudgingParameters
 
 from .config import steps_per_delay

@@ -1,4 +1,4 @@
-r"""Reflecting obstacles and extra absorbing targets for the Monte Carlo (the shapes of :mod:`fpe.geometry`).
+r"""Reflecting obstacles and extra absorbing targets for the Monte Carlo (the shapes of :mod:`fpe.engine.geometry`).
 
 Reflection rule, applied after every Euler--Maruyama step to the particles
 that ended the step inside an obstacle:
@@ -31,10 +31,10 @@ from typing import Any
 
 import numpy as np
 
-from fpe.errors import BlowUpError, ParameterError
-from fpe.geometry import MAIN_TARGET, Geometry
+from fpe.engine.checks import require_choice, require_positive, require_positive_int
+from fpe.engine.errors import BlowUpError, ParameterError
+from fpe.engine.geometry import MAIN_TARGET, Geometry
 from fpe.models.parameters import PhotonNudgingParameters
-from fpe.validation import require_choice, require_positive, require_positive_int
 
 from .config import steps_per_delay
 from .first_passage import disk_crossings
@@ -249,12 +249,12 @@ def simulate_geometry(params: PhotonNudgingParameters, geometry: Geometry, *, n:
     Raises
     ------
     ParameterError
-        Bad ``n``, ``dt``, ``seed``, ``t_max`` or shapes (see :meth:`fpe.geometry.Geometry.validate`).
+        Bad ``n``, ``dt``, ``seed``, ``t_max`` or shapes (see :meth:`fpe.engine.geometry.Geometry.validate`).
     """
     if not isinstance(params, PhotonNudgingParameters):
         raise ParameterError("params", type(params).__name__, "PhotonNudgingParameters")
     if not isinstance(geometry, Geometry):
-        raise ParameterError("geometry", type(geometry).__name__, "an fpe.geometry.Geometry")
+        raise ParameterError("geometry", type(geometry).__name__, "an fpe.engine.geometry.Geometry")
     n = require_positive_int("n", n)
     dt = require_positive("dt", dt)
     chunk_size = require_positive_int("chunk_size", chunk_size)

@@ -25,8 +25,8 @@ from typing import Any
 import numpy as np
 
 from fpe import __version__
-from fpe.errors import ParameterError
-from fpe.validation import require_positive_int
+from fpe.engine.checks import require_positive_int
+from fpe.engine.errors import ParameterError
 
 from .checkpoint import load_chunk, save_chunk
 from .config import CLOSURE_OF_DYNAMICS, DEFAULT_CHUNK_SIZE, SimulationConfig, make_config
@@ -264,7 +264,7 @@ def simulate_first_passage(
         Nudging only: heading p = r(t) - r(t - delta) (default) or the true e.
     clip : {"zero", "raise"}
         Negative intensity factor: clip at 0 (counted in ``clipped_fraction``) or
-        raise :class:`~fpe.errors.NegativeIntensityError`.
+        raise :class:`~fpe.engine.errors.NegativeIntensityError`.
     n : int
         Number of particles.
     dt : float

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import stats
 
-from fpe.errors import ParameterError
+from fpe.engine.errors import ParameterError
 
 __all__ = [
     "CensoredMean",

@@ -1,7 +1,7 @@
 """Small closed forms and model builders shared by the engine tests.
 
 The heavy closed forms (inverse Gaussian, wall MFPT and second moment, OU
-variance, free-ABP mean position) live in :mod:`fpe.analytic`; this module only
+variance, free-ABP mean position) live in :mod:`fpe.models.analytic`; this module only
 adds the two-sink splitting probability, an order fit and a few model builders
 so the test files stay short.
 """

@@ -1,4 +1,4 @@
-"""Oracles in fpe.analytic checked against independent numerics (quadrature, ODEs, SDEs)."""
+"""Oracles in fpe.models.analytic checked against independent numerics (quadrature, ODEs, SDEs)."""
 
 import math
 
@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from scipy import integrate
 
-from fpe import analytic as A
-from fpe.errors import ParameterError
+from fpe.engine.errors import ParameterError
+from fpe.models import analytic as A
 from fpe.models.parameters import FreeABPParameters
 
 # A moderate drift-diffusion case (Peclet number v (L - x0) / D = 8) for the quadratures.

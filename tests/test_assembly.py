@@ -8,7 +8,7 @@ from hypothesis import strategies as st
 from oracles import drift_diffusion_1d, fitted_order, potential_model
 
 import fpe
-from fpe.grid import Axis, Grid, stretched_axis, uniform_axis
+from fpe.engine.grid import Axis, Grid, stretched_axis, uniform_axis
 
 # Column sums are sums of O(10) rates per column, each at most the largest
 # diagonal entry in magnitude: a residual (relative to that entry) of a few

@@ -5,8 +5,8 @@ import pytest
 from oracles import drift_diffusion_1d, splitting_upper, wall_target_generator
 
 import fpe
-from fpe import analytic
-from fpe.grid import Grid, uniform_axis
+from fpe.engine.grid import Grid, uniform_axis
+from fpe.models import analytic
 
 V, D, X_MIN, L = 1.0, 0.5, -1.0, 1.0
 
@@ -98,7 +98,7 @@ def test_absorbing_region_in_2d_gives_labelled_sink():
     assert np.isnan(field).sum() == g.size - gen.size > 0
     assert np.all(field[~np.isnan(field)] > 0)
     # a start in the capture disk is rejected
-    with pytest.raises(fpe.errors.ParameterError, match="start"):
+    with pytest.raises(fpe.engine.errors.ParameterError, match="start"):
         fpe.mean_first_passage_time(gen, {"x": 0.5, "y": 0.0})
 
 

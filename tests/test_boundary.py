@@ -5,8 +5,8 @@ import pytest
 from oracles import drift_diffusion_1d
 
 import fpe
-from fpe.boundary import Absorbing, Periodic, Reflecting, resolve_boundaries
-from fpe.grid import Grid, uniform_axis
+from fpe.engine.boundary import Absorbing, Periodic, Reflecting, resolve_boundaries
+from fpe.engine.grid import Grid, uniform_axis
 
 
 def _grid():

@@ -10,8 +10,8 @@ from pathlib import Path
 
 import pytest
 
-from fpe.cli import main
-from fpe.errors import ConvergenceError
+from fpe.app.cli import main
+from fpe.engine.errors import ConvergenceError
 
 FAST = ["--model", "optical-trap", "--closure", "coarse-grained", "--L", "20", "--resolution", "coarse"]
 
@@ -73,12 +73,12 @@ def test_out_of_range_value(capsys):
 
 
 def test_numerical_failure_exit_3(monkeypatch, capsys):
-    import fpe.models.api
+    import fpe.app.commands
 
     def broken(settings):
         raise ConvergenceError("GMRES stalled (injected)")
 
-    monkeypatch.setattr(fpe.models.api, "solve_mfpt", broken)
+    monkeypatch.setattr(fpe.app.commands, "solve_mfpt", broken)
     code, _, err = run(["mfpt", *FAST], capsys)
     assert code == 3
     assert_one_line_error(err, "ConvergenceError", "injected")
@@ -117,10 +117,10 @@ def test_validate_strict_mismatch_exit_3(tmp_path, monkeypatch, capsys):
     """A deliberately wrong FPE value trips the self-consistency alarm: exit 3, table still written."""
     import dataclasses
 
-    import fpe.models.api
+    import fpe.app.commands
 
-    real = fpe.models.api.solve_mfpt
-    monkeypatch.setattr(fpe.models.api, "solve_mfpt", lambda s: dataclasses.replace(real(s), mfpt=3 * real(s).mfpt))
+    real = fpe.app.commands.solve_mfpt
+    monkeypatch.setattr(fpe.app.commands, "solve_mfpt", lambda s: dataclasses.replace(real(s), mfpt=3 * real(s).mfpt))
     out = tmp_path / "val"
     code, stdout, err = run(["validate", "--closure", "coarse-grained", "--L", "20", "--beta", "10", "--n", "200",
                              "--dt", "0.05", "--resolution", "coarse", "--strict", "--quiet", "--out", out], capsys)

@@ -3,7 +3,7 @@ survival_tol must be a probability, a checkpoint path must be a directory, nudgi
 
 import pytest
 
-from fpe.cli import main
+from fpe.app.cli import main
 
 
 @pytest.mark.parametrize(

@@ -11,8 +11,8 @@ from oracles import fitted_order, wall_target_generator
 from scipy.sparse.linalg import expm_multiply
 
 import fpe
-from fpe import analytic
-from fpe.grid import Grid, stretched_axis, uniform_axis
+from fpe.engine.grid import Grid, stretched_axis, uniform_axis
+from fpe.models import analytic
 from fpe.models.parameters import FreeABPParameters
 
 V, D, X_MIN, L, X0 = 1.0, 0.5, -1.0, 1.0, 0.0

@@ -23,7 +23,7 @@ from pathlib import Path
 
 import pytest
 
-from fpe.formulas import coarse_grained_mean_arrival_time
+from fpe.models.formulas import coarse_grained_mean_arrival_time
 from fpe.models.optical_trap import Resolution
 from fpe.models.solve import optical_trap_arrival, optical_trap_mfpt
 from langevin_check import compare_with_distribution, simulate_first_passage

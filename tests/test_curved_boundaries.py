@@ -12,9 +12,9 @@ from hypothesis import strategies as st
 from oracles import drift_diffusion_1d
 
 import fpe
-from fpe.errors import NegativeProbabilityError, ParameterError
-from fpe.grid import Grid, stretched_axis, uniform_axis
-from fpe.schemes import upwind3_weights
+from fpe.engine.errors import NegativeProbabilityError, ParameterError
+from fpe.engine.grid import Grid, stretched_axis, uniform_axis
+from fpe.engine.schemes import upwind3_weights
 
 COLUMN_TOL = 1e-12  # a few hundred ulp of the largest rate, see tests/test_assembly.py
 

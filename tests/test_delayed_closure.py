@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from fpe.errors import ParameterError
+from fpe.engine.errors import ParameterError
 from fpe.models import OpticalTrapParameters
 from fpe.models.closures import closure_law
 from fpe.models.delayed_closure import clipped_velocity, memory_velocity_law
@@ -112,7 +112,7 @@ def test_refused_coordinates():
 
 
 def test_cli_accepts_the_delayed_closure(capsys):
-    from fpe.cli import main
+    from fpe.app.cli import main
 
     code = main(["mfpt", "--closure", "delayed", "--L", "50", "--resolution", "coarse", "--json"])
     assert code == 0

@@ -7,7 +7,7 @@ import sys
 import numpy as np
 import pytest
 
-from fpe.figures import FIGURES, Context, build_figure, run_figures
+from fpe.app.figures import FIGURES, Context, build_figure, run_figures
 from fpe.models.parameters import OpticalTrapParameters, PhotonNudgingParameters
 
 TINY = {
@@ -35,7 +35,7 @@ def _errorbar_halfwidths(container):
 
 
 def test_import_fpe_and_cli_do_not_import_matplotlib():
-    code = "import sys, fpe, fpe.cli, fpe.figures; sys.exit('matplotlib' in sys.modules)"
+    code = "import sys, fpe, fpe.app.cli, fpe.app.figures; sys.exit('matplotlib' in sys.modules)"
     assert subprocess.run([sys.executable, "-c", code]).returncode == 0
 
 
@@ -146,7 +146,7 @@ def test_run_figures_writes_pdf_png_caption_and_resumes(tmp_path):
 
 
 def test_cli_figures_list_and_bad_name(tmp_path, capsys):
-    from fpe.cli import main
+    from fpe.app.cli import main
 
     assert main(["figures", "--list"]) == 0
     listed = capsys.readouterr().out

@@ -4,10 +4,10 @@ import numpy as np
 import pytest
 
 import fpe
-from fpe.analytic import drift_diffusion_mfpt
-from fpe.errors import ParameterError
-from fpe.finite_difference import backward_operator, finite_difference_mfpt
-from fpe.grid import Axis, stretched_axis, uniform_axis
+from fpe.engine.errors import ParameterError
+from fpe.engine.finite_difference import backward_operator, finite_difference_mfpt
+from fpe.engine.grid import Axis, stretched_axis, uniform_axis
+from fpe.models.analytic import drift_diffusion_mfpt
 
 REFLECT_ABSORB = {"x": (fpe.Reflecting(), fpe.Absorbing("target"))}
 

@@ -1,4 +1,4 @@
-"""The paper's closed forms (fpe.formulas): values, corrections, exact beta = 0 channel width."""
+"""The paper's closed forms (fpe.models.formulas): values, corrections, exact beta = 0 channel width."""
 
 import dataclasses
 import itertools
@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 from scipy import integrate
 
-from fpe import formulas as F
-from fpe.errors import ParameterError
+from fpe.engine.errors import ParameterError
+from fpe.models import formulas as F
 from fpe.models.closures import coarse_grained_diffusion, coarse_grained_drift
 from fpe.models.parameters import OpticalTrapParameters
 

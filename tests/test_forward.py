@@ -6,9 +6,9 @@ from oracles import drift_diffusion_1d, wall_target_generator
 from scipy.sparse.linalg import expm_multiply
 
 import fpe
-from fpe import analytic
-from fpe.errors import StabilityLimitError
-from fpe.grid import Grid, uniform_axis
+from fpe.engine.errors import StabilityLimitError
+from fpe.engine.grid import Grid, uniform_axis
+from fpe.models import analytic
 
 
 @pytest.fixture(scope="module")

@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 
 import fpe
-from fpe.analytic import abp_mean_position
+from fpe.models.analytic import abp_mean_position
 from fpe.models.parameters import FreeABPParameters
 
 TIMES = (10.0, 65.0, 150.0)

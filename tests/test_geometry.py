@@ -5,8 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from fpe.errors import ParameterError
-from fpe.geometry import Disk, Geometry, Target, Wall, channel
+from fpe.engine.errors import ParameterError
+from fpe.engine.geometry import Disk, Geometry, Target, Wall, channel
 from fpe.models.parameters import PhotonNudgingParameters
 from fpe.models.photon_nudging import (
     NudgingResolution,
@@ -68,7 +68,7 @@ def test_shapes_need_cartesian_coordinates():
 
 
 def test_cli_rejects_bad_shape_text_and_other_models(capsys):
-    from fpe.cli import main
+    from fpe.app.cli import main
 
     common = ["mfpt", "--model", "photon-nudging", "--coords", "x,y,phi"]
     assert main([*common, "--obstacle", "5,0"]) == 2
@@ -248,7 +248,7 @@ def test_forward_arrival_among_shapes_matches_the_adjoint_solve():
 def test_cli_mc_with_shapes_reports_every_sink(capsys):
     import json
 
-    from fpe.cli import main
+    from fpe.app.cli import main
 
     code = main(["mc", "--model", "photon-nudging", "--orientation", "true", "--L", "6", "--outer-radius", "8",
                  "--outer-boundary", "absorbing", "--v0", "1", "--obstacle", "3,0,1", "--target", "3,4,1",

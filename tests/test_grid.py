@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import fpe
-from fpe.grid import Axis, Grid, stretched_axis, uniform_axis
+from fpe.engine.grid import Axis, Grid, stretched_axis, uniform_axis
 
 
 def test_uniform_axis_geometry():

@@ -1,4 +1,4 @@
-"""The transport-sweep Krylov solver (fpe.kinetic_solver) against SuperLU, and its wiring and validation."""
+"""The transport-sweep Krylov solver (fpe.engine.kinetic_solver) against SuperLU, and its wiring and validation."""
 
 from __future__ import annotations
 
@@ -7,11 +7,11 @@ import pytest
 import scipy.sparse as sp
 
 from fpe import mean_first_passage_time
-from fpe.backward import solver_method
-from fpe.errors import ConvergenceError, ParameterError
-from fpe.forward import arrival_time_distribution, propagate
-from fpe.kinetic_solver import KineticSolver, _compiled_kernels, downwind_order, kinetic_layout
-from fpe.linalg import DirectSolver, make_solver
+from fpe.engine.backward import solver_method
+from fpe.engine.errors import ConvergenceError, ParameterError
+from fpe.engine.forward import arrival_time_distribution, propagate
+from fpe.engine.kinetic_solver import KineticSolver, _compiled_kernels, downwind_order, kinetic_layout
+from fpe.engine.linalg import DirectSolver, make_solver
 from fpe.models import OpticalTrapParameters
 from fpe.models.optical_trap import Resolution, optical_trap_generator
 from fpe.models.parameters import PhotonNudgingParameters

@@ -36,7 +36,7 @@ def test_interrupted_group_keeps_finished_chunks_and_resumes_bit_identically(tmp
 
 def test_without_numba_auto_falls_back_to_numpy_and_numba_is_refused(monkeypatch):
     import langevin_check.kernels as kernels
-    from fpe.errors import ParameterError
+    from fpe.engine.errors import ParameterError
 
     monkeypatch.setattr(kernels, "numba_available", lambda: False)
     assert kernels.resolve_backend("auto") == "numpy"

@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from fpe.errors import ParameterError
+from fpe.engine.errors import ParameterError
 from fpe.models.parameters import FreeABPParameters, OpticalTrapParameters, PhotonNudgingParameters
 from langevin_check import simulate_first_passage, simulate_free_abp
 from langevin_check.config import make_config

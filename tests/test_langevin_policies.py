@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from fpe.errors import NegativeIntensityError
+from fpe.engine.errors import NegativeIntensityError
 from fpe.models.parameters import OpticalTrapParameters, PhotonNudgingParameters
 from langevin_check import record_trajectories, simulate_first_passage
 

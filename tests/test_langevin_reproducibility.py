@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from fpe.errors import ParameterError
+from fpe.engine.errors import ParameterError
 from fpe.models.parameters import OpticalTrapParameters
 from langevin_check import simulate_first_passage
 from langevin_check.checkpoint import chunk_path

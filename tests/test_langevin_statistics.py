@@ -5,7 +5,7 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
-from fpe.errors import ParameterError
+from fpe.engine.errors import ParameterError
 from langevin_check import (
     bootstrap_ci,
     censored_mean,

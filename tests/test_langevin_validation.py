@@ -2,7 +2,7 @@
 
 import pytest
 
-from fpe.errors import ParameterError
+from fpe.engine.errors import ParameterError
 from fpe.models.parameters import (
     FreeABPParameters,
     OpticalTrapParameters,

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 import fpe
-from fpe.errors import ParameterError
-from fpe.grid import Grid, uniform_axis
+from fpe.engine.errors import ParameterError
+from fpe.engine.grid import Grid, uniform_axis
 
 COLUMN_TOL = 1e-12  # a few hundred ulp of the largest rate, as in tests/test_assembly.py
 

@@ -9,8 +9,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from fpe.backward import mean_first_passage_time
-from fpe.formulas import (
+from fpe.engine.backward import mean_first_passage_time
+from fpe.engine.spectrum import stationary_distribution
+from fpe.models.formulas import (
     coarse_grained_channel_width_y2,
     coarse_grained_mean_arrival_time,
     exact_channel_width_y2_beta0,
@@ -19,7 +20,6 @@ from fpe.formulas import (
 from fpe.models.optical_trap import Resolution, channel_half_width, optical_trap_generator
 from fpe.models.parameters import OpticalTrapParameters
 from fpe.models.solve import optical_trap_channel, optical_trap_mfpt
-from fpe.spectrum import stationary_distribution
 
 TRAP_CLOSURES = ("linear", "self-consistent")
 

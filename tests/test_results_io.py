@@ -8,8 +8,8 @@ import pytest
 from oracles import wall_target_generator
 
 import fpe
-from fpe.io import to_jsonable
-from fpe.results import ArrivalTimeDistribution, MFPTResult, load_result
+from fpe.engine.io import to_jsonable
+from fpe.engine.results import ArrivalTimeDistribution, MFPTResult, load_result
 
 
 @pytest.fixture(scope="module")
@@ -73,5 +73,5 @@ def test_provenance_records_version_grid_scheme_parameters(gen):
 def test_load_rejects_foreign_files(tmp_path):
     (tmp_path / "x.json").write_text(json.dumps({"kind": "Something"}))
     np.savez(tmp_path / "x.npz", a=np.zeros(1))
-    with pytest.raises(fpe.errors.ParameterError, match="path"):
+    with pytest.raises(fpe.engine.errors.ParameterError, match="path"):
         load_result(tmp_path / "x")

@@ -5,7 +5,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from fpe.schemes import bernoulli, face_weights
+from fpe.engine.schemes import bernoulli, face_weights
 
 
 def _bernoulli_reference(z):
@@ -108,7 +108,7 @@ def test_sg_and_upwind_weights_are_nonnegative(v, d, dist, scheme):
 
 
 def test_unknown_scheme_suggests_a_name():
-    from fpe.errors import ParameterError
+    from fpe.engine.errors import ParameterError
 
     with pytest.raises(ParameterError, match=r"scheme.*'sg'.*did you mean 'upwind'"):
         face_weights(np.zeros(1), np.zeros(1), 1.0, "upwnd")

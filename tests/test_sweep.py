@@ -15,10 +15,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import fpe.sweep as sweep
-import fpe.sweep_grid as sweep_grid
-from fpe.cli import main
-from fpe.errors import ParameterError
+import fpe.app.sweep as sweep
+import fpe.app.sweep_grid as sweep_grid
+from fpe.app.cli import main
+from fpe.engine.errors import ParameterError
 
 ISSUE_CONFIG = """\
 [sweep]

@@ -1,16 +1,16 @@
-"""Semi-Lagrangian split solver for D = 0 transport (fpe.transport): exactness, invariants, validation."""
+"""Semi-Lagrangian split solver for D = 0 transport (fpe.engine.transport): exactness, invariants, validation."""
 
 import numpy as np
 import pytest
 from oracles import drift_diffusion_1d
 
 import fpe
-from fpe.errors import ParameterError
-from fpe.grid import Grid, stretched_axis, uniform_axis
+from fpe.engine.errors import ParameterError
+from fpe.engine.grid import Grid, stretched_axis, uniform_axis
+from fpe.engine.transport import split_arrival_time_distribution
 from fpe.models.optical_trap import Resolution, optical_trap_generator
 from fpe.models.parameters import OpticalTrapParameters
 from fpe.models.solve import optical_trap_arrival
-from fpe.transport import split_arrival_time_distribution
 
 
 def _ballistic(n=40, velocity=(1.0, -0.5), d_rot=0.0):

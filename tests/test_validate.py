@@ -9,15 +9,15 @@ import math
 import numpy as np
 import pytest
 
-from fpe.cli import main
-from fpe.errors import ParameterError
-from fpe.validate import _relative_deviation, run_validation
+from fpe.app.cli import main
+from fpe.app.validate import _relative_deviation, run_validation
+from fpe.engine.errors import ParameterError
 
 
 @pytest.fixture(autouse=True)
 def _numpy_default_underflow():
     """Underflow is silent under numpy's defaults (what the CLI runs with); conftest makes it raise, and the
-    engine's wall-layer diagnostic (fpe/backward.py) underflows harmlessly at L = 20."""
+    engine's wall-layer diagnostic (fpe/engine/backward.py) underflows harmlessly at L = 20."""
     with np.errstate(under="ignore"):
         yield
 

@@ -5,8 +5,8 @@ import pytest
 from oracles import drift_diffusion_1d, wall_target_generator
 
 import fpe
-from fpe.errors import BoundaryError, GridError, ParameterError, StabilityLimitError
-from fpe.grid import Axis, Grid, uniform_axis
+from fpe.engine.errors import BoundaryError, GridError, ParameterError, StabilityLimitError
+from fpe.engine.grid import Axis, Grid, uniform_axis
 
 
 def _raises(error, name, allowed, func, *args, **kwargs):
@@ -407,5 +407,5 @@ def test_bad_t_eval_and_quantile_level():
 def test_error_families():
     # ParameterError is a ValueError; numerical errors are ArithmeticErrors
     assert issubclass(ParameterError, ValueError)
-    assert issubclass(fpe.errors.NumericalError, ArithmeticError)
+    assert issubclass(fpe.engine.errors.NumericalError, ArithmeticError)
     assert issubclass(StabilityLimitError, ParameterError) and issubclass(GridError, ParameterError)

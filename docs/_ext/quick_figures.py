@@ -68,7 +68,7 @@ def _source_hash(names: list[str]) -> str:
 
 
 def _figure_names() -> list[str]:
-    from fpe.figures import FIGURES
+    from fpe.app.figures import FIGURES
 
     return list(FIGURES)
 

@@ -6,7 +6,7 @@ Drift–diffusion: MFPT and arrival-time density against the closed forms
 :math:`x_\\mathrm{min}`, absorbing at :math:`L`, started at :math:`x_0 = 0`.  This is the
 x-part of the coarse-grained model (paper eq. ``flf``).  The adjoint solve
 :math:`Q^\\top T = -1` gives the MFPT, the forward solve the arrival-time density
-:math:`f(t)` (the flux into the sink); both are compared with :mod:`fpe.analytic`.
+:math:`f(t)` (the flux into the sink); both are compared with :mod:`fpe.models.analytic`.
 Scharfetter–Gummel fluxes converge with order 2 in :math:`\\Delta x`.
 
 Run it from a clone with ``python docs/examples/01_free_diffusion_mfpt.py``
@@ -17,7 +17,8 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 import fpe
-from fpe import analytic, plotting
+from fpe.app import plotting
+from fpe.models import analytic
 
 v, D, L, x_min = 0.5, 1.0, 10.0, -30.0  # the wall changes the density by ~exp(-v |x_min| / D) = 3e-7
 

@@ -19,7 +19,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 import fpe
-from fpe import plotting
+from fpe.app import plotting
 
 v0, tau_r, d_trans = 1.0, 10.0, 0.1  # sigma/delta, delta, sigma^2/delta
 d_rot = 1.0 / tau_r  # disk-like rotation: tau_r = 1 / D_R

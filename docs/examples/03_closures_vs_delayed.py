@@ -20,7 +20,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 import langevin_check as lc
-from fpe import plotting
+from fpe.app import plotting
 from fpe.models import OpticalTrapParameters
 from fpe.models.solve import optical_trap_mfpt
 

@@ -21,8 +21,8 @@ the exact 43.333.
 import matplotlib.pyplot as plt
 import numpy as np
 
-from fpe import formulas, plotting
-from fpe.models import OpticalTrapParameters
+from fpe.app import plotting
+from fpe.models import OpticalTrapParameters, formulas
 from fpe.models.solve import optical_trap_channel
 
 # %%

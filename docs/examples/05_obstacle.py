@@ -6,8 +6,8 @@ A reflecting disk stands between the start (0, 0) and the target disk at
 (L, 0); the outer circle R_out around the target absorbs.  The particle is
 nudged (true orientation: speed v0 (1 + f0 (alpha0 - alpha)/alpha0) while its
 heading is within alpha0 of the target direction) and has to slide round the
-disk or turn away from it.  The shapes are data (:mod:`fpe.geometry`): the
-same :class:`~fpe.geometry.Geometry` goes to the (x, y, phi) Fokker--Planck
+disk or turn away from it.  The shapes are data (:mod:`fpe.engine.geometry`): the
+same :class:`~fpe.engine.geometry.Geometry` goes to the (x, y, phi) Fokker--Planck
 generator (the disk's cells inactive; next to it the lattice jumps use the
 velocity with its component into the disk removed, so particles slide) and to
 the Monte Carlo (:mod:`langevin_check.obstacles`: a particle that ends a step
@@ -22,8 +22,8 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 import fpe
-from fpe import plotting
-from fpe.geometry import Disk, Geometry
+from fpe.app import plotting
+from fpe.engine.geometry import Disk, Geometry
 from fpe.models.parameters import PhotonNudgingParameters
 from fpe.models.photon_nudging import NudgingResolution, photon_nudging_generator
 from langevin_check.obstacles import simulate_geometry

@@ -11,7 +11,7 @@ sys.path.insert(0, str(HERE))
 
 from cases import CASES, SLOW_CASES, SWEEP_ARGV, SWEEP_COLUMNS, SWEEP_TOML  # noqa: E402
 
-from fpe.cli import main  # noqa: E402
+from fpe.app.cli import main  # noqa: E402
 
 
 def run_case(argv: list[str]) -> dict:
