@@ -12,11 +12,20 @@ Okabe--Ito colour-blind-safe palette, APS column widths (3.4 in one column,
 from __future__ import annotations
 
 import contextlib
+import io
+import logging
 from collections.abc import Iterator, Sequence
+from pathlib import Path
 from typing import Any
 
 import matplotlib as mpl
 import numpy as np
+from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
+from matplotlib.patches import Circle
+from matplotlib.ticker import FixedLocator, FuncFormatter, LogFormatterSciNotation, LogLocator, NullFormatter
+
+from fpe.engine.io import atomic_write_bytes
 
 __all__ = [
     "METHOD_STYLES",
@@ -24,6 +33,9 @@ __all__ = [
     "ONE_COLUMN",
     "TWO_COLUMN",
     "color_cycle",
+    "draw_circle",
+    "legend_handle",
+    "new_figure",
     "paper_style",
     "plot_arrival_density",
     "plot_convergence",
@@ -185,7 +197,6 @@ def plot_convergence(ax: Any, h: Sequence[float], error: Sequence[float], *, lab
         lines += ax.plot(h, guide, linestyle=":", linewidth=0.7, color=lines[0].get_color())
     ax.set_xscale("log")
     ax.set_yscale("log")
-    from matplotlib.ticker import FixedLocator, FuncFormatter, LogFormatterSciNotation, LogLocator, NullFormatter
 
     # Spans under a decade get minor-tick labels that collide: label the data spacings instead.
     ax.xaxis.set_major_locator(FixedLocator(np.unique(np.round(h, 3))))
@@ -221,12 +232,6 @@ def plot_error_map(ax: Any, values: Any, *, x_labels: Sequence[str], y_labels: S
 
 def savefig(fig: Any, stem: str | Any, *, formats: Sequence[str] = ("pdf", "png")) -> list[str]:
     """Save ``fig`` as ``<stem>.pdf`` and ``<stem>.png`` atomically; returns the paths written."""
-    import io
-    import logging
-    from pathlib import Path
-
-    from fpe.engine.io import atomic_write_bytes
-
     # fontTools (subsetting the embedded TrueType fonts) warns about DejaVu's old 'head' timestamps
     logging.getLogger("fontTools").setLevel(logging.ERROR)
     written = []
@@ -237,3 +242,21 @@ def savefig(fig: Any, stem: str | Any, *, formats: Sequence[str] = ("pdf", "png"
         atomic_write_bytes(path, buffer.getvalue())
         written.append(str(path))
     return written
+
+
+def new_figure(width: float, height: float, **kwargs: Any) -> Figure:
+    """A matplotlib Figure of ``width`` x ``height`` inches without pyplot (no global state, nothing to
+    close); it uses the active rc style (see :func:`paper_style`)."""
+    return Figure(figsize=(width, height), **kwargs)
+
+
+def legend_handle(**style: Any) -> Line2D:
+    """An artist that exists only for a legend entry, drawn with ``style`` (Line2D keywords, e.g. label)."""
+    return Line2D([], [], **style)
+
+
+def draw_circle(ax: Any, centre: tuple[float, float], radius: float, **style: Any) -> Circle:
+    """Add a circle outline (e.g. a target disk) of ``radius`` at ``centre`` to ``ax``; returns the patch."""
+    patch = Circle(centre, radius, **{"facecolor": "none", **style})
+    ax.add_patch(patch)
+    return patch

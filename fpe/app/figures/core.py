@@ -12,7 +12,9 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["Context", "FigureResult", "new_figure"]
+from langevin_check import simulate_first_passage
+
+__all__ = ["Context", "FigureResult"]
 
 
 def _jsonable(value: Any) -> Any:
@@ -66,7 +68,6 @@ class Context:
 
         A rerun with the same output folder and settings loads the finished chunks instead of recomputing.
         """
-        from langevin_check import simulate_first_passage
 
         key = json.dumps({"params": params.to_dict(), **options}, sort_keys=True, default=str)
         digest = hashlib.sha1(key.encode()).hexdigest()[:12]
@@ -116,8 +117,3 @@ class FigureResult:
         return _jsonable({"figure": self.name, "settings": self.settings, "data": self.data})
 
 
-def new_figure(width: float, height: float, **kwargs: Any) -> Any:
-    """A matplotlib Figure without pyplot (no global state, nothing to close); uses the active rc style."""
-    from matplotlib.figure import Figure
-
-    return Figure(figsize=(width, height), **kwargs)

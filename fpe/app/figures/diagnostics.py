@@ -6,8 +6,25 @@ from typing import Any
 
 import numpy as np
 
-from fpe.app.figures.core import Context, FigureResult, new_figure
+from fpe.app.figures.core import Context, FigureResult
+from fpe.app.plotting import (
+    METHOD_STYLES,
+    ONE_COLUMN,
+    TWO_COLUMN,
+    new_figure,
+    plot_arrival_density,
+    plot_convergence,
+    plot_curve,
+    plot_error_map,
+    plot_mc_histogram,
+    plot_mc_points,
+    plot_mc_survival,
+    plot_survival,
+)
+from fpe.models.formulas import coarse_grained_channel_width_y2, exact_channel_width_y2_beta0, paper_channel_width_y2
 from fpe.models.parameters import OpticalTrapParameters, PhotonNudgingParameters
+from fpe.models.photon_nudging import photon_nudging_mfpt
+from fpe.models.solve import optical_trap_arrival, optical_trap_channel, optical_trap_mfpt
 
 __all__ = ["CLOSURE_COLORS", "make_arrival_densities", "make_channel_width", "make_grid_convergence",
            "make_validity_map"]
@@ -26,15 +43,6 @@ DENS_QUICK = {"betas": [10.0], "L": 100.0, "n": 1000, "dt": 0.05, "resolution": 
 
 def make_arrival_densities(ctx: Context) -> FigureResult:
     """Arrival-time densities of each closure over the delayed-MC histogram, and survival curves on log axes."""
-    from fpe.app.plotting import (
-        METHOD_STYLES,
-        TWO_COLUMN,
-        plot_arrival_density,
-        plot_mc_histogram,
-        plot_mc_survival,
-        plot_survival,
-    )
-    from fpe.models.solve import optical_trap_arrival
 
     s = ctx.settings("arrival_densities", DENS_QUICK, DENS_FULL)
     rows = len(s["betas"])
@@ -96,7 +104,6 @@ MAP_QUICK = {"betas": [2.5, 5.0, 10.0, 20.0], "tau_rs": [65.0, 26.0, 6.5], "L": 
 
 def validity_data(ctx: Context, s: dict[str, Any]) -> dict[str, Any]:
     """Delayed MC and each closure's FPE MFPT on the (beta, delta/tau_R) grid, same reflecting wall for both."""
-    from fpe.models.solve import optical_trap_mfpt
 
     nb, nt = len(s["betas"]), len(s["tau_rs"])
     mc = np.full((nt, nb), np.nan)
@@ -116,7 +123,6 @@ def validity_data(ctx: Context, s: dict[str, Any]) -> dict[str, Any]:
 
 def make_validity_map(ctx: Context) -> FigureResult:
     """Relative MFPT error of each closure against delayed MC over beta (= beta delta v0) and delta/tau_R."""
-    from fpe.app.plotting import TWO_COLUMN, plot_error_map
 
     s = ctx.settings("validity_map", MAP_QUICK, MAP_FULL)
     data = validity_data(ctx, s)
@@ -168,9 +174,6 @@ GRID_QUICK = {"resolutions": ["coarse", "default"]}
 
 def make_grid_convergence(ctx: Context) -> FigureResult:
     """Grid refinement of the FPE MFPT (ModelMFPT.refinement): error against the finest extrapolated value."""
-    from fpe.app.plotting import METHOD_STYLES, TWO_COLUMN, plot_convergence
-    from fpe.models.photon_nudging import photon_nudging_mfpt
-    from fpe.models.solve import optical_trap_mfpt
 
     s = ctx.settings("grid_convergence", GRID_QUICK, GRID_FULL)
     params = OpticalTrapParameters(beta=s["beta"], L=s["L"])
@@ -233,13 +236,6 @@ CHAN_QUICK = {"resolution": "coarse", "k": 16, "t_max": 1000.0, "dt": 0.05, "str
 
 def make_channel_width(ctx: Context) -> FigureResult:
     """Stationary <y^2> against beta: FPE self-consistent and linear, delayed MC, the paper's y2 and the OU value."""
-    from fpe.app.plotting import ONE_COLUMN, plot_curve, plot_mc_points
-    from fpe.models.formulas import (
-        coarse_grained_channel_width_y2,
-        exact_channel_width_y2_beta0,
-        paper_channel_width_y2,
-    )
-    from fpe.models.solve import optical_trap_channel
 
     s = ctx.settings("channel_width", CHAN_QUICK, CHAN_FULL)
     betas = [float(b) for b in s["betas"]]

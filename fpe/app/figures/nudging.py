@@ -7,8 +7,18 @@ from typing import Any
 
 import numpy as np
 
-from fpe.app.figures.core import Context, FigureResult, new_figure
+from fpe.app.figures.core import Context, FigureResult
+from fpe.app.plotting import (
+    ONE_COLUMN,
+    draw_circle,
+    legend_handle,
+    new_figure,
+    plot_curve,
+    plot_mc_points,
+    plot_trajectory,
+)
 from fpe.models.parameters import PhotonNudgingParameters
+from fpe.models.photon_nudging import photon_nudging_mfpt
 
 __all__ = ["ALPHA_COLORS", "make_5et", "make_6et", "make_translational_noise", "nudging_mfpt_vs_distance"]
 
@@ -41,9 +51,7 @@ def _nudging_trajectory(ctx: Context, alpha: float, s: dict[str, Any], first_see
 
 def make_5et(ctx: Context) -> FigureResult:
     """Paper Fig. ``5et``: nudging trajectories with the estimated orientation; inset: the full trajectories."""
-    from matplotlib.patches import Circle
 
-    from fpe.app.plotting import ONE_COLUMN, plot_trajectory
 
     s = ctx.settings("5et", TRAJ_QUICK, TRAJ_FULL)
     traj = {float(a): _nudging_trajectory(ctx, a, s, s["seed"] + 100 * k) for k, a in enumerate(s["alphas"])}
@@ -58,7 +66,7 @@ def make_5et(ctx: Context) -> FigureResult:
         (artists["full"][alpha],) = plot_trajectory(inset, d["x"], d["y"], color=color, linewidth=0.4)
     for a in (ax, inset):
         a.plot([0.0], [0.0], marker="o", color="0.3", markersize=2.5, linestyle="none")
-        a.add_patch(Circle((s["L"], 0.0), 1.0, facecolor="none", edgecolor="0.3", linewidth=0.6))
+        draw_circle(a, (s["L"], 0.0), 1.0, edgecolor="0.3", linewidth=0.6)
     ax.set_xlabel(r"$x$ ($\sigma$)")
     ax.set_ylabel(r"$y$ ($\sigma$)")
     ax.set_aspect("equal", adjustable="datalim")
@@ -99,7 +107,6 @@ MFPT_QUICK = {"L_mc": [10.0, 20.0], "n": 40, "dt": 0.1, "t_max": 3000.0, "L_curv
 
 def nudging_mfpt_vs_distance(ctx: Context, s: dict[str, Any]) -> dict[str, Any]:
     """MC (estimated and true orientation) and the true-orientation FPE MFPT against L for each alpha0."""
-    from fpe.models.photon_nudging import photon_nudging_mfpt
 
     data: dict[str, Any] = {"alphas": list(s["alphas"]), "L_mc": list(s["L_mc"]), "L_curve": list(s["L_curve"]),
                             "mc": {"estimated": {}, "true": {}}, "fpe": {}, "fpe_error": {}}
@@ -122,9 +129,7 @@ def nudging_mfpt_vs_distance(ctx: Context, s: dict[str, Any]) -> dict[str, Any]:
 
 def make_6et(ctx: Context) -> FigureResult:
     """Paper Fig. ``6et``: nudging MFPT vs distance, estimated (circles) vs true orientation (stars), FPE curve."""
-    from matplotlib.lines import Line2D
 
-    from fpe.app.plotting import ONE_COLUMN, plot_curve, plot_mc_points
 
     s = ctx.settings("6et", MFPT_QUICK, MFPT_FULL)
     data = nudging_mfpt_vs_distance(ctx, s)
@@ -146,12 +151,12 @@ def make_6et(ctx: Context) -> FigureResult:
     ax.set_ylabel(r"mean capture time ($\delta$)")
     ax.set_xlim(0, max(data["L_curve"]) * 1.05)
     ax.set_ylim(0, None)
-    handles = [Line2D([], [], color="0.2", marker="o", markerfacecolor="white", linestyle="none", markersize=3.5,
+    handles = [legend_handle(color="0.2", marker="o", markerfacecolor="white", linestyle="none", markersize=3.5,
                       label="MC, estimated orientation"),
-               Line2D([], [], color="0.2", marker="*", linestyle="none", markersize=5.0,
+               legend_handle(color="0.2", marker="*", linestyle="none", markersize=5.0,
                       label="MC, true orientation"),
-               Line2D([], [], color="0.2", label="FPE, true orientation")]
-    handles += [Line2D([], [], color=alpha_color(a), linewidth=2.0, label=rf"$\alpha_0={a:g}^\circ$")
+               legend_handle(color="0.2", label="FPE, true orientation")]
+    handles += [legend_handle(color=alpha_color(a), linewidth=2.0, label=rf"$\alpha_0={a:g}^\circ$")
                 for a in data["alphas"]]
     artists["legend"] = ax.legend(handles=handles, loc="lower center", bbox_to_anchor=(0.5, 1.0), ncol=2,
                                   fontsize=6.0, handlelength=1.6, columnspacing=1.0)
@@ -197,8 +202,6 @@ def make_translational_noise(ctx: Context) -> FigureResult:
     disk), so even the Stokes--Einstein value sigma^2 D_R / 3 of a sphere of
     diameter sigma moves the MFPT by several per cent.
     """
-    from fpe.app.plotting import ONE_COLUMN, plot_curve, plot_mc_points
-    from fpe.models.photon_nudging import photon_nudging_mfpt
 
     s = ctx.settings("translational_noise", NOISE_QUICK, NOISE_FULL)
     base = PhotonNudgingParameters(L=s["L"])

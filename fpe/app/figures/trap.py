@@ -6,8 +6,18 @@ from typing import Any
 
 import numpy as np
 
-from fpe.app.figures.core import Context, FigureResult, new_figure
+from fpe.app.figures.core import Context, FigureResult
+from fpe.app.plotting import (
+    METHOD_STYLES,
+    ONE_COLUMN,
+    legend_handle,
+    new_figure,
+    plot_curve,
+    plot_mc_points,
+    plot_trajectory,
+)
 from fpe.models.parameters import OpticalTrapParameters
+from fpe.models.solve import optical_trap_mfpt, paper_formula_for
 
 __all__ = ["BETA_COLORS", "make_2et", "make_3d", "make_3et", "make_et", "mfpt_vs_distance", "trap_trajectories"]
 
@@ -53,7 +63,6 @@ def _traj_caption_numbers(traj: dict[float, dict[str, Any]], s: dict[str, Any]) 
 
 def make_et(ctx: Context) -> FigureResult:
     """Paper Fig. ``et``: x-y trajectories of the delayed model, one per beta, shifted by Delta y = 80 sigma."""
-    from fpe.app.plotting import ONE_COLUMN, plot_trajectory
 
     s = ctx.settings("et", TRAJ_QUICK, TRAJ_FULL)
     traj = trap_trajectories(ctx, s)
@@ -85,7 +94,6 @@ def make_et(ctx: Context) -> FigureResult:
 
 def make_2et(ctx: Context) -> FigureResult:
     """Paper Fig. ``2et``: x(t) of the same trajectories as ``et``."""
-    from fpe.app.plotting import ONE_COLUMN, plot_trajectory
 
     s = ctx.settings("2et", TRAJ_QUICK, TRAJ_FULL)
     traj = trap_trajectories(ctx, s)
@@ -121,7 +129,6 @@ MFPT_QUICK_3D = {**MFPT_QUICK, "L_mc": [100.0, 250.0], "L_curve": [50.0, 100.0, 
 
 def mfpt_vs_distance(ctx: Context, name: str, s: dict[str, Any], rotation: str) -> dict[str, Any]:
     """Delayed MC (no wall, as in the paper), FPE per closure (wall at x_min_fpe) and the paper's formula vs L."""
-    from fpe.models.solve import optical_trap_mfpt, paper_formula_for
 
     data: dict[str, Any] = {"betas": list(s["betas"]), "L_mc": list(s["L_mc"]), "L_curve": list(s["L_curve"]),
                             "mc": {}, "fpe": {c: {} for c in s["closures"]},
@@ -146,9 +153,7 @@ def mfpt_vs_distance(ctx: Context, name: str, s: dict[str, Any], rotation: str) 
 
 def draw_mfpt_vs_distance(data: dict[str, Any], *, rotation: str) -> tuple[Any, dict[str, Any]]:
     """Draw MC symbols, FPE closure curves and the paper's formula; returns (figure, artists)."""
-    from matplotlib.lines import Line2D
 
-    from fpe.app.plotting import METHOD_STYLES, ONE_COLUMN, plot_curve, plot_mc_points
 
     fig = new_figure(ONE_COLUMN, 3.4)
     ax = fig.add_subplot()
@@ -166,12 +171,12 @@ def draw_mfpt_vs_distance(data: dict[str, Any], *, rotation: str) -> tuple[Any, 
     ax.set_xlim(0, max(data["L_curve"]) * 1.04)
     ax.set_ylim(0, None)
     paper_name = "paper eq. arrive" if rotation == "2d" else "paper eq. arrive_3d"
-    method_handles = [Line2D([], [], color="0.2", marker="o", linestyle="none", markersize=3.5,
+    method_handles = [legend_handle(color="0.2", marker="o", linestyle="none", markersize=3.5,
                              label="delayed MC (eq. bl)" if rotation == "2d" else "delayed MC (eq. bio1)")]
-    method_handles += [Line2D([], [], color="0.2", label=f"FPE {c}", **{k: v for k, v in METHOD_STYLES[c].items()})
+    method_handles += [legend_handle(color="0.2", label=f"FPE {c}", **{k: v for k, v in METHOD_STYLES[c].items()})
                        for c in data["fpe"]]
-    method_handles.append(Line2D([], [], label=paper_name, **METHOD_STYLES["paper"]))
-    beta_handles = [Line2D([], [], color=beta_color(b), linewidth=2.0, label=rf"$\beta\sigma={b:g}$")
+    method_handles.append(legend_handle(label=paper_name, **METHOD_STYLES["paper"]))
+    beta_handles = [legend_handle(color=beta_color(b), linewidth=2.0, label=rf"$\beta\sigma={b:g}$")
                     for b in data["betas"]]
     artists["legend"] = ax.legend(handles=method_handles + beta_handles, loc="lower center", ncol=3,
                                   bbox_to_anchor=(0.5, 1.0), fontsize=6.0, handlelength=2.2, columnspacing=0.9)
