@@ -146,8 +146,8 @@ def run_validation(settings: Mapping[str, Any], *,
     :class:`ValidationRow` as dicts), ``alarms`` (rows with |z_own| > 4),
     ``notes``, ``mc`` (the Monte Carlo summaries) and ``fpe`` (the FPE summaries).
     """
-    from fpe.app.config import build_parameters
     from fpe.app import commands as api
+    from fpe.app.config import build_parameters
 
     def step(message: str) -> None:
         if progress is not None:
