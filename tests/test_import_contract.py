@@ -7,16 +7,14 @@ lazy import cannot hide an upward dependency.
 """
 
 import pathlib
-import shutil
 import subprocess
-
-import pytest
+import sys
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
+LINT = "import sys; from importlinter.cli import lint_imports; sys.exit(lint_imports(no_cache=True, no_logo=True))"
 
 
-@pytest.mark.skipif(shutil.which("lint-imports") is None, reason="import-linter is in the test extra")
 def test_layer_contracts_are_kept():
-    run = subprocess.run(["lint-imports"], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    run = subprocess.run([sys.executable, "-c", LINT], cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-2000:]
-    assert "broken" not in run.stdout.lower().replace("0 broken", "")
+    assert "KEPT" in run.stdout and "BROKEN" not in run.stdout
