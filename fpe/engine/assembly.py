@@ -34,16 +34,21 @@ import scipy.sparse as sp
 from numpy.typing import NDArray
 
 from fpe import __version__
-from fpe.engine.advection import add_upwind3, add_upwind3_outflow, crossing_distances
-from fpe.engine.advection import shape_along as _shape_along
 from fpe.engine.boundary import Absorbing, resolve_boundaries
 from fpe.engine.checks import require_choice
-from fpe.engine.cutfaces import refit_diffusive_cut_faces
 from fpe.engine.drift_diffusion import DriftDiffusionModel
-from fpe.engine.errors import BoundaryError, GridError, NonFiniteError, ParameterError
+from fpe.engine.errors import BoundaryError, GridError, ParameterError
 from fpe.engine.grid import Grid
-from fpe.engine.lattice import lattice_transport
-from fpe.engine.schemes import SCHEMES, face_weights
+from fpe.engine.lattice import add_lattice_jumps, check_lattice_plane
+from fpe.engine.operators import (
+    AssemblyContext,
+    TripletStore,
+    add_absorbing_walls,
+    add_cross_diffusion,
+    add_face_fluxes,
+    axis_faces,
+)
+from fpe.engine.schemes import Scheme, scheme_spec
 
 __all__ = ["Generator", "assemble_generator"]
 
@@ -186,56 +191,6 @@ class Generator:
         }
 
 
-class _Triplets:
-    """Accumulates conservative COO triplets: every rate is added to its target row and removed from its column."""
-
-    def __init__(self) -> None:
-        self.rows: list[IntArray] = []
-        self.cols: list[IntArray] = []
-        self.vals: list[FloatArray] = []
-
-    def transfer(self, to: IntArray, frm: IntArray, col: IntArray, rate: FloatArray) -> None:
-        """Add ``rate * P[col]`` to d/dt P[to] and subtract it from d/dt P[frm]."""
-        self.rows += [to, frm]
-        self.cols += [col, col]
-        self.vals += [rate, -rate]
-
-    def add(self, row: IntArray, col: IntArray, val: FloatArray) -> None:
-        self.rows.append(row)
-        self.cols.append(col)
-        self.vals.append(val)
-
-    def matrix(self, n: int) -> sp.csr_matrix:
-        if not self.rows:
-            return sp.csr_matrix((n, n))
-        rows = np.concatenate(self.rows)
-        cols = np.concatenate(self.cols)
-        vals = np.concatenate(self.vals)
-        return sp.coo_matrix((vals, (rows, cols)), shape=(n, n)).tocsr()
-
-
-def _axis_neighbours(grid: Grid, l: int) -> tuple[IntArray, IntArray, FloatArray]:
-    """Flat indices of the +/- neighbours along axis l and 1/(q+ - q-) for central differences."""
-    axis = grid.axes[l]
-    n = axis.n
-    j = np.arange(n)
-    centers = axis.centers
-    if axis.periodic:
-        jp, jm = (j + 1) % n, (j - 1) % n
-        span = np.empty(n)
-        span[1:-1] = centers[2:] - centers[:-2]
-        span[0] = centers[1] - (centers[-1] - axis.length)
-        span[-1] = centers[0] + axis.length - centers[-2]
-    else:
-        jp, jm = np.minimum(j + 1, n - 1), np.maximum(j - 1, 0)
-        span = centers[jp] - centers[jm]
-    idx = np.arange(grid.size).reshape(grid.shape)
-    plus = np.take(idx, jp, axis=l).ravel()
-    minus = np.take(idx, jm, axis=l).ravel()
-    inv = np.broadcast_to(_shape_along(l, grid.ndim, 1.0 / span), grid.shape).ravel()
-    return plus, minus, inv
-
-
 def _resolve_regions(grid: Grid, regions: Mapping[str, RegionMask] | None) -> dict[str, NDArray[np.bool_]]:
     masks: dict[str, NDArray[np.bool_]] = {}
     if not regions:
@@ -316,12 +271,47 @@ def assemble_generator(
     Generator
     """
     start = time.perf_counter()
-    require_choice("scheme", scheme, SCHEMES)
+    spec = scheme_spec(scheme)
     require_choice("region_boundary", region_boundary, ("staircase", "crossing"))
     require_choice("plane_transport", plane_transport, ("faces", "lattice"))
-    if plane_transport == "lattice":
-        return _with_lattice_plane(grid, model, boundaries, absorbing_regions=absorbing_regions, inactive=inactive,
-                                   scheme=scheme, region_boundary=region_boundary, started=start)
+    lattice = plane_transport == "lattice"
+    if lattice and (not isinstance(grid, Grid) or grid.ndim < 2):
+        raise ParameterError("plane_transport", "lattice", "a grid with at least two axes",
+                             "the lattice jumps live in the plane of axes 0 and 1")
+    ctx, masks, outside = _assembly_context(grid, model, boundaries, absorbing_regions=absorbing_regions,
+                                            inactive=inactive, scheme=spec, crossing=region_boundary == "crossing",
+                                            lattice=lattice)
+    active = np.flatnonzero(ctx.active_cells)
+    if active.size == 0:
+        raise BoundaryError("inactive", "mask", "a mask that leaves some cells active")
+    if lattice:
+        check_lattice_plane(grid, ctx.boundaries, ctx.d_center)
+    store = TripletStore(grid.size)
+    cross = False
+    for k in range(grid.ndim):
+        faces = axis_faces(ctx, k)
+        add_face_fluxes(store, ctx, faces)
+        add_absorbing_walls(store, ctx, faces)
+        cross |= add_cross_diffusion(store, ctx, faces)
+    for label in masks:
+        store.sink(label)  # every region gets its sink, in the order given, even if nothing flows in
+    if lattice:
+        callables = {label: region for label, region in (absorbing_regions or {}).items() if callable(region)}
+        add_lattice_jumps(store, grid, model, ctx.boundaries, active=active, region_masks=masks,
+                          region_callables=callables)
+    matrix, sinks = store.restrict(active, masks, outside)
+    return Generator(
+        matrix=matrix, sinks=sinks, grid=grid, active=active, model=model, boundaries=ctx.boundaries,
+        scheme=f"{scheme}+lattice" if lattice else scheme, has_cross_diffusion=cross,
+        assembly_seconds=time.perf_counter() - start,
+    )
+
+
+def _assembly_context(grid: Grid, model: DriftDiffusionModel, boundaries: Mapping[str, Any] | None, *,
+                      absorbing_regions: Mapping[str, RegionMask] | None, inactive: RegionMask | None,
+                      scheme: Scheme, crossing: bool, lattice: bool,
+                      ) -> tuple[AssemblyContext, dict[str, NDArray[np.bool_]], NDArray[np.bool_] | None]:
+    """Check grid, model and regions; classify the cells.  Returns the context, region masks and inactive mask."""
     if not isinstance(grid, Grid):
         raise GridError("grid", type(grid).__name__, "an fpe.Grid")
     if tuple(model.coordinates) != grid.names:
@@ -332,178 +322,23 @@ def assemble_generator(
     outside = _resolve_regions(grid, {"inactive": inactive})["inactive"] if inactive is not None else None
     if outside is not None and any(np.any(m & outside) for m in masks.values()):
         raise BoundaryError("inactive", "mask", "cells disjoint from the absorbing regions")
-    shape, ndim, size = grid.shape, grid.ndim, grid.size
-    idx = np.arange(size).reshape(shape)
-    volumes = grid.coordinate_volumes
-    centers = grid.center_coordinates()
-    d_center = model.diffusion_entries(centers, shape)
-    absorbed = np.zeros(size, dtype=bool)
+    absorbed = np.zeros(grid.size, dtype=bool)
     for mask in masks.values():
         absorbed |= mask.ravel()
     active_cells = ~absorbed
     if outside is not None:
         active_cells &= ~outside.ravel()
-    crossing = region_boundary == "crossing"
-    region_of = np.full(size, -1)
+    region_of = np.full(grid.size, -1)
     regions_callable: list[Callable[..., Any]] = []
     for label, mask in masks.items():
         region = (absorbing_regions or {}).get(label)
         if callable(region):
             region_of[mask.ravel()] = len(regions_callable)
             regions_callable.append(region)
-    triplets = _Triplets()
-    sink_rates: dict[str, FloatArray] = {}
-    cross = False
-
-    for k, axis in enumerate(grid.axes):
-        n = axis.n
-        face_shape = list(shape)
-        face_shape[k] = axis.faces.size
-        face_shape = tuple(face_shape)
-        fcoords = grid.face_coordinates(k)
-        a_face = model.drift_component(k, fcoords, face_shape)
-        d_face_all = model.diffusion_entries(fcoords, face_shape)
-        d_face = d_face_all.get((k, k), np.zeros(face_shape))
-        d_kk = d_center.get((k, k), np.zeros(shape))
-        widths, cc = axis.widths, axis.centers
-
-        if axis.periodic:
-            f = np.arange(n)
-            left, right = (f - 1) % n, f
-            dist = cc[right] - cc[left]
-            dist[0] += axis.length
-        else:
-            f = np.arange(1, n)
-            left, right = f - 1, f
-            dist = cc[right] - cc[left]
-        if f.size:
-            a_int = np.take(a_face, f, axis=k)
-            dif_int = np.take(d_face, f, axis=k)
-            d_left = np.take(d_kk, left, axis=k)
-            d_right = np.take(d_kk, right, axis=k)
-            dist_b = _shape_along(k, ndim, dist)
-            velocity = a_int - (d_right - d_left) / dist_b
-            alpha, gamma = face_weights(velocity, dif_int, dist_b, scheme)
-            lcell = np.take(idx, left, axis=k).ravel()
-            rcell = np.take(idx, right, axis=k).ravel()
-            with np.errstate(under="ignore"):  # a subnormal SG weight over a width: harmless
-                rate_lr = (alpha / _shape_along(k, ndim, widths[left])).ravel()
-                rate_rl = (gamma / _shape_along(k, ndim, widths[right])).ravel()
-            if crossing and not axis.periodic:
-                pure_face = np.broadcast_to(dif_int == 0.0, alpha.shape).ravel()
-                v_flat = np.broadcast_to(velocity, alpha.shape).ravel()
-                for rate, up, down, sign in ((rate_lr, lcell, rcell, 1.0), (rate_rl, rcell, lcell, -1.0)):
-                    cut = pure_face & (sign * v_flat > 0.0) & active_cells[up] & (region_of[down] >= 0)
-                    if cut.any():
-                        dist = crossing_distances(grid, k, regions_callable, region_of, up[cut], down[cut])
-                        rate[cut] = np.abs(v_flat[cut]) / dist
-                if scheme in ("sg", "sg-upwind3"):
-                    refit_diffusive_cut_faces(
-                        grid, k, rate_lr=rate_lr, rate_rl=rate_rl, lcell=lcell, rcell=rcell, velocity=v_flat,
-                        diffusion=np.broadcast_to(dif_int, alpha.shape).ravel(),
-                        centre_distance=np.broadcast_to(dist_b, alpha.shape).ravel(),
-                        regions=regions_callable, region_of=region_of, active_cells=active_cells)
-            triplets.transfer(rcell, lcell, lcell, rate_lr)
-            triplets.transfer(lcell, rcell, rcell, rate_rl)
-            if scheme == "sg-upwind3":
-                add_upwind3(triplets, axis, k, idx, f, velocity, dif_int, active_cells,
-                             absorbed & (region_of < 0) if crossing else absorbed)
-
-        if not axis.periodic:
-            for side, cond in zip((0, 1), bcs[k], strict=True):
-                if not isinstance(cond, Absorbing):
-                    continue
-                face_i, cell_i = (0, 0) if side == 0 else (n, n - 1)
-                half = 0.5 * widths[cell_i]
-                a_b = np.take(a_face, face_i, axis=k)
-                dif_b = np.take(d_face, face_i, axis=k)
-                d_c = np.take(d_kk, cell_i, axis=k)
-                grad_d = (d_c - dif_b) / half if side == 0 else (dif_b - d_c) / half
-                outward = -(a_b - grad_d) if side == 0 else (a_b - grad_d)
-                alpha, _ = face_weights(outward, dif_b, np.asarray(half), scheme)
-                cells = np.take(idx, cell_i, axis=k).ravel()
-                rates = np.zeros(size)
-                np.add.at(rates, cells, (alpha / widths[cell_i]).ravel())
-                if scheme == "sg-upwind3":
-                    add_upwind3_outflow(triplets, rates, axis, k, idx, side, outward, dif_b, active_cells)
-                sink_rates[cond.sink] = sink_rates.get(cond.sink, np.zeros(size)) + rates
-                triplets.add(cells, cells, -(alpha / widths[cell_i]).ravel())
-
-        # Cross-diffusion: J_k -= d_l (D_kl psi), central in l, averaged over the face's two cells.
-        if f.size:
-            for l in range(ndim):
-                if l == k:
-                    continue
-                d_kl = d_center.get((min(k, l), max(k, l)))
-                if d_kl is None:
-                    continue
-                cross = True
-                d_kl = d_kl.ravel()
-                plus, minus, inv = _axis_neighbours(grid, l)
-                area_left = volumes[lcell] / np.broadcast_to(
-                    _shape_along(k, ndim, widths[left]), np.take(idx, left, axis=k).shape).ravel()
-                for base in (lcell, rcell):
-                    for nb, sign in ((plus[base], 1.0), (minus[base], -1.0)):
-                        coef = -0.5 * sign * inv[base] * d_kl[nb] / volumes[nb] * area_left
-                        triplets.transfer(rcell, lcell, nb, coef)
-
-    full = triplets.matrix(size)
-    if not np.all(np.isfinite(full.data)):
-        raise NonFiniteError("the assembled generator contains NaN or infinity")
-    active = np.flatnonzero(active_cells)
-    if active.size == 0:
-        raise BoundaryError("inactive", "mask", "a mask that leaves some cells active")
-    sinks: dict[str, FloatArray] = {label: rates[active] for label, rates in sink_rates.items()}
-    if masks or outside is not None:
-        csc = full.tocsc()
-        for label, mask in masks.items():
-            inflow = np.asarray(csc[mask.ravel()][:, active].sum(axis=0)).ravel()
-            sinks[label] = sinks.get(label, np.zeros(active.size)) + inflow
-        matrix = csc[active][:, active].tocsr()
-        if outside is not None:
-            # Cancel the loss towards inactive cells: the diagonal gets back what flowed out.
-            leak = np.asarray(csc[outside.ravel()][:, active].sum(axis=0)).ravel()
-            matrix = (matrix + sp.diags(leak)).tocsr()
-    else:
-        matrix = full
-    matrix.sum_duplicates()
-    matrix.eliminate_zeros()
-    if not sinks:
-        sinks = {}
-    return Generator(
-        matrix=matrix, sinks=sinks, grid=grid, active=active, model=model, boundaries=bcs,
-        scheme=scheme, has_cross_diffusion=cross, assembly_seconds=time.perf_counter() - start,
-    )
-
-
-def _with_lattice_plane(grid: Grid, model: DriftDiffusionModel, boundaries: Mapping[str, Any] | None, *,
-                        absorbing_regions: Mapping[str, RegionMask] | None, inactive: RegionMask | None,
-                        scheme: str, region_boundary: str, started: float) -> Generator:
-    """``plane_transport="lattice"``: the face assembly without the plane's drift, plus the lattice jumps."""
-    if not isinstance(grid, Grid) or grid.ndim < 2:
-        raise ParameterError("plane_transport", "lattice", "a grid with at least two axes",
-                             "the lattice jumps live in the plane of axes 0 and 1")
-    drift = model.drift
-
-    def drift_off_plane(*q: Any) -> tuple[Any, ...]:
-        values = tuple(drift(*q))
-        return (0.0, 0.0, *values[2:])
-
-    off_plane = DriftDiffusionModel(model.coordinates, drift_off_plane, model.diffusion, name=model.name,
-                                    parameters=model.parameters)
-    base = assemble_generator(grid, off_plane, boundaries, absorbing_regions=absorbing_regions, inactive=inactive,
-                              scheme=scheme, region_boundary=region_boundary)
-    masks = _resolve_regions(grid, absorbing_regions)
-    callables = {label: region for label, region in (absorbing_regions or {}).items() if callable(region)}
-    jumps, jump_sinks = lattice_transport(grid, model, base.boundaries, active=base.active, region_masks=masks,
-                                          region_callables=callables)
-    # The face assembly already has a sink for every region and absorbing face, the jumps' only targets.
-    sinks = {label: rates + jump_sinks.get(label, 0.0) for label, rates in base.sinks.items()}
-    matrix = (base.matrix + jumps).tocsr()
-    matrix.sum_duplicates()
-    matrix.eliminate_zeros()
-    if not np.all(np.isfinite(matrix.data)):
-        raise NonFiniteError("the assembled generator contains NaN or infinity")
-    return Generator(matrix=matrix, sinks=sinks, grid=grid, active=base.active, model=model,
-                     boundaries=base.boundaries, scheme=f"{scheme}+lattice",
-                     has_cross_diffusion=base.has_cross_diffusion, assembly_seconds=time.perf_counter() - started)
+    ctx = AssemblyContext(
+        grid=grid, model=model, boundaries=bcs, scheme=scheme, crossing=crossing,
+        face_drift_axes=tuple(range(2, grid.ndim) if lattice else range(grid.ndim)),
+        idx=np.arange(grid.size).reshape(grid.shape),
+        d_center=model.diffusion_entries(grid.center_coordinates(), grid.shape),
+        active_cells=active_cells, absorbed=absorbed, region_of=region_of, regions=regions_callable)
+    return ctx, masks, outside

@@ -44,14 +44,14 @@ from collections.abc import Callable, Mapping
 from typing import Any
 
 import numpy as np
-import scipy.sparse as sp
 from numpy.typing import NDArray
 
 from fpe.engine.advection import entry_fraction
 from fpe.engine.boundary import Absorbing, Periodic
 from fpe.engine.errors import ParameterError
+from fpe.engine.operators import TripletStore
 
-__all__ = ["LATTICE_OFFSETS", "lattice_transport"]
+__all__ = ["LATTICE_OFFSETS", "add_lattice_jumps", "check_lattice_plane"]
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -98,32 +98,15 @@ def _bracketing_rates(u: FloatArray, w: FloatArray, ex: FloatArray, ey: FloatArr
     return first, second, a, b
 
 
-def lattice_transport(
-    grid: Any, model: Any, boundaries: tuple[Any, ...], *, active: IntArray, region_masks: Mapping[str, NDArray],
-    region_callables: Mapping[str, Callable[..., Any]],
-) -> tuple[sp.csr_matrix, dict[str, FloatArray]]:
-    """The plane-transport part of the generator on the active cells, and its sink rates.
+def check_lattice_plane(grid: Any, boundaries: tuple[Any, ...], diffusion: Mapping[tuple[int, int], Any]) -> None:
+    """Refuse a plane the jumps cannot carry: axes 0 and 1 need >= 2 uniform cells, no period and D = 0.
 
-    Parameters
-    ----------
-    grid : Grid
-        The grid; axes 0 and 1 span the plane (not periodic).
-    model : DriftDiffusionModel
-        Its drift components 0 and 1 at the cell centres are transported; D must vanish on the plane.
-    boundaries : tuple
-        Resolved (lower, upper) conditions per axis (Absorbing or Reflecting on axes 0 and 1).
-    active : ndarray of int
-        Flat indices of the active cells (the generator's order).
-    region_masks, region_callables : mapping
-        Absorbing regions by sink label: every region's cell mask, and the callables of those given as functions.
-        Cells that are neither active nor in a region are inactive: jumps into them are blocked.
+    ``diffusion`` holds the model's entries D_kl at the cell centres.
 
-    Returns
-    -------
-    matrix : scipy.sparse.csr_matrix, shape (n, n)
-        Q of the jumps between active cells (columns sum to minus the sinks).
-    sinks : dict of str to ndarray, shape (n,)
-        Absorption rates of the jumps that end in a region or leave through an absorbing face.
+    Raises
+    ------
+    ParameterError
+        Naming ``plane_transport`` and what the plane lacks.
     """
     for k in (0, 1):
         axis = grid.axes[k]
@@ -134,48 +117,56 @@ def lattice_transport(
         if any(isinstance(c, Periodic) for c in boundaries[k]):
             raise ParameterError("plane_transport", "lattice", "non-periodic axes 0 and 1",
                                  "the lattice jumps need walls or absorbing faces on the plane's axes")
-    shape = grid.shape
-    centres = grid.center_coordinates()
-    coords = [np.broadcast_to(c, shape).ravel()[active] for c in centres]
-    diffusion = model.diffusion_entries(centres, shape)
     for key in ((0, 0), (0, 1), (1, 1)):
         if key in diffusion and np.any(diffusion[key] != 0.0):
             raise ParameterError("plane_transport", "lattice", "D = 0 on the plane (axes 0 and 1)",
                                  "use the face fluxes (plane_transport='faces') with translational diffusion")
-    u = np.broadcast_to(model.drift_component(0, centres, shape), shape).ravel()[active]
-    w = np.broadcast_to(model.drift_component(1, centres, shape), shape).ravel()[active]
-    index = np.unravel_index(active, shape)
-    i0, i1 = index[0], index[1]
-    c0, c1 = grid.axes[0].centers, grid.axes[1].centers
-    ex = np.stack([_extended_centres(c0, i0 + p) - coords[0] for p, _ in LATTICE_OFFSETS])
-    ey = np.stack([_extended_centres(c1, i1 + q) - coords[1] for _, q in LATTICE_OFFSETS])
-    first, second, a, b = _bracketing_rates(u, w, ex, ey)
 
-    position = -np.ones(grid.size, dtype=np.int64)
-    position[active] = np.arange(active.size)
-    labels = list(region_masks)
-    region_of = -np.ones(grid.size, dtype=np.int64)
-    for r, label in enumerate(labels):
-        region_of[np.asarray(region_masks[label]).ravel()] = r
-    callables = [region_callables.get(label) for label in labels]
-    sinks: dict[str, FloatArray] = {}
-    rows: list[IntArray] = []
-    cols: list[IntArray] = []
-    vals: list[FloatArray] = []
 
-    def emit(d: int, cells: IntArray, rate: FloatArray) -> NDArray[np.bool_]:
-        """Add the jumps of offset d from ``cells`` at ``rate``; returns which were blocked."""
+class _LatticeJumps:
+    """The jump geometry of the active cells: offsets, bracketing rates, and where each jump ends.
+
+    Cells are numbered by their position in ``active`` (the generator's order);
+    :meth:`emit` writes to the store in flat grid indices.
+    """
+
+    def __init__(self, grid: Any, model: Any, boundaries: tuple[Any, ...], active: IntArray,
+                 region_masks: Mapping[str, NDArray], region_callables: Mapping[str, Callable[..., Any]]) -> None:
+        shape = grid.shape
+        centres = grid.center_coordinates()
+        self.grid, self.shape, self.boundaries, self.active = grid, shape, boundaries, active
+        self.coords = [np.broadcast_to(c, shape).ravel()[active] for c in centres]
+        u = np.broadcast_to(model.drift_component(0, centres, shape), shape).ravel()[active]
+        w = np.broadcast_to(model.drift_component(1, centres, shape), shape).ravel()[active]
+        self.index = np.unravel_index(active, shape)
+        i0, i1 = self.index[0], self.index[1]
+        c0, c1 = grid.axes[0].centers, grid.axes[1].centers
+        self.ex = np.stack([_extended_centres(c0, i0 + p) - self.coords[0] for p, _ in LATTICE_OFFSETS])
+        self.ey = np.stack([_extended_centres(c1, i1 + q) - self.coords[1] for _, q in LATTICE_OFFSETS])
+        self.first, self.second, self.a, self.b = _bracketing_rates(u, w, self.ex, self.ey)
+        self.position = -np.ones(grid.size, dtype=np.int64)
+        self.position[active] = np.arange(active.size)
+        self.labels = list(region_masks)
+        self.region_of = -np.ones(grid.size, dtype=np.int64)
+        for r, label in enumerate(self.labels):
+            self.region_of[np.asarray(region_masks[label]).ravel()] = r
+        self.callables = [region_callables.get(label) for label in self.labels]
+
+    def rate(self, d: int) -> FloatArray:
+        """Rate of the jump with offset d from every active cell (0 where it does not bracket V)."""
+        return np.where(self.first == d, self.a, 0.0) + np.where(self.second == d, self.b, 0.0)
+
+    def _face_exit(self, cells: IntArray, d: int, point: list[FloatArray]) -> tuple[FloatArray, IntArray, list[Any]]:
+        """Fraction of each jump before it leaves the grid through a face (inf if it does not), and that face."""
         p, q = LATTICE_OFFSETS[d]
-        t0, t1 = i0[cells] + p, i1[cells] + q
-        dx, dy = ex[d, cells], ey[d, cells]
-        point = [c[cells] for c in coords]
-        # the fraction of the jump before it leaves the grid through a face (inf if it does not)
+        axes = self.grid.axes
         lam_face = np.full(cells.size, np.inf)
         face_sink = np.full(cells.size, -1)
         face_labels: list[Any] = []
-        for axis, (target, low, high, step) in enumerate(((t0, grid.axes[0].faces[0], grid.axes[0].faces[-1], dx),
-                                                         (t1, grid.axes[1].faces[0], grid.axes[1].faces[-1], dy))):
-            for side, beyond, wall in ((0, target < 0, low), (1, target >= shape[axis], high)):
+        for axis, (target, low, high, step) in enumerate(
+                ((self.index[0][cells] + p, axes[0].faces[0], axes[0].faces[-1], self.ex[d, cells]),
+                 (self.index[1][cells] + q, axes[1].faces[0], axes[1].faces[-1], self.ey[d, cells]))):
+            for side, beyond, wall in ((0, target < 0, low), (1, target >= self.shape[axis], high)):
                 sel = beyond & (step != 0.0)
                 if not sel.any():
                     continue
@@ -183,11 +174,14 @@ def lattice_transport(
                 closer = frac < lam_face[sel]
                 idx = np.flatnonzero(sel)[closer]
                 lam_face[idx] = frac[closer]
-                face_labels.append(boundaries[axis][side])
+                face_labels.append(self.boundaries[axis][side])
                 face_sink[idx] = len(face_labels) - 1
-        dest = _flat_neighbour(shape, index, cells, p, q)
-        inside = dest >= 0
-        # the first callable region met along the segment (sampled), before any face
+        return lam_face, face_sink, face_labels
+
+    def _region_entry(self, cells: IntArray, d: int, point: list[FloatArray],
+                      lam_face: FloatArray) -> tuple[IntArray, FloatArray]:
+        """The first callable region met along each jump before any face (sampled, then bisected), and where."""
+        dx, dy = self.ex[d, cells], self.ey[d, cells]
         lam_region = np.full(cells.size, np.inf)
         region_hit = np.full(cells.size, -1)
         for f in _SAMPLES:
@@ -197,7 +191,7 @@ def lattice_transport(
             probe = list(point)
             probe[0] = point[0] + f * dx
             probe[1] = point[1] + f * dy
-            for r, region in enumerate(callables):
+            for r, region in enumerate(self.callables):
                 if region is None:
                     continue
                 hit = pending & (f < lam_face) & np.broadcast_to(region(*probe), (cells.size,)).astype(bool)
@@ -209,74 +203,110 @@ def lattice_transport(
             step = [np.zeros(bisect.size) for _ in point]
             step[0], step[1] = dx[bisect], dy[bisect]
             lam_region[bisect] = entry_fraction(
-                callables, region_hit[bisect], [c[bisect] for c in point], step,
+                self.callables, region_hit[bisect], [c[bisect] for c in point], step,
                 np.maximum(lam_region[bisect] - (_SAMPLES[1] - _SAMPLES[0]), 0.0), lam_region[bisect])
-        src = cells  # cells index the active cells, i.e. the generator rows
+        return region_hit, lam_region
+
+    def _corner(self, cells: IntArray, d: int, dest: IntArray, inside: NDArray[np.bool_], to_region: NDArray[np.bool_],
+                masked: NDArray[np.bool_]) -> tuple[IntArray, NDArray[np.bool_], NDArray[np.bool_]]:
+        """A diagonal jump through the corner shared by two blocked (or two absorbing) side cells.
+
+        Returns the destinations (the first side cell where both are absorbing), the
+        updated ``masked`` and the jumps blocked by the corner of a wall.
+        """
+        p, q = LATTICE_OFFSETS[d]
+        if p == 0 or q == 0:
+            return dest, masked, np.zeros(cells.size, dtype=bool)
+        side_a = _flat_neighbour(self.shape, self.index, cells, p, 0)
+        side_b = _flat_neighbour(self.shape, self.index, cells, 0, q)
+        thin = ~to_region & ~masked & inside & (side_a >= 0) & (side_b >= 0)
+        region_of, position = self.region_of, self.position
+        both_region = thin & (region_of[np.maximum(side_a, 0)] >= 0) & (region_of[np.maximum(side_b, 0)] >= 0)
+        dest = np.where(both_region, side_a, dest)
+        wall = thin & ~both_region & (position[np.maximum(side_a, 0)] < 0) & (position[np.maximum(side_b, 0)] < 0)
+        return dest, masked | both_region, wall
+
+    def emit(self, store: TripletStore, d: int, cells: IntArray, rate: FloatArray) -> NDArray[np.bool_]:
+        """Add the jumps of offset d from ``cells`` at ``rate`` to the store; returns which were blocked."""
+        p, q = LATTICE_OFFSETS[d]
+        point = [c[cells] for c in self.coords]
+        lam_face, face_sink, face_labels = self._face_exit(cells, d, point)
+        dest = _flat_neighbour(self.shape, self.index, cells, p, q)
+        inside = dest >= 0
+        region_hit, lam_region = self._region_entry(cells, d, point, lam_face)
+        region_of, position = self.region_of, self.position
         to_region = region_hit >= 0
         masked = ~to_region & inside & (region_of[np.maximum(dest, 0)] >= 0)
         leaves = ~to_region & ~inside
-        if p != 0 and q != 0:
-            # a diagonal jump through the corner shared by two blocked (or two absorbing) side cells
-            side_a = _flat_neighbour(shape, index, cells, p, 0)
-            side_b = _flat_neighbour(shape, index, cells, 0, q)
-            thin = ~to_region & ~masked & inside & (side_a >= 0) & (side_b >= 0)
-            both_region = thin & (region_of[np.maximum(side_a, 0)] >= 0) & (region_of[np.maximum(side_b, 0)] >= 0)
-            masked |= both_region
-            dest = np.where(both_region, side_a, dest)
-            wall = thin & ~both_region & (position[np.maximum(side_a, 0)] < 0) & (position[np.maximum(side_b, 0)] < 0)
-        else:
-            wall = np.zeros(cells.size, dtype=bool)
+        dest, masked, wall = self._corner(cells, d, dest, inside, to_region, masked)
         blocked = ~to_region & inside & ~masked & ((position[np.maximum(dest, 0)] < 0) | wall)
         moving = ~to_region & inside & ~masked & ~blocked
         blocked |= leaves & ~np.isin(face_sink, [j for j, c in enumerate(face_labels) if isinstance(c, Absorbing)])
-        rows.append(position[dest[moving]])
-        cols.append(src[moving])
-        vals.append(rate[moving])
+        src = self.active[cells]  # flat grid indices of the jumping cells
+        store.add(dest[moving], src[moving], rate[moving])
         out_rate = np.zeros(cells.size)
-        for r, label in enumerate(labels):
+        for r, label in enumerate(self.labels):
             sel = (to_region & (region_hit == r)) | (masked & (region_of[np.maximum(dest, 0)] == r))
             if sel.any():
-                lam = np.where(to_region[sel], lam_region[sel], 1.0)
-                sinks.setdefault(label, np.zeros(active.size))
-                np.add.at(sinks[label], src[sel], rate[sel] / lam)
-                out_rate[sel] = rate[sel] / lam
+                out_rate[sel] = rate[sel] / np.where(to_region[sel], lam_region[sel], 1.0)
+                np.add.at(store.sink(label), src[sel], out_rate[sel])
         for j, cond in enumerate(face_labels):
             sel = leaves & (face_sink == j)
             if sel.any() and isinstance(cond, Absorbing):
-                lam = np.maximum(lam_face[sel], 1e-3)
-                sinks.setdefault(cond.sink, np.zeros(active.size))
-                np.add.at(sinks[cond.sink], src[sel], rate[sel] / lam)
-                out_rate[sel] = rate[sel] / lam
+                out_rate[sel] = rate[sel] / np.maximum(lam_face[sel], 1e-3)
+                np.add.at(store.sink(cond.sink), src[sel], out_rate[sel])
         # the diagonal loses everything that left (moved or absorbed); blocked jumps never happen
-        rows.append(src)
-        cols.append(src)
-        vals.append(-(np.where(moving, rate, 0.0) + out_rate))
+        store.add(src, src, -(np.where(moving, rate, 0.0) + out_rate))
         return blocked
 
-    # Diagonals first: a blocked diagonal jump (a wall, a reflecting face) slides along the wall instead,
-    # as its two axis components at the same rate (their sum is the diagonal's drift); a component that
-    # is blocked too is the wall's normal reaction and is dropped.
-    extra = {d: [] for d in range(len(LATTICE_OFFSETS))}
+
+def add_lattice_jumps(
+    store: TripletStore, grid: Any, model: Any, boundaries: tuple[Any, ...], *, active: IntArray,
+    region_masks: Mapping[str, NDArray], region_callables: Mapping[str, Callable[..., Any]],
+) -> None:
+    """Add the plane-transport jumps of the active cells, and their sink rates, to the store.
+
+    Parameters
+    ----------
+    store : TripletStore
+        The generator's triplets on the full grid (flat C-order indices).
+    grid : Grid
+        The grid; axes 0 and 1 span the plane (checked by :func:`check_lattice_plane`).
+    model : DriftDiffusionModel
+        Its drift components 0 and 1 at the cell centres are transported; D must vanish on the plane.
+    boundaries : tuple
+        Resolved (lower, upper) conditions per axis (Absorbing or Reflecting on axes 0 and 1).
+    active : ndarray of int
+        Flat indices of the active cells.
+    region_masks, region_callables : mapping
+        Absorbing regions by sink label: every region's cell mask, and the callables of those given as functions.
+        Cells that are neither active nor in a region are inactive: jumps into them are blocked.
+
+    Each column of the added jumps sums to minus its added sink rates.  Diagonal
+    jumps go first: a blocked diagonal (a wall, a reflecting face) slides
+    along the wall instead, as its two axis components at the same rate (their
+    sum is the diagonal's drift); a component that is blocked too is the
+    wall's normal reaction and is dropped.
+    """
+    jumps = _LatticeJumps(grid, model, boundaries, active, region_masks, region_callables)
+    extra: dict[int, list[tuple[IntArray, FloatArray]]] = {d: [] for d in range(len(LATTICE_OFFSETS))}
     axis_of = {(int(p), int(q)): d for d, (p, q) in enumerate(LATTICE_OFFSETS)}
     for d, (p, q) in enumerate(LATTICE_OFFSETS):
         if p == 0 or q == 0:
             continue
-        rate = np.where(first == d, a, 0.0) + np.where(second == d, b, 0.0)
+        rate = jumps.rate(d)
         cells = np.flatnonzero(rate > 0.0)
         if cells.size == 0:
             continue
-        blocked = emit(d, cells, rate[cells])
+        blocked = jumps.emit(store, d, cells, rate[cells])
         for component in ((int(p), 0), (0, int(q))):
             extra[axis_of[component]].append((cells[blocked], rate[cells][blocked]))
     for d, (p, q) in enumerate(LATTICE_OFFSETS):
         if p != 0 and q != 0:
             continue
-        rate = np.where(first == d, a, 0.0) + np.where(second == d, b, 0.0)
+        rate = jumps.rate(d)
         for cells_x, rate_x in extra[d]:
             np.add.at(rate, cells_x, rate_x)
         cells = np.flatnonzero(rate > 0.0)
         if cells.size:
-            emit(d, cells, rate[cells])
-    n = active.size
-    matrix = sp.coo_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(n, n)).tocsr()
-    return matrix, sinks
+            jumps.emit(store, d, cells, rate[cells])

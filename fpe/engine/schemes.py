@@ -41,19 +41,62 @@ velocity V = A - d_k D_kk and face diffusion D, every scheme writes the flux as
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 from numpy.typing import NDArray
 
 from fpe.engine.checks import require_choice
 
-__all__ = ["SCHEMES", "UPWIND3_KAPPA", "bernoulli", "face_weights", "upwind3_weights"]
+__all__ = ["SCHEMES", "SCHEME_TABLE", "UPWIND3_KAPPA", "Scheme", "bernoulli", "face_weights", "scheme_spec",
+           "upwind3_weights"]
 
-SCHEMES = ("sg", "upwind", "central", "sg-upwind3")
+
+@dataclass(frozen=True)
+class Scheme:
+    """What a face-flux scheme name means to the assembly (the one place a name is interpreted).
+
+    Attributes
+    ----------
+    name : str
+        The public name (``scheme=`` of :func:`fpe.assemble_generator`).
+    two_point : {"sg", "upwind", "central"}
+        The two-point weights (alpha, gamma) on every face.
+    upwind3 : bool
+        Whether the kappa reconstruction corrects the pure-advection (D = 0) faces.
+    fitted_cut_faces : bool
+        Whether diffusive faces into a callable region get the exponentially
+        fitted Shortley--Weller rates of :mod:`fpe.engine.cutfaces` with
+        ``region_boundary="crossing"`` (they are Scharfetter--Gummel's, so only
+        for the SG family).
+    """
+
+    name: str
+    two_point: str
+    upwind3: bool = False
+    fitted_cut_faces: bool = False
+
+
+#: Every scheme by name; :data:`SCHEMES` lists the names in documentation order.
+SCHEME_TABLE: dict[str, Scheme] = {
+    "sg": Scheme("sg", "sg", fitted_cut_faces=True),
+    "upwind": Scheme("upwind", "upwind"),
+    "central": Scheme("central", "central"),
+    "sg-upwind3": Scheme("sg-upwind3", "sg", upwind3=True, fitted_cut_faces=True),
+}
+
+SCHEMES = tuple(SCHEME_TABLE)
 
 #: kappa of the upwind-biased reconstruction used by ``"sg-upwind3"``.
 UPWIND3_KAPPA = 1.0 / 3.0
 
 FloatArray = NDArray[np.float64]
+
+
+def scheme_spec(scheme: str) -> Scheme:
+    """The :class:`Scheme` of a name; raises ParameterError (with a suggestion) for an unknown one."""
+    require_choice("scheme", scheme, SCHEMES)
+    return SCHEME_TABLE[scheme]
 
 
 def bernoulli(z: NDArray[np.float64]) -> FloatArray:
@@ -93,12 +136,11 @@ def face_weights(
     distance : ndarray
         Distance d > 0 between the two cell centres, broadcastable.
     scheme : {"sg", "upwind", "central", "sg-upwind3"}
-        The flux approximation (``"sg-upwind3"`` returns the Scharfetter--Gummel
-        weights; its three-point correction is assembled separately).
+        The flux approximation: the two-point weights of its :class:`Scheme`
+        (``"sg-upwind3"`` returns the Scharfetter--Gummel weights; its
+        three-point correction is assembled separately).
     """
-    require_choice("scheme", scheme, SCHEMES)
-    if scheme == "sg-upwind3":
-        scheme = "sg"  # the two-point part; the reconstruction is added by the assembly
+    scheme = scheme_spec(scheme).two_point
     v = np.asarray(velocity, dtype=float)
     dif = np.asarray(diffusion, dtype=float)
     d = np.broadcast_to(np.asarray(distance, dtype=float), v.shape)
