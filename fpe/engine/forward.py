@@ -23,14 +23,14 @@ f_k = s_k . P, never a difference quotient of S.
 from __future__ import annotations
 
 import time
-from collections import OrderedDict
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
 from numpy.typing import NDArray
+from scipy.sparse.linalg import expm_multiply
 
 from fpe.engine.assembly import Generator
 from fpe.engine.backward import peak_rss_mb, resolve_initial, solver_method
@@ -42,15 +42,25 @@ from fpe.engine.errors import (
     ParameterError,
     StabilityLimitError,
 )
-from fpe.engine.linalg import DirectSolver, single_threaded_blas
+from fpe.engine.kinetic_solver import kinetic_layout
+from fpe.engine.linalg import single_threaded_blas
 from fpe.engine.results import ArrivalTimeDistribution, make_provenance
+from fpe.engine.steppers import (
+    BDF2,
+    ExplicitEuler,
+    FactorCache,
+    ImplicitEuler,
+    State,
+    Stepper,
+    hermite_combine,
+    hermite_interpolate,
+)
 
 __all__ = ["LINEAR_SOLVERS", "METHODS", "ForwardSolution", "arrival_time_distribution", "propagate"]
 
 FloatArray = NDArray[np.float64]
 METHODS = ("bdf2", "implicit-euler", "explicit-euler", "expm")
 LINEAR_SOLVERS = ("auto", "direct", "kinetic")
-_FLUSH = 1e-280
 
 # Gauss--Legendre 3 on [0, 1] integrates the cubic Hermite interpolant times t^2 exactly.
 _GL_X = 0.5 + 0.5 * np.array([-np.sqrt(0.6), 0.0, np.sqrt(0.6)])
@@ -103,52 +113,6 @@ class ForwardSolution:
     diagnostics: dict[str, Any] = field(default_factory=dict)
 
 
-class _FactorCache:
-    """LRU cache of linear solvers of (c I - h Q), keyed by (c, h).
-
-    ``linear_solver="direct"`` factorises each with SuperLU;
-    ``"kinetic"`` derives a :class:`~fpe.engine.kinetic_solver.KineticSolver` per key
-    from one built for Q (:meth:`~fpe.engine.kinetic_solver.KineticSolver.shifted`: the
-    cell order, layout and sweep order are shared, since c I - h Q has the
-    pattern and the downwind dominance of Q for every h), so only the triangular
-    blocks, the angular lines and the coarse operator are rebuilt.
-    """
-
-    def __init__(self, matrix: sp.csr_matrix, capacity: int = 6, *, linear_solver: str = "direct",
-                 layout: Any = None, rtol: float = 1e-12) -> None:
-        self.matrix = matrix.tocsc() if linear_solver == "direct" else matrix.tocsr()
-        self.eye = sp.identity(matrix.shape[0], format=self.matrix.format)
-        self.capacity = capacity
-        self.linear_solver, self.layout, self.rtol = linear_solver, layout, rtol
-        self.cache: OrderedDict[tuple[float, float], Any] = OrderedDict()
-        self.factorisations = 0
-        self.factor_seconds = 0.0
-        self._base: Any = None
-
-    def solver(self, c: float, h: float) -> Any:
-        key = (round(c, 12), h)
-        if key in self.cache:
-            self.cache.move_to_end(key)
-            return self.cache[key]
-        start = time.perf_counter()
-        if self.linear_solver == "kinetic":
-            if self._base is None:
-                from fpe.engine.kinetic_solver import KineticSolver
-
-                self._base = KineticSolver(self.matrix, self.layout, rtol=self.rtol)
-            solver: Any = self._base.shifted(c, h)
-            # build the preconditioner inside the timed section: the set-up is the factorisation's analogue
-            solver.prepare()
-        else:
-            solver = DirectSolver(c * self.eye - h * self.matrix)
-        self.factorisations += 1
-        self.factor_seconds += time.perf_counter() - start
-        self.cache[key] = solver
-        if len(self.cache) > self.capacity:
-            self.cache.popitem(last=False)
-        return solver
-
-
 class _Recorder:
     """Collects S, sink fluxes and absorbed mass per accepted step, and checks the state."""
 
@@ -191,19 +155,21 @@ class _Recorder:
             raise NegativeProbabilityError(
                 f"cell probability {pmin:.3e} < -{self.negative_tol:g} at t = {t:g}; use "
                 "method='implicit-euler' (positivity-preserving) or a tighter rtol")
-        if self._last is not None and self.pending:
-            t0, p_prev, qp_prev = self._last
-            while self.pending and self.pending[0] <= t:
-                ts = self.pending.pop(0)
-                h = t - t0
-                x = (ts - t0) / h if h > 0 else 1.0
-                h00, h10 = 2 * x**3 - 3 * x**2 + 1, x**3 - 2 * x**2 + x
-                h01, h11 = -2 * x**3 + 3 * x**2, x**3 - x**2
-                self.snapshots[ts] = h00 * p_prev + h10 * h * qp_prev + h01 * p + h11 * h * qp
-        elif self.pending:
+        self._snapshots(t, p, qp)
+        self._last = (t, p.copy(), qp) if self.pending else (t, p, qp)
+
+    def _snapshots(self, t: float, p: FloatArray, qp: FloatArray) -> None:
+        """States at the pending snapshot times <= t: cubic Hermite in time over the last step (dP/dt = Q P)."""
+        if self._last is None:
             while self.pending and self.pending[0] <= t:
                 self.snapshots[self.pending.pop(0)] = p.copy()
-        self._last = (t, p.copy(), qp) if self.pending else (t, p, qp)
+            return
+        t0, p_prev, qp_prev = self._last
+        while self.pending and self.pending[0] <= t:
+            ts = self.pending.pop(0)
+            h = t - t0
+            x = (ts - t0) / h if h > 0 else 1.0
+            self.snapshots[ts] = hermite_combine(x, h, p_prev, qp_prev, p, qp)
 
     def solution(self, p: FloatArray, status: int, message: str, diagnostics: dict[str, Any]) -> ForwardSolution:
         f = np.array(self.f).reshape(len(self.t), -1)
@@ -219,12 +185,101 @@ class _Recorder:
         )
 
 
-def _stop(s: float, t: float, survival_tol: float, t_max: float) -> tuple[int, str] | None:
-    if s < survival_tol:
-        return 0, f"survival {s:.3e} < survival_tol {survival_tol:g}"
-    if t >= t_max * (1.0 - 1e-12):  # t += dt round-off must not add a 1e-16 sliver step
-        return 1, f"reached t_max = {t_max:g} with survival {s:.3e}"
-    return None
+@dataclass(frozen=True)
+class _StepControl:
+    """When a run stops and how its step size moves.
+
+    ``adaptive``: halve on a rejected step (local error above rtol * S + atol),
+    double after three calm steps (error below a tenth of it), up to
+    ``max_step``.  ``clip_last``: with fixed steps, shorten the last one to
+    end on ``t_max``.
+    """
+
+    survival_tol: float
+    t_max: float
+    max_steps: int
+    adaptive: bool = False
+    clip_last: bool = False
+    rtol: float = 1e-4
+    atol: float = 1e-10
+    max_step: float = np.inf
+
+    def stop(self, s: float, t: float) -> tuple[int, str] | None:
+        """(status, message) once S < survival_tol or t reaches t_max, else None."""
+        if s < self.survival_tol:
+            return 0, f"survival {s:.3e} < survival_tol {self.survival_tol:g}"
+        if t >= self.t_max * (1.0 - 1e-12):  # t += dt round-off must not add a 1e-16 sliver step
+            return 1, f"reached t_max = {self.t_max:g} with survival {s:.3e}"
+        return None
+
+
+def _march(stepper: Stepper, rec: _Recorder, h: float,
+           control: _StepControl) -> tuple[tuple[int, str], int, int, float]:
+    """Step until the control says stop; returns ((status, message), accepted, rejected, last step size).
+
+    Every accepted state is recorded (and checked) by ``rec``.
+    """
+    steps = rejected = calm = 0
+    while (stop := control.stop(float(stepper.history[-1].p.sum()), stepper.history[-1].t)) is None:
+        if steps >= control.max_steps:
+            return (1, f"max_steps = {control.max_steps} reached"), steps, rejected, h
+        trial = stepper.step(h)
+        t = stepper.history[-1].t
+        err = stepper.local_error(trial, h) if control.adaptive else None
+        if err is not None:
+            tol = control.rtol * float(stepper.history[-1].p.sum()) + control.atol
+            if err > tol and h > 1e-12 * max(t, 1.0):
+                h *= 0.5
+                rejected += 1
+                calm = 0
+                continue
+            calm = calm + 1 if err < tol / 10.0 else 0
+        stepper.accept(trial)
+        rec.record(trial.t, trial.p, trial.a)
+        steps += 1
+        t = trial.t
+        if control.adaptive and calm >= 3 and 2 * h <= control.max_step:
+            h *= 2.0
+            calm = 0
+        if control.clip_last and np.isfinite(control.t_max) and t + h > control.t_max and t < control.t_max:
+            h = control.t_max - t
+    return stop, steps, rejected, h
+
+
+def _kinetic_or_direct(generator: Generator, linear_solver: str) -> tuple[str, Any]:
+    """The linear solver of the implicit steps ("auto" resolved) and, for "kinetic", its cell layout."""
+    if linear_solver == "auto":
+        linear_solver = "kinetic" if solver_method(generator, "auto") == "kinetic" else "direct"
+    if linear_solver != "kinetic":
+        return linear_solver, None
+    try:
+        return linear_solver, kinetic_layout(generator)
+    except ParameterError:
+        raise ParameterError("linear_solver", "kinetic", "a generator on (plane, plane, periodic angle) axes",
+                             f"this grid has axes {generator.grid.names} with shape {generator.grid.shape}; "
+                             "use linear_solver='direct'") from None
+
+
+def _propagate_expm(generator: Generator, rec: _Recorder, origin: State, dt: float,
+                    control: _StepControl) -> tuple[FloatArray, tuple[int, str]]:
+    """``method="expm"``: exp(t Q) on the uniform output grid t = i dt; returns (final P, (status, message))."""
+    n_sinks = len(generator.sinks)
+    # Augment with the sinks so absorbed mass comes out of the same exponential.
+    q_aug = sp.bmat([[generator.matrix, None], [sp.csr_matrix(rec.rates), None]], format="csr")
+    q_aug.resize((generator.size + n_sinks, generator.size + n_sinks))
+    t_end = control.t_max if np.isfinite(control.t_max) else dt * control.max_steps
+    num = int(np.floor(t_end / dt + 1e-9)) + 1
+    states = expm_multiply(q_aug, np.concatenate([origin.p, origin.a]), start=0.0, stop=dt * (num - 1),
+                           num=num, endpoint=True)
+    p = origin.p
+    status = (1, f"reached t = {dt * (num - 1):g}")
+    for i in range(1, num):
+        p, absorbed = states[i, : generator.size], states[i, generator.size:]
+        rec.record(i * dt, p, absorbed)
+        if p.sum() < control.survival_tol:
+            status = (0, f"survival < survival_tol {control.survival_tol:g}")
+            break
+    return p, status
 
 
 @single_threaded_blas
@@ -300,132 +355,36 @@ def propagate(
     rtol = require_positive("rtol", rtol)
     max_steps = require_positive_int("max_steps", max_steps)
     p = resolve_initial(generator, initial).astype(float)
-    n_sinks = len(generator.sinks)
-    diag = np.abs(generator.matrix.diagonal())
-    rate_max = float(diag.max(initial=0.0)) or 1.0
+    rate_max = float(np.abs(generator.matrix.diagonal()).max(initial=0.0)) or 1.0
     rec = _Recorder(generator, p, snapshots, negative_tol, mass_tol)
-    absorbed = np.zeros(n_sinks)
-    rec.record(0.0, p, absorbed)
+    origin = State(0.0, p, np.zeros(len(generator.sinks)))
+    rec.record(0.0, origin.p, origin.a)
     if dt is not None:
         dt = require_positive("dt", dt)
     elif method in ("explicit-euler", "expm"):
         raise ParameterError("dt", None, f"a fixed step > 0 for method={method!r}")
-
-    if method == "explicit-euler":
-        limit = 1.0 / rate_max
-        if dt > limit:
-            raise StabilityLimitError("dt", dt, f"<= 1/max|Q_cc| = {limit:.4g} for explicit Euler",
-                                      "use a smaller dt or method='bdf2'")
-        rates = rec.rates
-        t, steps = 0.0, 0
-        while (stop := _stop(float(p.sum()), t, survival_tol, t_max)) is None and steps < max_steps:
-            absorbed = absorbed + dt * (rates @ p)
-            p = p + dt * (generator.matrix @ p)
-            t += dt
-            steps += 1
-            rec.record(t, p, absorbed)
-        stop = stop or (1, f"max_steps = {max_steps} reached")
-        return rec.solution(p, *stop, {"method": method, "steps": steps, "dt": dt,
-                                       "wall_seconds": time.perf_counter() - start})
+    control = _StepControl(survival_tol=survival_tol, t_max=t_max, max_steps=max_steps)
 
     if method == "expm":
-        from scipy.sparse.linalg import expm_multiply
-
-        # Augment with the sinks so absorbed mass comes out of the same exponential.
-        q_aug = sp.bmat([[generator.matrix, None], [sp.csr_matrix(rec.rates), None]], format="csr")
-        q_aug.resize((generator.size + n_sinks, generator.size + n_sinks))
-        t_end = t_max if np.isfinite(t_max) else dt * max_steps
-        num = int(np.floor(t_end / dt + 1e-9)) + 1
-        states = expm_multiply(q_aug, np.concatenate([p, absorbed]), start=0.0, stop=dt * (num - 1),
-                               num=num, endpoint=True)
-        status = (1, f"reached t = {dt * (num - 1):g}")
-        for i in range(1, num):
-            p, absorbed = states[i, : generator.size], states[i, generator.size:]
-            rec.record(i * dt, p, absorbed)
-            if p.sum() < survival_tol:
-                status = (0, f"survival < survival_tol {survival_tol:g}")
-                break
+        p, status = _propagate_expm(generator, rec, origin, dt, control)
         return rec.solution(p, *status, {"method": method, "dt": dt, "wall_seconds": time.perf_counter() - start})
+    if method == "explicit-euler":
+        if dt > 1.0 / rate_max:
+            raise StabilityLimitError("dt", dt, f"<= 1/max|Q_cc| = {1.0 / rate_max:.4g} for explicit Euler",
+                                      "use a smaller dt or method='bdf2'")
+        stepper: Stepper = ExplicitEuler(generator.matrix, rec.rates, origin)
+        stop, steps, _, _ = _march(stepper, rec, dt, control)
+        return rec.solution(stepper.history[-1].p, *stop, {"method": method, "steps": steps, "dt": dt,
+                                                           "wall_seconds": time.perf_counter() - start})
 
-    layout = None
-    if linear_solver == "auto":
-        linear_solver = "kinetic" if solver_method(generator, "auto") == "kinetic" else "direct"
-    if linear_solver == "kinetic":
-        from fpe.engine.kinetic_solver import kinetic_layout
-
-        try:
-            layout = kinetic_layout(generator)
-        except ParameterError:
-            raise ParameterError("linear_solver", "kinetic", "a generator on (plane, plane, periodic angle) axes",
-                                 f"this grid has axes {generator.grid.names} with shape {generator.grid.shape}; "
-                                 "use linear_solver='direct'") from None
-    cache = _FactorCache(generator.matrix, linear_solver=linear_solver, layout=layout)
-    rates = rec.rates
+    linear_solver, layout = _kinetic_or_direct(generator, linear_solver)
+    cache = FactorCache(generator.matrix, linear_solver=linear_solver, layout=layout)
+    stepper = (BDF2 if method == "bdf2" else ImplicitEuler)(cache, rec.rates, origin)
     adaptive = dt is None
-    h = dt if dt is not None else (first_step or 0.05 / rate_max)
-    h = min(h, max_step)
-    t = 0.0
-    history: list[tuple[float, FloatArray, FloatArray]] = [(0.0, p, absorbed)]
-    steps = rejected = 0
-    calm = 0
-    startup = 2 if method == "bdf2" else 0
-    stop = None
-    while steps < max_steps:
-        stop = _stop(float(history[-1][1].sum()), t, survival_tol, t_max)
-        if stop is not None:
-            break
-        t_n, p_n, a_n = history[-1]
-        use_bdf2 = method == "bdf2" and len(history) >= 2 and steps >= startup
-        if use_bdf2:
-            t_m, p_m, a_m = history[-2]
-            w = h / (t_n - t_m)
-            c0, c1, c2 = (1 + 2 * w) / (1 + w), 1 + w, w * w / (1 + w)
-            rhs_p = c1 * p_n - c2 * p_m
-            rhs_a = c1 * a_n - c2 * a_m
-        else:
-            c0, rhs_p, rhs_a = 1.0, p_n, a_n
-        p_new = cache.solver(c0, h).solve(rhs_p)
-        # Flush far-field probabilities below 1e-280 to zero: subnormal floats make
-        # every later vector operation ~100x slower (measured: 60 s instead of 2 s for
-        # a 3e4-cell run), and the mass involved (< n * 1e-280) is far below round-off.
-        p_new[np.abs(p_new) < _FLUSH] = 0.0
-        a_new = (rhs_a + h * (rates @ p_new)) / c0
-        if adaptive and len(history) >= 3 and steps >= startup + 1:
-            # Milne device: quadratic extrapolation through the last three states
-            # as predictor; for BDF2 the local error is ~ 2/11 of |corrector - predictor|
-            # (for implicit Euler with a linear predictor, ~ 1/2).
-            (t0, p0_, _), (t1, p1_, _), (t2, p2_, _) = history[-3:]
-            tn = t2 + h
-            if method == "bdf2":
-                l0 = (tn - t1) * (tn - t2) / ((t0 - t1) * (t0 - t2))
-                l1 = (tn - t0) * (tn - t2) / ((t1 - t0) * (t1 - t2))
-                l2 = (tn - t0) * (tn - t1) / ((t2 - t0) * (t2 - t1))
-                pred = l0 * p0_ + l1 * p1_ + l2 * p2_
-                factor = 2.0 / 11.0
-            else:
-                pred = p2_ + (h / (t2 - t1)) * (p2_ - p1_)
-                factor = 0.5
-            err = factor * float(np.abs(p_new - pred).sum())
-            tol = rtol * float(p_n.sum()) + atol
-            if err > tol and h > 1e-12 * max(t, 1.0):
-                h *= 0.5
-                rejected += 1
-                calm = 0
-                continue
-            calm = calm + 1 if err < tol / 10.0 else 0
-        t = t_n + h
-        history.append((t, p_new, a_new))
-        if len(history) > 3:
-            history.pop(0)
-        rec.record(t, p_new, a_new)
-        steps += 1
-        if adaptive and calm >= 3 and 2 * h <= max_step:
-            h *= 2.0
-            calm = 0
-        if np.isfinite(t_max) and t + h > t_max and t < t_max and not adaptive:
-            h = t_max - t
-    stop = stop or (1, f"max_steps = {max_steps} reached")
-    return rec.solution(history[-1][1], *stop, {
+    h = min(dt if dt is not None else (first_step or 0.05 / rate_max), max_step)
+    control = replace(control, adaptive=adaptive, clip_last=not adaptive, rtol=rtol, atol=atol, max_step=max_step)
+    stop, steps, rejected, h = _march(stepper, rec, h, control)
+    return rec.solution(stepper.history[-1].p, *stop, {
         "method": method, "adaptive": adaptive, "steps": steps, "rejected": rejected,
         "factorisations": cache.factorisations, "factor_seconds": cache.factor_seconds,
         "linear_solver": linear_solver, "peak_rss_mb": peak_rss_mb(),
@@ -434,22 +393,12 @@ def propagate(
     })
 
 
-def _hermite(t: FloatArray, y: FloatArray, dy: FloatArray, te: FloatArray) -> FloatArray:
-    """Piecewise cubic Hermite interpolation of (t, y, dy/dt) at times ``te`` inside [t0, t_end]."""
-    i = np.clip(np.searchsorted(t, te, side="right") - 1, 0, t.size - 2)
-    h = t[i + 1] - t[i]
-    x = (te - t[i]) / h
-    h00, h10 = 2 * x**3 - 3 * x**2 + 1, x**3 - 2 * x**2 + x
-    h01, h11 = -2 * x**3 + 3 * x**2, x**3 - x**2
-    return h00 * y[i] + h10 * h * dy[i] + h01 * y[i + 1] + h11 * h * dy[i + 1]
-
-
 def _moments_of_survival(t: FloatArray, s: FloatArray, ds: FloatArray) -> tuple[float, float]:
     """Exact integrals of S and 2 t S for the cubic Hermite interpolant of S."""
     h = np.diff(t)
     first = float(np.sum(h * (s[:-1] + s[1:]) / 2 + h**2 * (ds[:-1] - ds[1:]) / 12))
     tq = t[:-1, None] + h[:, None] * _GL_X[None, :]
-    sq = _hermite(t, s, ds, tq.ravel()).reshape(tq.shape)
+    sq = hermite_interpolate(t, s, ds, tq.ravel()).reshape(tq.shape)
     second = float(np.sum(h * ((2 * tq * sq) @ _GL_W)))
     return first, second
 
@@ -536,10 +485,10 @@ def arrival_time_distribution(
     dens_k = np.empty((len(labels), te.size))
     absb_k = np.empty((len(labels), te.size))
     for i in range(len(labels)):
-        dens_k[i, inside] = _hermite(t, f_k[i], fr_k[i], te[inside])
-        absb_k[i, inside] = _hermite(t, a_k[i], f_k[i], te[inside])
+        dens_k[i, inside] = hermite_interpolate(t, f_k[i], fr_k[i], te[inside])
+        absb_k[i, inside] = hermite_interpolate(t, a_k[i], f_k[i], te[inside])
     surv = np.empty(te.size)
-    surv[inside] = _hermite(t, s, -f, te[inside])
+    surv[inside] = hermite_interpolate(t, s, -f, te[inside])
     if np.any(beyond):
         with np.errstate(under="ignore"):
             decay = np.exp(-tail_rate * (te[beyond] - t_end)) if np.isfinite(tail_rate) else 0.0
