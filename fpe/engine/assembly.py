@@ -20,6 +20,11 @@ M-matrix: exp(tQ) >= 0, implicit Euler preserves positivity).  Cross-diffusion
 terms enter with both signs; Q is then an M-matrix only if the diagonal
 conductances dominate them (|D_kl| small compared with D_kk d_l / d_k).
 :attr:`Generator.is_m_matrix` reports what was assembled.
+
+Q is assembled as a sum of operator contributions (face fluxes, cut faces,
+absorbing walls, cross diffusion, lattice jumps), each adding conservative
+triplets to one store (:mod:`fpe.engine.operators`), which becomes the CSR
+matrix on the active cells once.
 """
 
 from __future__ import annotations

@@ -26,6 +26,7 @@ from fpe.engine.assembly import Generator
 from fpe.engine.boundary import Reflecting
 from fpe.engine.checks import require_choice, require_positive_int
 from fpe.engine.errors import ParameterError
+from fpe.engine.kinetic_solver import kinetic_layout
 from fpe.engine.linalg import SOLVER_METHODS, make_solver, single_threaded_blas
 from fpe.engine.results import MFPTResult, make_provenance
 
@@ -81,8 +82,6 @@ def generator_solver(generator: Generator, method: str, rtol: float, **options: 
     """The linear solver of :func:`fpe.engine.linalg.make_solver` for ``generator.matrix`` (``"auto"`` resolved)."""
     method = solver_method(generator, require_choice("method", method, SOLVER_METHODS))
     if method == "kinetic":
-        from fpe.engine.kinetic_solver import kinetic_layout
-
         layout_options = {k: options.pop(k) for k in ("coarse_cells",) if k in options}
         options["layout"] = kinetic_layout(generator, **layout_options)
     return make_solver(generator.matrix, method=method, rtol=rtol, **options)
@@ -126,6 +125,42 @@ def _reflecting_layer_cells(generator: Generator) -> dict[str, NDArray[np.bool_]
                 mask[tuple(index)] = True
                 layers[f"{axis.name}.{side}"] = mask.ravel()[generator.active]
     return layers
+
+
+def _moment_fields(solver: Any, n: int, moments: int) -> list[FloatArray]:
+    """T_k(x) = E_x[tau^k], k = 1..moments, from the recursion Q^T T_k = -k T_{k-1}, T_0 = 1."""
+    fields_: list[FloatArray] = []
+    previous = np.ones(n)
+    for order in range(1, moments + 1):
+        t_n = solver.solve(-order * previous, transpose=True)
+        fields_.append(t_n)
+        previous = t_n
+    return fields_
+
+
+def _splitting_fields(generator: Generator, solver: Any) -> dict[str, FloatArray]:
+    """Splitting probabilities pi_k(x) of every sink: Q^T pi_k = -s_k."""
+    if len(generator.sinks) == 1:
+        # With one sink, pi = 1 solves Q^T pi = -s exactly (the column sums of Q are -s),
+        # so no solve is needed.
+        return {label: np.ones(generator.size) for label in generator.sinks}
+    return {label: solver.solve(-rates, transpose=True) for label, rates in generator.sinks.items()}
+
+
+def _wall_layer_diagnostics(generator: Generator, solver: Any, p0: FloatArray, mean: float) -> dict[str, Any]:
+    """Expected time spent in the first cell layer of each reflecting wall, from Q G = -P0."""
+    layers = _reflecting_layer_cells(generator)
+    if not layers and solver.kind == "iterative":
+        # No reflecting wall to report on: skip the extra Krylov solve (a direct
+        # solver reuses its factorisation, so it still gives occupation_total).
+        return {"wall_layer_time": {}, "wall_layer_fraction": {}}
+    occupation = solver.solve(-p0, transpose=False)
+    return {
+        "wall_layer_time": {name: float(occupation[m].sum()) for name, m in layers.items()},
+        "wall_layer_fraction": {name: float(occupation[m].sum() / mean) if mean > 0 else float("nan")
+                                for name, m in layers.items()},
+        "occupation_total": float(occupation.sum()),
+    }
 
 
 @single_threaded_blas
@@ -178,34 +213,13 @@ def mean_first_passage_time(
                              "the mean first-passage time is infinite without a sink")
     p0 = resolve_initial(generator, initial)
     solver = generator_solver(generator, method, rtol, **solver_options)
-    n = generator.size
-    fields_: list[FloatArray] = []
-    previous = np.ones(n)
-    for order in range(1, moments + 1):
-        t_n = solver.solve(-order * previous, transpose=True)
-        fields_.append(t_n)
-        previous = t_n
+    fields_ = _moment_fields(solver, generator.size, moments)
     values = tuple(float(p0 @ f) for f in fields_)
-    if len(generator.sinks) == 1:
-        # With one sink, pi = 1 solves Q^T pi = -s exactly (the column sums of Q are -s),
-        # so no solve is needed.
-        split_fields = {label: np.ones(n) for label in generator.sinks}
-    else:
-        split_fields = {label: solver.solve(-rates, transpose=True) for label, rates in generator.sinks.items()}
+    split_fields = _splitting_fields(generator, solver)
     splitting = {label: float(p0 @ f) for label, f in split_fields.items()}
     diagnostics: dict[str, Any] = dict(solver.info())
-    layers = _reflecting_layer_cells(generator) if wall_diagnostics else {}
-    if wall_diagnostics and not layers and solver.kind == "iterative":
-        # No reflecting wall to report on: skip the extra Krylov solve (a direct
-        # solver reuses its factorisation, so it still gives occupation_total).
-        diagnostics["wall_layer_time"], diagnostics["wall_layer_fraction"] = {}, {}
-    elif wall_diagnostics:
-        occupation = solver.solve(-p0, transpose=False)
-        diagnostics["wall_layer_time"] = {name: float(occupation[m].sum()) for name, m in layers.items()}
-        diagnostics["wall_layer_fraction"] = {
-            name: float(occupation[m].sum() / values[0]) if values[0] > 0 else float("nan")
-            for name, m in layers.items()}
-        diagnostics["occupation_total"] = float(occupation.sum())
+    if wall_diagnostics:
+        diagnostics.update(_wall_layer_diagnostics(generator, solver, p0, values[0]))
     diagnostics["wall_seconds"] = time.perf_counter() - start
     diagnostics["assembly_seconds"] = generator.assembly_seconds
     diagnostics["peak_rss_mb"] = peak_rss_mb()

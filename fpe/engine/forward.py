@@ -14,6 +14,11 @@ factorises (c I - h Q) once per step size h:
 * ``"expm"`` -- :func:`scipy.sparse.linalg.expm_multiply` on a uniform grid
   (exact in time; cost grows with ||Q|| t, so only for small problems).
 
+The three steppers are the objects of :mod:`fpe.engine.steppers` (one
+contract: propose a step, estimate its local error, accept it);
+:func:`propagate` checks the options, builds one and drives it with a single
+loop (stop rule, step-size control), and records every accepted state.
+
 The absorbed probability A_k of each sink is advanced with the *same*
 multistep formula as P, so sum P + sum A = 1 holds to round-off
 (``mass_balance``), and the arrival-time density is the boundary flux

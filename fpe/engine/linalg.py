@@ -22,6 +22,7 @@ from numpy.typing import NDArray
 
 from fpe.engine.checks import require_choice
 from fpe.engine.errors import ConvergenceError, NonFiniteError, ParameterError
+from fpe.engine.kinetic_solver import KineticSolver
 
 __all__ = ["SOLVER_METHODS", "DirectSolver", "IterativeSolver", "MultigridSolver", "make_solver",
            "single_threaded_blas"]
@@ -279,8 +280,6 @@ def make_solver(matrix: sp.spmatrix, *, method: str = "auto", rtol: float = 1e-1
     if method == "amg":
         return MultigridSolver(matrix, rtol=rtol, **options)
     if method == "kinetic":
-        from fpe.engine.kinetic_solver import KineticSolver
-
         if layout is None:
             raise ParameterError("layout", None, "a KineticLayout for method='kinetic'",
                                  "build it with fpe.engine.kinetic_solver.kinetic_layout(generator)")
