@@ -7,6 +7,7 @@ and the allowed range), 3 numerical failure (named reason).
 from __future__ import annotations
 
 import argparse
+import re
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -32,117 +33,73 @@ Monte Carlo.  Units: lengths in sigma (particle size), times in delta (delay).
 """
 
 
-def _add_model_flags(p: argparse.ArgumentParser, *, mc: bool = False) -> None:
-    g = p.add_argument_group("model (defaults: the paper's parameters)")
-    g.add_argument("--model", choices=("optical-trap", "photon-nudging", "free-abp") if mc
-                   else ("optical-trap", "photon-nudging"), help="physical model (default optical-trap)")
-    g.add_argument("--rotation", choices=("2d", "3d"), help="disk-like (2d) or spherical (3d) rotation")
-    if not mc:
-        g.add_argument("--closure", choices=("linear", "self-consistent", "coarse-grained", "delayed"),
-                       help="Markov closure of the delayed model (default linear = paper eq. fl; delayed = "
-                       "one memory state for the window displacement, D_T = 0, with a closure error estimate)")
-        g.add_argument("--coords", help="reduction: x,phi | x,y,phi | y,phi | x | x,y | x,u | rho,chi")
-        g.add_argument("--resolution", choices=("coarse", "default", "fine"), help="grid preset")
-    g.add_argument("--beta", type=float, help="feedback strength beta (1/sigma), default 10")
-    g.add_argument("--v0", type=float, help="motility (sigma/delta); default 1 (trap), 0.1 (nudging)")
-    g.add_argument("--eta0", type=float, help="trap stiffness (1/delta), default 0.1")
-    g.add_argument("--tau-r", dest="tau_r", type=float, help="rotational relaxation time (delta), default 65")
-    g.add_argument("--delay", type=float, help="feedback delay (delta), default 1")
-    g.add_argument("--d-trans", dest="d_trans", type=float, help="translational diffusion D_T, default 0")
-    g.add_argument("--L", dest="L", type=float, help="distance to the target (sigma)")
-    g.add_argument("--x-min", dest="x_min", type=float,
-                   help="reflecting wall behind the start (sigma); FPE default -100" +
-                   ("; MC default none" if mc else ""))
-    g.add_argument("--phi0", type=float, help="fixed start orientation (rad); default uniform")
-    g.add_argument("--f0", type=float, help="nudging motility boost, default 7")
-    g.add_argument("--alpha0", type=float, help="nudging cut-off angle (degrees), default 30")
-    g.add_argument("--capture-radius", dest="capture_radius", type=float, help="target disk radius, default 1")
-    g.add_argument("--outer-radius", dest="outer_radius", type=float,
-                   help="reflecting outer boundary distance from the target (nudging; FPE default 2L + 10 R_c"
-                   + ("; MC default none" if mc else "") + ")")
-    g.add_argument("--outer-boundary", dest="outer_boundary", choices=("reflecting", "absorbing"),
-                   help="what the outer circle does (nudging FPE): reflect (default) or absorb into sink 'outer'")
+#: A negative number in any form argparse's own matcher misses (``-1e6``, ``-1.5E-3``, ``-.5``).
+_NEGATIVE_NUMBER = re.compile(r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$")
 
 
-def _add_geometry_flags(p: argparse.ArgumentParser) -> None:
-    g = p.add_argument_group("geometry (photon nudging, --coords x,y,phi; start (0, 0), target (L, 0))")
-    g.add_argument("--obstacle", action="append", metavar="X,Y,R",
-                   help="reflecting disk (repeatable)")
-    g.add_argument("--wall", action="append", metavar="X,Y,NX,NY",
-                   help="reflecting straight wall through (X, Y); the side of the normal (NX, NY) is solid "
-                        "(repeatable; two make a channel)")
-    g.add_argument("--target", action="append", metavar="X,Y,R",
-                   help="extra absorbing disk, sinks target2, target3, ... with their own splitting "
-                        "probabilities (repeatable)")
+class _Parser(argparse.ArgumentParser):
+    """``argparse`` that reads ``--x-min -1e6`` as a value: argparse alone takes ``-1e6`` for an option."""
+
+    def _parse_optional(self, arg_string: str) -> Any:
+        if _NEGATIVE_NUMBER.match(arg_string):
+            return None  # a positional-like value, as argparse does for ``-5`` and ``-0.5``
+        return super()._parse_optional(arg_string)
 
 
-def _add_output_flags(p: argparse.ArgumentParser, *, out: bool = True) -> None:
-    g = p.add_argument_group("input/output")
-    g.add_argument("--config", help="TOML file with any of these settings (flags override it)")
-    g.add_argument("--json", action="store_true", default=None, help="print the summary as one JSON object")
-    if out:
-        g.add_argument("--out", help="directory for results and the JSON provenance record")
-        g.add_argument("--force", action="store_true", default=None, help="overwrite a non-empty --out")
+def _add_settings_flags(p: argparse.ArgumentParser, command: str) -> None:
+    """The flags of ``command``, one per key of the settings schema (fpe.app.settings) that it uses."""
+    from fpe.app.settings import GROUPS, SETTINGS, choices_for, keys_for
+
+    groups: dict[str, Any] = {}
+    for key in keys_for(command):
+        s = SETTINGS[key]
+        group = groups.get(s.group) or groups.setdefault(s.group, p.add_argument_group(GROUPS[s.group]))
+        unit = f" ({s.unit})" if s.unit and s.unit != "1" else ""
+        text = f"{s.help}{unit}; default {s.default_text()}" if s.type is not bool else s.help
+        if s.type is bool:
+            action = "store_false" if s.option.startswith("--no-") else "store_true"
+            group.add_argument(s.option, dest=key, action=action, default=None, help=text)
+        elif s.type is list:
+            group.add_argument(s.option, dest=key, action="append", metavar=s.allowed, help=text)
+        else:
+            group.add_argument(s.option, dest=key, type=s.type, choices=choices_for(key, command), help=text)
 
 
-def _add_mc_flags(p: argparse.ArgumentParser) -> None:
-    g = p.add_argument_group("Monte Carlo")
-    g.add_argument("--dynamics", choices=("delayed", "small-delay", "self-consistent", "coarse-grained"),
-                   help="equations integrated (default delayed)")
-    g.add_argument("--orientation", choices=("estimated", "true"), help="nudging heading (default estimated)")
-    g.add_argument("--clip", choices=("zero", "raise"), help="negative intensity: clip at 0 (default) or raise")
-    g.add_argument("--n", type=int, help="number of particles (default 10000)")
-    g.add_argument("--dt", type=float, help="time step (delta); delay/dt must be an integer (default 0.01)")
-    g.add_argument("--seed", type=int, help="root random seed (default 1)")
-    g.add_argument("--t-max", dest="t_max", type=float, help="censoring time (delta)")
-    g.add_argument("--workers", type=int,
-                   help="worker processes (default: the number of cores; results do not depend on it)")
-    g.add_argument("--backend", choices=("auto", "numpy", "numba"),
-                   help="time loop: compiled numba kernels when installed (auto, default), numpy, or numba")
-    g.add_argument("--checkpoint", help="directory for resumable per-chunk files")
-    g.add_argument("--quiet", action="store_true", default=None, help="no progress bar on stderr")
+_DESCRIPTIONS = {
+    "mfpt": ("mean arrival time from the adjoint equation",
+             "Mean arrival time (and higher moments) by one sparse adjoint solve per grid; three x-spacings give a "
+             "Richardson-extrapolated value and an error estimate.", None),
+    "arrival": ("arrival-time distribution (density, survival, CDF) by forward propagation", None, None),
+    "steady": ("stationary channel statistics <y^2>, p(y) from the (y, phi) reduction", None, None),
+    "mc": ("Langevin Monte Carlo of the delayed equations or a closure", None, None),
+    "validate": ("every closure vs delayed Monte Carlo and vs Monte Carlo of its own model",
+                 "For one parameter set: every applicable FPE closure (linear, self-consistent, coarse-grained; "
+                 "true-orientation for photon nudging) and the delayed Monte Carlo, as a table of MFPT, relative "
+                 "deviation from the delayed MC with its 95% CI and KS distance of the arrival-time distributions; "
+                 "each FPE solve is also checked against Monte Carlo of its own Markov model (same reflecting wall "
+                 "x_min).  --closure restricts the table to one closure.",
+                 "exit codes: 0 success; 2 bad input; 3 numerical failure, or (with --strict) an FPE solve that "
+                 "disagrees with Monte Carlo of its own Markov model by more than 4 standard errors"),
+    "sweep": ("parameter grid of FPE solves / Monte Carlo from a TOML [sweep] table",
+              "Runs every point of the grid in a TOML [sweep] table (lists or ranges {start, stop, num|step} over "
+              "any key) through the same solvers as mfpt/arrival/mc and writes one tidy CSV (OUT/sweep.csv, one row "
+              "per point).  Finished points are kept in OUT/points/, so rerunning the same command resumes a killed "
+              "sweep.  Flags override the file.",
+              "exit codes: 0 every point succeeded; 2 bad input (nothing run); 3 the table is complete but some "
+              "points failed (see their error column)"),
+}
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """The argument parser of the ``fpe`` command."""
-    parser = argparse.ArgumentParser(prog="fpe", description=DESCRIPTION,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    """The argument parser of the ``fpe`` command (the flags of the settings commands from the schema)."""
+    parser = _Parser(prog="fpe", description=DESCRIPTION, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--version", action="version", version=f"fpe-arrival {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
 
-    p = sub.add_parser("mfpt", help="mean arrival time from the adjoint equation",
-                       description="Mean arrival time (and higher moments) by one sparse adjoint solve per grid; "
-                       "three x-spacings give a Richardson-extrapolated value and an error estimate.")
-    _add_model_flags(p)
-    p.add_argument("--no-extrapolate", dest="extrapolate", action="store_false", default=None,
-                   help="solve on the finest grid only")
-    p.add_argument("--plane-transport", dest="plane_transport", choices=("auto", "faces", "lattice"),
-                   help="photon nudging on x,y,phi: (x, y) transport by face fluxes or by lattice jumps with "
-                        "little crosswind diffusion (and sliding at obstacles); auto (default): lattice with "
-                        "obstacles, faces otherwise")
-    _add_geometry_flags(p)
-    _add_output_flags(p)
-
-    p = sub.add_parser("arrival", help="arrival-time distribution (density, survival, CDF) by forward propagation")
-    _add_model_flags(p)
-    p.add_argument("--survival-tol", dest="survival_tol", type=float, help="stop when S(t) < this (1e-6)")
-    p.add_argument("--forward", choices=("generator", "split"),
-                   help="optical trap: adaptive BDF2 on the generator (default) or the semi-Lagrangian split "
-                        "solver that keeps the D_T = 0 arrival front sharp")
-    p.add_argument("--t-max", dest="t_max", type=float, help="latest time (delta)")
-    _add_geometry_flags(p)
-    _add_output_flags(p)
-
-    p = sub.add_parser("steady", help="stationary channel statistics <y^2>, p(y) from the (y, phi) reduction")
-    _add_model_flags(p)
-    _add_output_flags(p)
-
-    p = sub.add_parser("mc", help="Langevin Monte Carlo of the delayed equations or a closure")
-    _add_model_flags(p, mc=True)
-    _add_mc_flags(p)
-    _add_geometry_flags(p)
-    _add_output_flags(p)
+    for command, (summary, description, epilog) in _DESCRIPTIONS.items():
+        p = sub.add_parser(command, help=summary, description=description or summary, epilog=epilog)
+        _add_settings_flags(p, command)
 
     p = sub.add_parser("demo", help="the paper's optical-trap case: every closure vs delayed Monte Carlo")
     p.add_argument("--beta", type=float, default=10.0, help="feedback strength (default 10)")
@@ -153,51 +110,6 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="fpe-demo", help="output directory (default ./fpe-demo)")
     p.add_argument("--force", action="store_true", default=True, help=argparse.SUPPRESS)
     p.add_argument("--json", action="store_true", default=None, help="print the summary as JSON")
-
-    p = sub.add_parser("validate", help="every closure vs delayed Monte Carlo and vs Monte Carlo of its own model",
-                       description="For one parameter set: every applicable FPE closure (linear, self-consistent, "
-                       "coarse-grained; true-orientation for photon nudging) and the delayed Monte Carlo, as a table "
-                       "of MFPT, relative deviation from the delayed MC with its 95% CI and KS distance of the "
-                       "arrival-time distributions; each FPE solve is also checked against Monte Carlo of its own "
-                       "Markov model (same reflecting wall x_min).  --closure restricts the table to one closure.",
-                       epilog="exit codes: 0 success; 2 bad input; 3 numerical failure, or (with --strict) an FPE "
-                       "solve that disagrees with Monte Carlo of its own Markov model by more than 4 standard errors")
-    _add_model_flags(p)
-    g = p.add_argument_group("Monte Carlo")
-    g.add_argument("--n", type=int, help="particles per ensemble (default 2000)")
-    g.add_argument("--dt", type=float, help="time step (delta); delay/dt must be an integer (default 0.02)")
-    g.add_argument("--seed", type=int, help="root random seed of every ensemble (default 1)")
-    g.add_argument("--t-max", dest="t_max", type=float, help="censoring time (delta)")
-    g.add_argument("--clip", choices=("zero", "raise"), help="negative intensity: clip at 0 (default) or raise")
-    g.add_argument("--workers", type=int,
-                   help="worker processes per ensemble (default: the number of cores; results do not depend on it)")
-    p.add_argument("--strict", action="store_true", default=None,
-                   help="exit with code 3 if any FPE solve disagrees with Monte Carlo of its own Markov model "
-                   "by more than 4 standard errors")
-    p.add_argument("--quiet", action="store_true", default=None, help="no progress messages on stderr")
-    _add_output_flags(p)
-
-    p = sub.add_parser("sweep", help="parameter grid of FPE solves / Monte Carlo from a TOML [sweep] table",
-                       description="Runs every point of the grid in a TOML [sweep] table (lists or ranges "
-                       "{start, stop, num|step} over any key) through the same solvers as mfpt/arrival/mc and "
-                       "writes one tidy CSV (OUT/sweep.csv, one row per point).  Finished points are kept in "
-                       "OUT/points/, so rerunning the same command resumes a killed sweep.  Flags override the file.",
-                       epilog="exit codes: 0 every point succeeded; 2 bad input (nothing run); 3 the table is "
-                       "complete but some points failed (see their error column)")
-    p.add_argument("--scheduler", help="pool (default; pool:N workers), serial, local:N (dask LocalCluster) or a "
-                   "dask scheduler address tcp://HOST:PORT")
-    p.add_argument("--kind", choices=("mfpt", "arrival", "mc"), help="what each point computes (default mfpt)")
-    p.add_argument("--quiet", action="store_true", default=None, help="no progress bar")
-    _add_model_flags(p)
-    g = p.add_argument_group("Monte Carlo (kind = mc)")
-    g.add_argument("--dynamics", choices=("delayed", "small-delay", "self-consistent", "coarse-grained"),
-                   help="equations integrated (default delayed)")
-    g.add_argument("--orientation", choices=("estimated", "true"), help="nudging heading (default estimated)")
-    g.add_argument("--n", type=int, help="particles per point (default 10000)")
-    g.add_argument("--dt", type=float, help="time step (delta) (default 0.01)")
-    g.add_argument("--seed", type=int, help="root seed; point i uses SeedSequence(seed, spawn_key=(i,)) (default 1)")
-    g.add_argument("--t-max", dest="t_max", type=float, help="censoring time / latest time (delta)")
-    _add_output_flags(p)
 
     p = sub.add_parser("figures", help="the paper's figures and the diagnostic figures (PDF, PNG, caption)",
                        description="Builds fig_<label>.pdf/.png/.md/.json in --out: the paper's et, 2et, 3et, 3d, "
@@ -216,20 +128,13 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-MODEL_DEST = ("model", "rotation", "closure", "coords", "resolution", "beta", "v0", "eta0", "tau_r", "delay",
-              "d_trans", "L", "x_min", "phi0", "f0", "alpha0", "capture_radius", "outer_radius",
-              "outer_boundary")
-
-
-GEOMETRY_DEST = ("obstacle", "wall", "target")
-
-
-def _settings(args: argparse.Namespace, allowed: Sequence[str]) -> dict[str, Any]:
+def _settings(args: argparse.Namespace) -> dict[str, Any]:
+    """The merged settings of ``args.command``: package defaults < ``--config`` file < flags."""
     from fpe.app.config import load_config, merge_settings
+    from fpe.app.settings import keys_for
 
-    flags = {k: getattr(args, k) for k in allowed if hasattr(args, k)}
-    file_values = load_config(args.config, section=args.command, allowed=allowed) if getattr(
-        args, "config", None) else {}
+    flags = {k: getattr(args, k) for k in keys_for(args.command) if k != "config" and hasattr(args, k)}
+    file_values = load_config(args.config, section=args.command) if getattr(args, "config", None) else {}
     return merge_settings(file_values, flags)
 
 
@@ -258,8 +163,7 @@ def _finish(args: argparse.Namespace, settings: dict[str, Any], summary: dict[st
 
 def _cmd_mfpt(args: argparse.Namespace) -> int:
     start = time.perf_counter()
-    settings = _settings(args, (*MODEL_DEST, "extrapolate", "plane_transport", *GEOMETRY_DEST, "out", "force",
-                                "json"))
+    settings = _settings(args)
     from fpe.app.commands import solve_mfpt
 
     geometry = _geometry(settings)
@@ -288,8 +192,7 @@ def _cmd_mfpt(args: argparse.Namespace) -> int:
 
 def _cmd_arrival(args: argparse.Namespace) -> int:
     start = time.perf_counter()
-    settings = _settings(args, (*MODEL_DEST, "survival_tol", "t_max", "forward", *GEOMETRY_DEST, "out", "force",
-                                "json"))
+    settings = _settings(args)
     from fpe.app.commands import solve_arrival
 
     geometry = _geometry(settings)
@@ -321,7 +224,7 @@ def _cmd_arrival(args: argparse.Namespace) -> int:
 
 def _cmd_steady(args: argparse.Namespace) -> int:
     start = time.perf_counter()
-    settings = _settings(args, (*MODEL_DEST, "out", "force", "json"))
+    settings = _settings(args)
     from fpe.app.commands import solve_steady
 
     stats = solve_steady(settings)
@@ -343,8 +246,7 @@ def _cmd_steady(args: argparse.Namespace) -> int:
 
 def _cmd_mc(args: argparse.Namespace) -> int:
     start = time.perf_counter()
-    settings = _settings(args, (*MODEL_DEST, "dynamics", "orientation", "clip", "n", "dt", "seed", "t_max",
-                                "workers", "checkpoint", *GEOMETRY_DEST, "out", "force", "json"))
+    settings = _settings(args)
     from fpe.app.commands import run_monte_carlo
 
     geometry = _geometry(settings, mc=True)
@@ -356,7 +258,8 @@ def _cmd_mc(args: argparse.Namespace) -> int:
 
     if settings.get("workers") is None:
         settings["workers"] = default_workers()
-    with progress_bars(not (args.json or args.quiet)), use_backend(args.backend or "auto"):
+    with progress_bars(not (settings.get("json") or settings.get("quiet"))), \
+            use_backend(settings.get("backend") or "auto"):
         result = run_monte_carlo(settings)
     summary = result.to_dict()
 
@@ -432,8 +335,7 @@ def _geometry_mc(args: argparse.Namespace, settings: dict[str, Any], geometry: A
 
 def _cmd_validate(args: argparse.Namespace) -> int:
     start = time.perf_counter()
-    settings = _settings(args, (*MODEL_DEST, "n", "dt", "seed", "t_max", "clip", "workers", "strict", "quiet",
-                                "out", "force", "json"))
+    settings = _settings(args)
     from fpe.app.validate import format_table, run_validation, stderr_progress, write_tables
     from langevin_check.progress import progress_bars
     from langevin_check.runner import default_workers
@@ -452,10 +354,11 @@ def _cmd_validate(args: argparse.Namespace) -> int:
 
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
+    from fpe.app.settings import sweep_keys
     from fpe.app.sweep import format_summary, run_sweep
-    from fpe.app.sweep_grid import SWEEP_KEYS, load_sweep_config
+    from fpe.app.sweep_grid import load_sweep_config
 
-    flags = {k: getattr(args, k) for k in SWEEP_KEYS if getattr(args, k, None) is not None}
+    flags = {k: getattr(args, k) for k in sweep_keys() if getattr(args, k, None) is not None}
     spec = load_sweep_config(args.config, overrides=flags, force=bool(args.force))
     try:
         summary = run_sweep(spec, command_settings={**flags, "config": args.config})

@@ -13,126 +13,158 @@ from typing import Any
 import numpy as np
 
 from fpe.app.config import build_parameters
+from fpe.app.settings import KINDS, MODELS, check_models, default
 from fpe.engine.checks import require_choice
 from fpe.engine.errors import ParameterError
 
-__all__ = ["run_monte_carlo", "solve_arrival", "solve_mfpt", "solve_steady"]
+__all__ = ["check_point", "run_monte_carlo", "solve_arrival", "solve_mfpt", "solve_steady"]
 
 
-_ONLY_FOR = {
-    "optical-trap": ("beta", "eta0", "x_min", "closure", "rotation"),
-    "photon-nudging": ("f0", "alpha0", "capture_radius", "outer_radius", "outer_boundary", "orientation"),
-}
-
-
-def _model(settings: Mapping[str, Any]) -> str:
+def _model(settings: Mapping[str, Any], *, allowed: tuple[str, ...] = MODELS[:2]) -> str:
     """The model name, refusing settings that belong to another model (they would be silently ignored)."""
-    model = require_choice("model", settings.get("model") or "optical-trap",
-                           ("optical-trap", "photon-nudging", "free-abp"))
-    for owner, keys in _ONLY_FOR.items():
-        if owner == model:
-            continue
-        for key in keys:
-            if settings.get(key) is not None and not (model == "free-abp" and key == "rotation"):
-                raise ParameterError(key, settings[key], f"only with --model {owner}",
-                                     f"--model {model} does not use it; remove it")
+    model = require_choice("model", settings.get("model") or default("model"), allowed)
+    check_models(model, settings)
     return model
 
 
-def solve_mfpt(settings: Mapping[str, Any]) -> Any:
-    """MFPT of the configured model (a :class:`~fpe.models.solve.ModelMFPT` for both models)."""
+def _given(settings: Mapping[str, Any], key: str, context: str) -> Any:
+    # "is None", not "or": an explicit 0 must reach the validation, not become the default.
+    return default(key, context) if settings.get(key) is None else settings[key]
+
+
+def _fpe_options(settings: Mapping[str, Any], model: str) -> dict[str, Any]:
+    """Closure, coordinates, resolution and start orientation of an FPE solve (the defaults of the schema)."""
+    if model == "photon-nudging":
+        return {"coords": settings.get("coords") or default("coords", model),
+                "resolution": settings.get("resolution") or default("resolution")}
+    return {"closure": settings.get("closure") or default("closure"), "coords": settings.get("coords"),
+            "resolution": settings.get("resolution") or default("resolution"), "phi0": settings.get("phi0")}
+
+
+def _mfpt_call(settings: Mapping[str, Any]) -> tuple[Any, Any, dict[str, Any]]:
+    """(solver, parameters, keyword arguments) of ``solve_mfpt``, every input checked."""
     model = _model(settings)
     params = build_parameters(settings)
+    options = {**_fpe_options(settings, model), "extrapolate": settings.get("extrapolate", True) is not False}
     if model == "photon-nudging":
         from fpe.models.photon_nudging import photon_nudging_mfpt
 
-        if settings.get("phi0") is not None:
-            raise ParameterError("phi0", settings["phi0"], "not set for photon nudging",
-                                 "the nudging solves start with a uniform heading")
-        return photon_nudging_mfpt(params, coords=settings.get("coords") or "rho,chi",
-                                   resolution=settings.get("resolution") or "default",
-                                   extrapolate=settings.get("extrapolate", True) is not False,
-                                   plane_transport=settings.get("plane_transport") or "faces")
+        return photon_nudging_mfpt, params, {**options, "plane_transport": settings.get("plane_transport") or "faces"}
     if settings.get("plane_transport") not in (None, "faces"):
         raise ParameterError("plane_transport", settings["plane_transport"], "'faces' for the optical trap",
                              "the lattice jumps are for photon nudging on coords x,y,phi")
     from fpe.models.solve import optical_trap_mfpt
 
-    return optical_trap_mfpt(params, closure=settings.get("closure") or "linear", coords=settings.get("coords"),
-                             resolution=settings.get("resolution") or "default",
-                             extrapolate=settings.get("extrapolate", True) is not False,
-                             phi0=settings.get("phi0"))
+    return optical_trap_mfpt, params, options
+
+
+def solve_mfpt(settings: Mapping[str, Any]) -> Any:
+    """MFPT of the configured model (a :class:`~fpe.models.solve.ModelMFPT` for both models)."""
+    solver, params, options = _mfpt_call(settings)
+    return solver(params, **options)
+
+
+def _arrival_call(settings: Mapping[str, Any]) -> tuple[Any, Any, dict[str, Any]]:
+    """(solver, parameters, keyword arguments) of ``solve_arrival``, every input checked."""
+    model = _model(settings)
+    params = build_parameters(settings)
+    options = _fpe_options(settings, model)
+    for key in ("survival_tol", "t_max"):
+        if settings.get(key) is not None:
+            options[key] = settings[key]
+    if model == "photon-nudging":
+        from fpe.models.photon_nudging import photon_nudging_arrival
+
+        if settings.get("forward") not in (None, "generator"):
+            raise ParameterError("forward", settings["forward"], "'generator' for photon nudging",
+                                 "the split solver needs an x-velocity independent of x (optical trap)")
+        return photon_nudging_arrival, params, options
+    from fpe.models.solve import optical_trap_arrival
+
+    return optical_trap_arrival, params, {**options, "forward": settings.get("forward") or default("forward")}
 
 
 def solve_arrival(settings: Mapping[str, Any]) -> Any:
     """Arrival-time distribution of the configured model."""
-    model = _model(settings)
-    params = build_parameters(settings)
-    options: dict[str, Any] = {}
-    if settings.get("survival_tol") is not None:
-        options["survival_tol"] = settings["survival_tol"]
-    if settings.get("t_max") is not None:
-        options["t_max"] = settings["t_max"]
-    if model == "photon-nudging":
-        from fpe.models.photon_nudging import photon_nudging_arrival
-
-        if settings.get("phi0") is not None:
-            raise ParameterError("phi0", settings["phi0"], "not set for photon nudging",
-                                 "the nudging solves start with a uniform heading")
-        if settings.get("forward") not in (None, "generator"):
-            raise ParameterError("forward", settings["forward"], "'generator' for photon nudging",
-                                 "the split solver needs an x-velocity independent of x (optical trap)")
-
-        return photon_nudging_arrival(params, coords=settings.get("coords") or "rho,chi",
-                                      resolution=settings.get("resolution") or "default", **options)
-    from fpe.models.solve import optical_trap_arrival
-
-    return optical_trap_arrival(params, closure=settings.get("closure") or "linear", coords=settings.get("coords"),
-                                resolution=settings.get("resolution") or "default", phi0=settings.get("phi0"),
-                                forward=settings.get("forward") or "generator", **options)
+    solver, params, options = _arrival_call(settings)
+    return solver(params, **options)
 
 
 def solve_steady(settings: Mapping[str, Any]) -> Any:
     """Stationary channel statistics (optical trap, coords y,phi)."""
     if _model(settings) != "optical-trap":
         raise ParameterError("model", settings.get("model"), "'optical-trap' for fpe steady")
-    coords = settings.get("coords") or "y,phi"
+    coords = settings.get("coords") or default("coords", "steady")
     if coords != "y,phi":
         raise ParameterError("coords", coords, "'y,phi' for fpe steady")
     from fpe.models.solve import optical_trap_channel
 
-    return optical_trap_channel(build_parameters(settings), closure=settings.get("closure") or "linear",
-                                resolution=settings.get("resolution") or "default")
+    return optical_trap_channel(build_parameters(settings), closure=settings.get("closure") or default("closure"),
+                                resolution=settings.get("resolution") or default("resolution"))
+
+
+def _monte_carlo_call(settings: Mapping[str, Any]) -> tuple[str, Any, dict[str, Any]]:
+    """(``"free-abp"`` or the dynamics, parameters, keyword arguments of ``simulate_first_passage``)."""
+    model = _model(settings, allowed=MODELS)
+    params = build_parameters(settings)
+    dynamics = settings.get("dynamics") or default("dynamics")
+    common = {"n": _given(settings, "n", "mc"), "dt": _given(settings, "dt", "mc"),
+              "seed": _given(settings, "seed", "mc"), "t_max": settings.get("t_max"),
+              "workers": 1 if settings.get("workers") is None else settings["workers"],
+              "checkpoint_dir": settings.get("checkpoint"), "phi0": settings.get("phi0"),
+              "clip": _given(settings, "clip", "mc")}
+    if model == "free-abp":
+        if settings.get("dynamics") not in (None, "delayed"):
+            raise ParameterError("dynamics", settings["dynamics"], "not set for the free ABP",
+                                 "the free ABP has no feedback dynamics to choose")
+        if settings.get("t_max") is None:
+            raise ParameterError("t_max", None, "a final time > 0 for the free ABP", "e.g. --t-max 100")
+        return "free-abp", params, common
+    if model == "photon-nudging":
+        if dynamics != "delayed":
+            raise ParameterError("dynamics", dynamics, "'delayed' for photon nudging",
+                                 "choose the heading with --orientation estimated|true")
+        return "nudging", params, {**common, "orientation": settings.get("orientation") or default("orientation")}
+    if dynamics == "coarse-grained" and settings.get("phi0") is not None:
+        raise ParameterError("phi0", settings["phi0"], "not set with --dynamics coarse-grained",
+                             "the coarse-grained dynamics has no orientation (x only)")
+    return dynamics, params, {**common, "x_min": settings.get("x_min")}
 
 
 def run_monte_carlo(settings: Mapping[str, Any]) -> Any:
     """Langevin Monte Carlo of the configured model and dynamics (``MonteCarloResult``)."""
     from langevin_check import simulate_first_passage
 
-    model = _model(settings)
-    params = build_parameters(settings)
-    dynamics = settings.get("dynamics") or "delayed"
+    dynamics, params, options = _monte_carlo_call(settings)
+    if dynamics == "free-abp":
+        return _free_abp_monte_carlo(params, settings, options)
+    return simulate_first_passage(params, dynamics=dynamics, **options)
 
-    def given(key: str, default: Any) -> Any:
-        # "is None", not "or": an explicit 0 must reach the validation, not become the default.
-        return default if settings.get(key) is None else settings[key]
 
-    common = {"n": given("n", 10_000), "dt": given("dt", 0.01), "seed": given("seed", 1),
-              "t_max": settings.get("t_max"), "workers": given("workers", 1),
-              "checkpoint_dir": settings.get("checkpoint"), "phi0": settings.get("phi0"),
-              "clip": given("clip", "zero")}
-    if model == "free-abp" and settings.get("dynamics") not in (None, "delayed"):
-        raise ParameterError("dynamics", settings["dynamics"], "not set for the free ABP",
-                             "the free ABP has no feedback dynamics to choose")
-    if model == "free-abp":
-        return _free_abp_monte_carlo(params, settings, common)
-    if model == "photon-nudging":
-        if dynamics != "delayed":
-            raise ParameterError("dynamics", dynamics, "'delayed' for photon nudging",
-                                 "choose the heading with --orientation estimated|true")
-        return simulate_first_passage(params, dynamics="nudging",
-                                      orientation=settings.get("orientation") or "estimated", **common)
-    return simulate_first_passage(params, dynamics=dynamics, x_min=settings.get("x_min"), **common)
+def check_point(kind: str, settings: Mapping[str, Any]) -> None:
+    """Every input check of one ``kind`` ("mfpt", "arrival", "mc") without solving anything.
+
+    This is what a sweep runs on each grid point before the first solve, so a bad
+    value is exit code 2 with nothing computed.  Monte Carlo settings go through
+    :func:`langevin_check.config.make_config` (delay/dt integral, n, seed, ...).
+
+    Raises
+    ------
+    ParameterError
+        The first inadmissible setting.
+    """
+    require_choice("kind", kind, KINDS)
+    if kind == "mfpt":
+        _mfpt_call(settings)
+    elif kind == "arrival":
+        _arrival_call(settings)
+    else:
+        from langevin_check.config import make_config
+
+        dynamics, params, options = _monte_carlo_call(settings)
+        if dynamics != "free-abp":
+            kwargs = {k: v for k, v in options.items() if k not in ("workers", "checkpoint_dir")}
+            make_config(params, dynamics=dynamics, **kwargs)
 
 
 class FreeABPSummary:
@@ -161,8 +193,6 @@ def _free_abp_monte_carlo(params: Any, settings: Mapping[str, Any], common: Mapp
 
     from langevin_check import simulate_free_abp
 
-    if settings.get("t_max") is None:
-        raise ParameterError("t_max", None, "a final time > 0 for the free ABP", "e.g. --t-max 100")
     phi0 = 0.0 if settings.get("phi0") is None else float(settings["phi0"])
     start = time.perf_counter()
     moments = simulate_free_abp(params, n=common["n"], dt=common["dt"], t_max=float(settings["t_max"]),

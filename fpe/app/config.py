@@ -3,7 +3,8 @@
 Precedence: package defaults < ``--config`` file < command-line flags.  A TOML
 file holds the keys at top level or in a table named after the subcommand
 (``[mfpt]``, ``[mc]``, ...); an unknown key is an error naming the key and the
-nearest valid one.
+nearest valid one.  The keys, their types and choices come from the settings
+schema :mod:`fpe.app.settings`.
 """
 
 from __future__ import annotations
@@ -18,94 +19,110 @@ from pathlib import Path
 from typing import Any
 
 from fpe import __version__
+from fpe.app.settings import MODELS, SETTINGS, choices_for, default, keys_for
 from fpe.engine.checks import nearest_name, require_choice
 from fpe.engine.errors import ParameterError
 from fpe.engine.io import atomic_write_json
 
 __all__ = [
     "GEOMETRY_KEYS",
-    "KEY_TYPES",
-    "MC_KEYS",
-    "MODEL_KEYS",
-    "OUTPUT_KEYS",
     "build_geometry",
     "build_parameters",
+    "check_value",
     "load_config",
     "merge_settings",
     "prepare_output_dir",
     "provenance_record",
     "read_toml",
+    "validate_keys",
     "write_record",
 ]
 
-MODELS = ("optical-trap", "photon-nudging", "free-abp")
-
-#: Expected Python type of every configuration key (float keys accept ints).
-KEY_TYPES: dict[str, type | tuple[type, ...]] = {
-    "model": str, "rotation": str, "closure": str, "coords": str, "resolution": str,
-    "beta": float, "v0": float, "eta0": float, "tau_r": float, "delay": float, "d_trans": float,
-    "L": float, "x_min": float, "f0": float, "alpha0": float, "capture_radius": float,
-    "outer_radius": float, "outer_boundary": str, "phi0": float,
-    "dynamics": str, "orientation": str, "clip": str, "n": int, "dt": float, "seed": int,
-    "t_max": float, "workers": int, "checkpoint": str,
-    "out": str, "force": bool, "json": bool, "quiet": bool, "survival_tol": float, "forward": str,
-    "extrapolate": bool, "strict": bool, "scheduler": str, "kind": str, "plane_transport": str,
-    "obstacle": list, "wall": list, "target": list,
-}
 #: Shapes in the (x, y) plane (photon nudging on x,y,phi and its Monte Carlo): lists of "X,Y,R" / "X,Y,NX,NY".
-GEOMETRY_KEYS = ("obstacle", "wall", "target")
-MODEL_KEYS = ("model", "rotation", "closure", "coords", "resolution", "beta", "v0", "eta0", "tau_r",
-              "delay", "d_trans", "L", "x_min", "f0", "alpha0", "capture_radius", "outer_radius",
-              "outer_boundary", "phi0")
-MC_KEYS = ("dynamics", "orientation", "clip", "n", "dt", "seed", "t_max", "workers", "checkpoint")
-OUTPUT_KEYS = ("out", "force", "json", "quiet")
+GEOMETRY_KEYS = tuple(k for k, s in SETTINGS.items() if s.group == "geometry")
 
 
-def _check_type(key: str, value: Any) -> Any:
-    expected = KEY_TYPES[key]
+def check_value(key: str, value: Any, *, command: str | None = None) -> Any:
+    """``value`` converted to the schema type of ``key`` (float keys accept ints, int keys integral floats).
+
+    A string key with choices must be one of them (those of ``command`` when given).
+    Raises :class:`~fpe.engine.errors.ParameterError` naming the key.
+    """
+    expected = SETTINGS[key].type
     if expected is float and isinstance(value, int) and not isinstance(value, bool):
         return float(value)
     if expected is int and isinstance(value, float) and value.is_integer():
         return int(value)
     if not isinstance(value, expected) or (expected is not bool and isinstance(value, bool)):
-        name = expected.__name__ if isinstance(expected, type) else "/".join(t.__name__ for t in expected)
-        raise ParameterError(key, value, f"a {name}", "check the TOML value's type")
+        raise ParameterError(key, value, f"a {expected.__name__}", "check the TOML value's type")
+    choices = choices_for(key, command) if command else SETTINGS[key].choices
+    if choices is not None:
+        require_choice(key, value, choices)
     return value
 
 
-def validate_keys(values: Mapping[str, Any], allowed: Iterable[str], *, source: str) -> dict[str, Any]:
+def validate_keys(values: Mapping[str, Any], allowed: Iterable[str], *, source: str,
+                  command: str | None = None) -> dict[str, Any]:
     """Type-check ``values`` and refuse keys outside ``allowed`` (naming the nearest valid key)."""
     allowed = tuple(allowed)
     out: dict[str, Any] = {}
     for key, value in values.items():
         if key not in allowed:
             near = nearest_name(key, allowed)
-            raise ParameterError(f"{source} key", key, "one of " + ", ".join(sorted(allowed)),
-                                 f"did you mean {near!r}?" if near else "remove it")
-        out[key] = _check_type(key, value)
+            users = SETTINGS[key].commands if key in SETTINGS else ()
+            hint = (f"{key!r} is not used by fpe {command} (used by: {', '.join(users)})" if users and command
+                    else f"did you mean {near!r}?" if near else "remove it")
+            raise ParameterError(f"{source} key", key, "one of " + ", ".join(sorted(allowed)), hint)
+        out[key] = check_value(key, value, command=command)
     return out
 
 
 def read_toml(path: str | Path) -> dict[str, Any]:
-    """Parse a TOML file; a missing or malformed file is a ParameterError naming ``--config``."""
+    """Parse a TOML file; a missing, unreadable or malformed file is a ParameterError naming ``--config``."""
+    path = Path(path)
+    if path.is_dir():
+        raise ParameterError("--config", str(path), "a TOML file", "it is a directory")
     try:
-        return tomllib.loads(Path(path).read_text(encoding="utf-8"))
+        return tomllib.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise ParameterError("--config", str(path), "an existing TOML file") from None
+    except UnicodeDecodeError as exc:
+        raise ParameterError("--config", str(path), "a UTF-8 text file (TOML)",
+                             f"byte {exc.start} is not UTF-8: is it a binary file?") from None
+    except OSError as exc:
+        raise ParameterError("--config", str(path), "a readable TOML file", exc.strerror or str(exc)) from None
     except tomllib.TOMLDecodeError as exc:
         raise ParameterError("--config", str(path), "valid TOML", str(exc)) from None
 
 
-def load_config(path: str | Path, *, section: str, allowed: Iterable[str]) -> dict[str, Any]:
-    """Read a TOML run configuration, returning the validated keys of ``section`` (or top level)."""
-    data = read_toml(path)
+def section_values(data: Mapping[str, Any], section: str) -> dict[str, Any]:
+    """The top-level keys of a parsed TOML file merged with its table ``[section]``.
+
+    Other tables (``[mc]`` in a file read by ``fpe mfpt``) are skipped when
+    ``[section]`` exists and refused when it does not; a key set both at top
+    level and in ``[section]`` is refused (one of them would be ignored).
+    """
+    top = {k: v for k, v in data.items() if not isinstance(v, dict)}
     if section in data and isinstance(data[section], dict):
-        data = {**{k: v for k, v in data.items() if not isinstance(v, dict)}, **data[section]}
-    else:
-        tables = [k for k, v in data.items() if isinstance(v, dict)]
-        if tables:
-            raise ParameterError("--config table", tables[0], f"[{section}] or top-level keys")
-    return validate_keys(data, allowed, source="config")
+        table = data[section]
+        for key in table:
+            if key in top:
+                raise ParameterError("config key", key, f"set once: at top level or in [{section}]",
+                                     f"it is set in both (top level {top[key]!r}, [{section}] {table[key]!r})")
+        return {**top, **table}
+    tables = [k for k, v in data.items() if isinstance(v, dict)]
+    if tables:
+        raise ParameterError("--config table", tables[0], f"[{section}] or top-level keys")
+    return top
+
+
+def load_config(path: str | Path, *, section: str, allowed: Iterable[str] | None = None) -> dict[str, Any]:
+    """Read a TOML run configuration, returning the validated keys of ``section`` (or top level).
+
+    ``allowed`` defaults to the schema keys of the command ``section``.
+    """
+    allowed = keys_for(section, toml=True) if allowed is None else allowed
+    return validate_keys(section_values(read_toml(path), section), allowed, source="config", command=section)
 
 
 def merge_settings(file_values: Mapping[str, Any], flag_values: Mapping[str, Any]) -> dict[str, Any]:
@@ -116,22 +133,19 @@ def merge_settings(file_values: Mapping[str, Any], flag_values: Mapping[str, Any
 
 
 def build_parameters(settings: Mapping[str, Any]) -> Any:
-    """The validated parameter object of ``settings['model']`` (defaults from the dataclass)."""
+    """The validated parameter object of ``settings['model']`` (defaults from the dataclass).
+
+    Every schema key with a dataclass field of that model is passed (``alpha0``
+    as the field ``alpha0_deg``); the others are not model parameters.
+    """
     from fpe.models.parameters import FreeABPParameters, OpticalTrapParameters, PhotonNudgingParameters
 
-    model = require_choice("model", settings.get("model", "optical-trap"), MODELS)
-    pick = {k: settings[k] for k in settings if settings[k] is not None}
-    if model == "optical-trap":
-        names = ("beta", "v0", "eta0", "tau_r", "delay", "d_trans", "L", "x_min", "rotation")
-        return OpticalTrapParameters(**{k: pick[k] for k in names if k in pick})
-    if model == "photon-nudging":
-        names = ("v0", "f0", "tau_r", "delay", "d_trans", "L", "capture_radius", "outer_radius", "outer_boundary")
-        kwargs = {k: pick[k] for k in names if k in pick}
-        if "alpha0" in pick:
-            kwargs["alpha0_deg"] = pick["alpha0"]
-        return PhotonNudgingParameters(**kwargs)
-    names = ("v0", "tau_r", "d_trans", "rotation")
-    return FreeABPParameters(**{k: pick[k] for k in names if k in pick})
+    model = require_choice("model", settings.get("model") or default("model"), MODELS)
+    classes = {"optical-trap": OpticalTrapParameters, "photon-nudging": PhotonNudgingParameters,
+               "free-abp": FreeABPParameters}
+    kwargs = {SETTINGS[k].field: v for k, v in settings.items()
+              if v is not None and k in SETTINGS and SETTINGS[k].field and model in SETTINGS[k].models}
+    return classes[model](**kwargs)
 
 
 def _numbers(key: str, text: Any, count: int, example: str) -> tuple[float, ...]:

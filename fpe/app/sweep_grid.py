@@ -10,14 +10,15 @@ import hashlib
 import itertools
 import json
 import math
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from fpe.app.settings import KINDS, MAX_SWEEP_POINTS, SETTINGS, sweep_keys
+
 __all__ = [
     "KINDS",
-    "SWEEP_KEYS",
     "SweepSpec",
     "expand_grid",
     "load_sweep_config",
@@ -26,15 +27,9 @@ __all__ = [
     "point_seed",
 ]
 
-KINDS = ("mfpt", "arrival", "mc")
 BLAS_ENV = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
-#: Keys that take one value for the whole sweep (never a list or range).
-SCALAR_KEYS = ("seed", "out", "scheduler", "quiet")
-_MODEL_KEYS = ("model", "rotation", "closure", "coords", "resolution", "beta", "v0", "eta0", "tau_r", "delay",
-               "d_trans", "L", "x_min", "f0", "alpha0", "capture_radius", "outer_radius", "phi0")
-#: Keys of a ``[sweep]`` table.
-SWEEP_KEYS = ("kind", *_MODEL_KEYS, "extrapolate", "survival_tol", "t_max", "dynamics", "orientation", "clip", "n",
-              "dt", *SCALAR_KEYS)
+# The keys of a [sweep] table (axes and one-value keys) are those of the settings schema with a
+# ``sweep`` role: fpe.app.settings.sweep_keys().
 RANGE_FORMS = ("start", "stop", "num", "step")
 #: Per-kind result columns (in CSV order).
 RESULT_KEYS = {
@@ -52,9 +47,9 @@ TABLE = "sweep.csv"
 # --------------------------------------------------------------------------- configuration
 
 def _check_value(key: str, value: Any) -> Any:
-    from fpe.app.config import _check_type
+    from fpe.app.config import check_value
 
-    return _check_type(key, value)
+    return check_value(key, value, command="sweep")
 
 
 def _expand_range(key: str, spec: Mapping[str, Any]) -> list[Any]:
@@ -70,18 +65,22 @@ def _expand_range(key: str, spec: Mapping[str, Any]) -> list[Any]:
         raise ParameterError(key, dict(spec), "a range {start, stop, num} (linspace) or {start, stop, step}")
     start, stop = (_number(key, spec[k]) for k in ("start", "stop"))
     if "num" in spec:
-        num = spec["num"]
-        if isinstance(num, bool) or not isinstance(num, int) or num < 1:
-            raise ParameterError(f"{key}.num", num, "an integer >= 1")
-        values = [start] if num == 1 else [start + (stop - start) * i / (num - 1) for i in range(num)]
+        count = spec["num"]
+        if isinstance(count, bool) or not isinstance(count, int) or count < 1:
+            raise ParameterError(f"{key}.num", count, "an integer >= 1")
     else:
         step = _number(f"{key}.step", spec["step"])
         if step == 0 or (stop - start) * step < 0:
             raise ParameterError(f"{key}.step", step, "non-zero, pointing from start to stop")
         count = math.floor((stop - start) / step + 1e-9) + 1
+    # Counted before the values are built: a tiny step must be refused, not fill the memory.
+    if count > MAX_SWEEP_POINTS:
+        raise ParameterError(key, dict(spec), f"a range with at most {MAX_SWEEP_POINTS} values (this one has "
+                             f"{count:.3g})", "use a larger step or a smaller num")
+    if "num" in spec:
+        values = [start] if count == 1 else [start + (stop - start) * i / (count - 1) for i in range(count)]
+    else:
         values = [start + i * step for i in range(count)]
-    if not values or len(values) > 1_000_000:
-        raise ParameterError(key, dict(spec), "a range with 1 to 1e6 values")
     return [_check_value(key, _integral(v) if _wants_int(key) else v) for v in values]
 
 
@@ -94,9 +93,7 @@ def _number(key: str, value: Any) -> float:
 
 
 def _wants_int(key: str) -> bool:
-    from fpe.app.config import KEY_TYPES
-
-    return KEY_TYPES.get(key) is int
+    return SETTINGS[key].type is int
 
 
 def _integral(value: float) -> Any:
@@ -108,7 +105,7 @@ def _values(key: str, value: Any) -> list[Any] | Any:
     """A list of admissible values (swept key) or one value (fixed key)."""
     from fpe.engine.errors import ParameterError
 
-    if isinstance(value, (list, dict)) and key in SCALAR_KEYS:
+    if isinstance(value, (list, dict)) and key in sweep_keys(scalar=True):
         raise ParameterError(key, value, "a single value (not a list or range)",
                              "the root seed of the whole sweep" if key == "seed" else "")
     if isinstance(value, list):
@@ -164,14 +161,22 @@ def load_sweep_config(path: str | Path | None, *, overrides: Mapping[str, Any] |
 
     data = read_toml(path)
     if isinstance(data.get("sweep"), dict):
-        data = {**{k: v for k, v in data.items() if k != "sweep"}, **data["sweep"]}
+        table = data.pop("sweep")
+        for key in table:
+            if key in data:  # one of the two values would be ignored
+                raise ParameterError("config key", key, "set once: at top level or in [sweep]",
+                                     f"it is set in both (top level {data[key]!r}, [sweep] {table[key]!r})")
+        data.update(table)
+    keys = sweep_keys()
     for key in data:
-        if key not in SWEEP_KEYS:
-            near = nearest_name(key, SWEEP_KEYS)
+        if key not in keys:
+            near = nearest_name(key, keys)
             if isinstance(data[key], dict) and near is None:
                 raise ParameterError("config table", key, "[sweep]")
-            raise ParameterError("sweep key", key, "one of " + ", ".join(sorted(SWEEP_KEYS)),
-                                 f"did you mean {near!r}?" if near else "remove it")
+            users = SETTINGS[key].commands if key in SETTINGS else ()
+            hint = (f"did you mean {near!r}?" if near and not users else
+                    f"{key!r} is not a sweep key (used by: {', '.join(users)})" if users else "remove it")
+            raise ParameterError("sweep key", key, "one of " + ", ".join(sorted(keys)), hint)
     merged: dict[str, Any] = {k: _values(k, v) for k, v in data.items()}
     for key, value in (overrides or {}).items():
         if value is not None:
@@ -184,6 +189,11 @@ def load_sweep_config(path: str | Path | None, *, overrides: Mapping[str, Any] |
     merged.setdefault("kind", "mfpt")
     axes = {k: v for k, v in merged.items() if isinstance(v, list)}
     fixed = {k: v for k, v in merged.items() if not isinstance(v, list)}
+    size = math.prod(len(v) for v in axes.values())
+    if size > MAX_SWEEP_POINTS:
+        shape = " x ".join(f"{len(v)} {k}" for k, v in axes.items())
+        raise ParameterError("sweep grid", f"{size:.3g} points ({shape})", f"at most {MAX_SWEEP_POINTS} points",
+                             "split the sweep or use fewer values per axis")
     spec = SweepSpec(fixed=fixed, axes=axes, root_seed=root_seed, out=out, scheduler=scheduler, quiet=quiet,
                      force=force)
     parse_scheduler(scheduler)
@@ -191,25 +201,25 @@ def load_sweep_config(path: str | Path | None, *, overrides: Mapping[str, Any] |
     return spec
 
 
-def _prevalidate(points: Iterable[Mapping[str, Any]]) -> None:
-    """Refuse a grid with an inadmissible value before any work is scheduled (exit code 2)."""
-    from fpe.app.config import build_parameters
-    from fpe.engine.checks import require_choice
+def _prevalidate(points: Sequence[Mapping[str, Any]]) -> None:
+    """Refuse a grid with an inadmissible value before any work is scheduled (exit code 2).
 
-    choices = {"kind": KINDS, "model": ("optical-trap", "photon-nudging"), "rotation": ("2d", "3d"),
-               "closure": ("linear", "self-consistent", "coarse-grained"),
-               "resolution": ("coarse", "default", "fine"), "clip": ("zero", "raise"),
-               "dynamics": ("delayed", "small-delay", "self-consistent", "coarse-grained"),
-               "orientation": ("estimated", "true")}
+    Every distinct point goes through all the input checks of its kind
+    (:func:`fpe.app.commands.check_point`: the model's parameters, the keys of
+    another model, delay/dt for the Monte Carlo, ...); a key that no kind of
+    the sweep uses is refused rather than ignored.
+    """
+    from fpe.app.commands import check_point
+    from fpe.app.settings import check_commands
+
+    kinds = sorted({p["kind"] for p in points})
     seen: set[str] = set()
     for point in points:
-        for key, allowed in choices.items():
-            if point.get(key) is not None:
-                require_choice(key, point[key], allowed)
+        check_commands("sweep", point, kinds=kinds)
         signature = json.dumps(point, sort_keys=True, default=str)
         if signature not in seen:
             seen.add(signature)
-            build_parameters(point)
+            check_point(point["kind"], {k: v for k, v in point.items() if k != "kind"})
 
 
 # --------------------------------------------------------------------------- points

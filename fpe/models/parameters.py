@@ -13,7 +13,7 @@ D_R = 1/(2 tau_r) for spherical (3d) rotation (eq. ``eq:3D``).
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from typing import Any, Literal
 
 from fpe.engine.checks import (
@@ -47,6 +47,31 @@ def rotational_diffusion(tau_r: float, rotation: str) -> float:
     """
     require_choice("rotation", rotation, ROTATIONS)
     return 1.0 / tau_r if rotation == "2d" else 1.0 / (2.0 * tau_r)
+
+
+def _meta(unit: str, help: str, allowed: str, *, key: str | None = None,
+          choices: tuple[str, ...] | None = None) -> dict[str, Any]:
+    """Field metadata read by the settings schema (:mod:`fpe.app.settings`).
+
+    ``unit`` is the unit of the settings key (which is ``key`` when the key and
+    the field name differ, e.g. ``alpha0`` for the field ``alpha0_deg``),
+    ``allowed`` the admissible range as text, ``help`` one line for ``--help``
+    and the docs.
+    """
+    meta: dict[str, Any] = {"unit": unit, "help": help, "allowed": allowed}
+    if key is not None:
+        meta["key"] = key
+    if choices is not None:
+        meta["choices"] = choices
+    return meta
+
+
+_V0 = _meta("sigma/delta", "motility (bare speed)", "> 0")
+_TAU_R = _meta("delta", "rotational relaxation time tau_R", "> 0")
+_DELAY = _meta("delta", "feedback delay delta", "> 0")
+_D_TRANS = _meta("sigma^2/delta", "translational diffusion D_T", ">= 0")
+_ROTATION = _meta("", "disk-like (2d) or spherical (3d) rotational noise", "2d, 3d", choices=ROTATIONS)
+_L = _meta("sigma", "distance from the start to the target", "> 0")
 
 
 def _common_checks(obj: Any) -> None:
@@ -84,15 +109,15 @@ class OpticalTrapParameters:
         Disk-like or spherical rotational noise.
     """
 
-    beta: float = 10.0
-    v0: float = 1.0
-    eta0: float = 0.1
-    tau_r: float = 65.0
-    delay: float = 1.0
-    d_trans: float = 0.0
-    L: float = 1000.0
-    x_min: float = -100.0
-    rotation: Rotation = "2d"
+    beta: float = field(default=10.0, metadata=_meta("1/sigma", "feedback strength beta", ">= 0"))
+    v0: float = field(default=1.0, metadata=_V0)
+    eta0: float = field(default=0.1, metadata=_meta("1/delta", "bare trap stiffness eta0", ">= 0"))
+    tau_r: float = field(default=65.0, metadata=_TAU_R)
+    delay: float = field(default=1.0, metadata=_DELAY)
+    d_trans: float = field(default=0.0, metadata=_D_TRANS)
+    L: float = field(default=1000.0, metadata=_L)
+    x_min: float = field(default=-100.0, metadata=_meta("sigma", "reflecting wall behind the start", "< 0"))
+    rotation: Rotation = field(default="2d", metadata=_ROTATION)
 
     def __post_init__(self) -> None:
         _common_checks(self)
@@ -135,7 +160,7 @@ class PhotonNudgingParameters:
     f0 : float
         Motility boost f0 >= 0: v = v0 (1 + f0 (alpha0 - alpha)/alpha0) for alpha < alpha0.
     alpha0_deg : float
-        Cut-off angle alpha0 in degrees, in (0, 180].
+        Cut-off angle alpha0 in degrees, in (0, 180] (settings key ``alpha0``; radians: :attr:`alpha0_rad`).
     tau_r : float
         Rotational relaxation time (delta), > 0.
     delay : float
@@ -158,17 +183,22 @@ class PhotonNudgingParameters:
         Only disk-like rotation is modelled for nudging.
     """
 
-    v0: float = 0.1
-    f0: float = 7.0
-    alpha0_deg: float = 30.0
-    tau_r: float = 65.0
-    delay: float = 1.0
-    d_trans: float = 0.0
-    L: float = 20.0
-    capture_radius: float = 1.0
-    outer_radius: float | None = None
-    outer_boundary: str = "reflecting"
-    rotation: Rotation = "2d"
+    v0: float = field(default=0.1, metadata=_V0)
+    f0: float = field(default=7.0, metadata=_meta("1", "motility boost f0 below the cut-off angle", ">= 0"))
+    alpha0_deg: float = field(default=30.0, metadata=_meta("degrees", "cut-off angle alpha0", "(0, 180]",
+                                                           key="alpha0"))
+    tau_r: float = field(default=65.0, metadata=_TAU_R)
+    delay: float = field(default=1.0, metadata=_DELAY)
+    d_trans: float = field(default=0.0, metadata=_D_TRANS)
+    L: float = field(default=20.0, metadata=_L)
+    capture_radius: float = field(default=1.0, metadata=_meta("sigma", "radius R_c of the absorbing target disk",
+                                                              "> 0, < L"))
+    outer_radius: float | None = field(default=None, metadata=_meta(
+        "sigma", "distance of the outer circle from the target (unset: the solver's default domain)", "> L"))
+    outer_boundary: str = field(default="reflecting", metadata=_meta(
+        "", "what the outer circle does: reflect, or absorb into a second sink 'outer'", "reflecting, absorbing",
+        choices=("reflecting", "absorbing")))
+    rotation: Rotation = field(default="2d", metadata=_ROTATION)
 
     def __post_init__(self) -> None:
         _common_checks(self)
@@ -194,9 +224,14 @@ class PhotonNudgingParameters:
         return 1.0 / self.tau_r
 
     @property
-    def alpha0(self) -> float:
-        """Cut-off angle in radians."""
+    def alpha0_rad(self) -> float:
+        """Cut-off angle alpha0 in radians (the field ``alpha0_deg`` and the settings key ``alpha0`` are degrees)."""
         return math.radians(self.alpha0_deg)
+
+    @property
+    def alpha0(self) -> float:
+        """Cut-off angle in radians; the same as :attr:`alpha0_rad` (prefer that name, it says the unit)."""
+        return self.alpha0_rad
 
     @property
     def effective_outer_radius(self) -> float:
@@ -210,7 +245,8 @@ class PhotonNudgingParameters:
         import numpy as np
 
         alpha = np.asarray(alpha, dtype=float)
-        boost = np.where(alpha < self.alpha0, self.f0 * (self.alpha0 - alpha) / self.alpha0, 0.0)
+        alpha0 = self.alpha0_rad
+        boost = np.where(alpha < alpha0, self.f0 * (alpha0 - alpha) / alpha0, 0.0)
         return self.v0 * (1.0 + boost)
 
     def replace(self, **changes: Any) -> PhotonNudgingParameters:
@@ -239,10 +275,10 @@ class FreeABPParameters:
         Disk-like or spherical rotation.
     """
 
-    v0: float = 1.0
-    tau_r: float = 65.0
-    d_trans: float = 0.0
-    rotation: Rotation = "2d"
+    v0: float = field(default=1.0, metadata=_V0)
+    tau_r: float = field(default=65.0, metadata=_TAU_R)
+    d_trans: float = field(default=0.0, metadata=_D_TRANS)
+    rotation: Rotation = field(default="2d", metadata=_ROTATION)
 
     def __post_init__(self) -> None:
         _common_checks(self)
