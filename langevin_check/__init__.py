@@ -14,7 +14,7 @@ dt_convergence, statistics
     Weak-order checks, bootstrap intervals, KS comparison with ``fpe`` distributions.
 """
 
-from .config import CLIP_POLICIES, DYNAMICS, NUDGING_ORIENTATIONS, steps_per_delay
+from .config import CLIP_POLICIES, DYNAMICS, NO_WALL, NUDGING_ORIENTATIONS, steps_per_delay
 from .free_abp import FreeABPMoments, simulate_free_abp
 from .result import MonteCarloResult, Trajectories
 from .runner import dt_convergence, record_trajectories, simulate_first_passage
@@ -30,6 +30,7 @@ from .statistics import (
 __all__ = [
     "CLIP_POLICIES",
     "DYNAMICS",
+    "NO_WALL",
     "NUDGING_ORIENTATIONS",
     "FreeABPMoments",
     "MonteCarloResult",

@@ -24,6 +24,7 @@ from fpe.engine.checks import (
     require_real,
 )
 from fpe.engine.errors import ParameterError
+from fpe.models.dynamics import DYNAMICS_ALIASES, canonical_dynamics
 from fpe.models.parameters import (
     FreeABPParameters,
     OpticalTrapParameters,
@@ -34,20 +35,25 @@ __all__ = [
     "CLIP_POLICIES",
     "DEFAULT_CHUNK_SIZE",
     "DYNAMICS",
+    "NO_WALL",
     "NUDGING_ORIENTATIONS",
     "SimulationConfig",
     "make_config",
     "steps_per_delay",
 ]
 
-#: Dynamics names accepted by :func:`langevin_check.simulate_first_passage`.
-DYNAMICS = ("delayed", "small-delay", "self-consistent", "coarse-grained", "nudging")
+#: Dynamics names of :func:`langevin_check.simulate_first_passage`: the delayed equations, and the
+#: Markov models of :mod:`fpe.models.dynamics` under their canonical (FPE closure) names.  The old
+#: name ``"small-delay"`` (= ``"linear"``) is still accepted, with a DeprecationWarning.
+DYNAMICS = ("delayed", "linear", "self-consistent", "coarse-grained", "nudging")
 #: Intensity-positivity policies: clip 1 + beta*Dx at zero, or raise.
 CLIP_POLICIES = ("zero", "raise")
 #: Orientation used by the photon-nudging controller.
 NUDGING_ORIENTATIONS = ("estimated", "true")
-#: Closure law of :mod:`fpe.models.closures` behind each Markov dynamics name.
-CLOSURE_OF_DYNAMICS = {"small-delay": "linear", "self-consistent": "self-consistent"}
+#: Closure law of :mod:`fpe.models.closures` behind each Markov closure dynamics (the same name).
+CLOSURE_OF_DYNAMICS = {"linear": "linear", "self-consistent": "self-consistent"}
+#: ``x_min=NO_WALL`` runs the trap dynamics without a wall (the default is the model's ``params.x_min``).
+NO_WALL = -math.inf
 
 #: Default particles per chunk: small enough that n = 1000 splits into 2 chunks (two workers) and
 #: n = 1e4 into 20 that balance over 1, 2, 4 or 5 workers; a worker runs its chunks side by side.
@@ -115,7 +121,8 @@ class SimulationConfig:
     t_max : float or None
         Censoring time (delta); ``None`` runs until every particle arrived.
     x_min : float or None
-        Reflecting wall position (sigma) for the trap dynamics; ``None`` = no wall.
+        Reflecting wall position (sigma) of the trap dynamics, by default the
+        model's ``params.x_min`` (the Fokker--Planck wall); ``None`` = no wall.
     chunk_size : int
         Particles per independent chunk (fixes the random streams).
     slots : int
@@ -186,6 +193,40 @@ def _require_seed(seed: Any) -> int:
     return seed
 
 
+_INFINITE_HINT = (
+    "beta = 0 gives no mean drift to the target and there is no wall (x_min = NO_WALL): the mean "
+    "first-passage time is infinite and the run would not end; give t_max (a censored, restricted "
+    "mean) or a finite x_min",
+    "f0 = 0 without an outer circle is a free ABP in the open plane: the mean capture time is infinite "
+    "and the run would not end; give t_max (a censored, restricted mean) or params.outer_radius",
+)
+
+
+def _wall(params: OpticalTrapParameters, x_min: float | None) -> tuple[OpticalTrapParameters, float | None]:
+    """The trap's parameters and Monte Carlo wall: the model's x_min by default, NO_WALL -> None."""
+    if x_min is None:
+        return params, params.x_min
+    if x_min == NO_WALL:
+        return params, None
+    x_min = require_real("x_min", x_min)
+    if x_min >= 0.0:
+        raise ParameterError("x_min", x_min, "< 0, None (the model's wall) or NO_WALL",
+                             "the start x = 0 must lie inside the wall")
+    return (params if x_min == params.x_min else params.replace(x_min=x_min)), x_min
+
+
+def _mfpt_infinite(params: Any, dynamics: str, x_min: float | None) -> bool:
+    """True where no particle is pushed to the target and nothing confines it: the MFPT is infinite.
+
+    The trap without a wall at beta = 0 is an unbiased walk in x (every closure's mean x-velocity
+    is 0), and nudging with f0 = 0 and no outer circle is a free ABP in the plane (recurrent, with
+    an infinite mean return time).
+    """
+    if dynamics == "nudging":
+        return params.f0 == 0.0 and params.outer_radius is None
+    return x_min is None and params.beta == 0.0
+
+
 def make_config(
     params: Any,
     *,
@@ -203,8 +244,16 @@ def make_config(
     record: int = 0,
     stride: int = 1,
 ) -> SimulationConfig:
-    """Validate the keyword configuration of a run (see ``simulate_first_passage``)."""
-    require_choice("dynamics", dynamics, DYNAMICS)
+    """Validate the keyword configuration of a run (see ``simulate_first_passage``).
+
+    ``x_min=None`` means the model's wall ``params.x_min`` (the one the
+    Fokker--Planck solves use); another value replaces it in ``params`` too, so the
+    run's parameters describe the problem solved; :data:`NO_WALL` removes the wall.
+    A run whose MFPT is infinite (no wall and no drift to the target) needs a
+    ``t_max`` and is refused without one.
+    """
+    require_choice("dynamics", dynamics, (*DYNAMICS, *DYNAMICS_ALIASES))
+    dynamics = canonical_dynamics(dynamics)
     if dynamics == "nudging":
         if not isinstance(params, PhotonNudgingParameters):
             raise ParameterError("params", type(params).__name__, "PhotonNudgingParameters",
@@ -230,11 +279,8 @@ def make_config(
     seed = _require_seed(seed)
     if t_max is not None:
         t_max = require_positive("t_max", t_max, hint="censoring time in delta, or None")
-    if x_min is not None:
-        x_min = require_real("x_min", x_min)
-        if x_min >= 0.0:
-            raise ParameterError("x_min", x_min, "< 0 or None",
-                                 "the start x = 0 must lie inside the wall")
+    if dynamics != "nudging":
+        params, x_min = _wall(params, x_min)
     chunk_size = require_positive_int("chunk_size", chunk_size)
     slots = chunk_size if slots is None else require_positive_int("slots", slots)
     if slots > chunk_size:
@@ -247,6 +293,9 @@ def make_config(
         raise ParameterError("record", record, f"<= min(n, slots) = {min(n, slots)}",
                              "trajectories are recorded from the first slots of the first chunk only")
     stride = require_positive_int("stride", stride)
+    if t_max is None and _mfpt_infinite(params, dynamics, x_min):
+        raise ParameterError("t_max", None, "a censoring time > 0 for this run",
+                             _INFINITE_HINT[dynamics == "nudging"])
     config = SimulationConfig(
         params=params, dynamics=dynamics, orientation=orientation, clip=clip, n=n, dt=dt,
         seed=seed, t_max=t_max, x_min=x_min, chunk_size=chunk_size, slots=slots, phi0=phi0,

@@ -28,6 +28,8 @@ from pathlib import Path
 
 import numpy as np
 
+from fpe.models import kinematics
+
 from . import physics
 
 __all__ = ["BACKENDS", "compiled", "numba_available", "resolve_backend", "use_backend"]
@@ -374,10 +376,11 @@ def compiled() -> dict:
     import numba
 
     # numba's on-disk cache checks only the file of the cached function, not the
-    # formulas it inlines from physics.py; skip the cache while physics.py is newer
+    # formulas it inlines from physics.py and fpe.models.kinematics; skip the cache while either is newer
     # (by more than the few seconds an installer takes to write both files).
     here = Path(__file__)
-    cache = (here.parent / "physics.py").stat().st_mtime <= here.stat().st_mtime + 5.0
+    sources = (here.parent / "physics.py", Path(kinematics.__file__))
+    cache = max(p.stat().st_mtime for p in sources) <= here.stat().st_mtime + 5.0
     namespace = globals()
     for name in _FORMULAS:
         namespace[f"_{name}"] = numba.njit(cache=cache)(getattr(physics, name))

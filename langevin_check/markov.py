@@ -1,6 +1,6 @@
 r"""Markov (no history) optical-trap models: the closures of :mod:`fpe.models.closures`.
 
-Small-delay (paper eq. ``fl``, closure ``"linear"``) and self-consistent closure
+Linear (paper eq. ``fl``, the small-delay expansion; old name ``"small-delay"``) and self-consistent closure
     Ito equations, e_x = cos phi (2d) or the x-component of e on the sphere (3d),
 
     .. math::
@@ -9,10 +9,12 @@ Small-delay (paper eq. ``fl``, closure ``"linear"``) and self-consistent closure
         \dot y &= I(e_x)\,(v_0 e_y - \eta_0 y) + c(e_x)\,(v_0 e_y - \eta_0 y)\,\xi_x
                   + \sqrt{2 D_T}\,\xi_y,
 
-    with g, n, I, c taken from :func:`fpe.models.closures.closure_law` (never
-    re-derived here).  For the small-delay closure I = 1 + beta delta v0 e_x is
-    negative whenever beta delta v0 e_x < -1; the clip policy is applied to this
-    factor (the y-trap would otherwise become repulsive and y run away).  The
+    the SDE of :func:`fpe.models.dynamics.optical_trap_sde` (g, n, I, c from
+    :func:`fpe.models.closures.closure_law`), the same one the Fokker--Planck
+    models are derived from (never re-derived here).  For the linear closure
+    I = 1 + beta delta v0 e_x is negative whenever beta delta v0 e_x < -1; the
+    model's drift uses max(I, 0) (the y-trap would otherwise become repulsive and
+    y run away), and the clip policy counts or refuses those steps.  The
     self-consistent closure has I > 0 by construction; the particle-steps at
     which its quadratic has no real root are counted (``breakdown_steps``).
 
@@ -30,12 +32,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from fpe.models.closures import (
-    closure_law,
-    coarse_grained_diffusion,
-    coarse_grained_drift,
-    self_consistent_breakdown,
-)
+from fpe.models.closures import coarse_grained_diffusion, coarse_grained_drift, self_consistent_breakdown
+from fpe.models.dynamics import optical_trap_sde
 from fpe.models.parameters import OpticalTrapParameters
 
 from .line_target import LineTargetModel
@@ -67,37 +65,49 @@ class ClosureTrap(LineTargetModel):
         super().__init__(width=width, dt=dt, target=params.L, clip=clip, x_min=x_min,
                          orientation=orientation, initial=initial)
         self.params = params
-        self.law = closure_law(closure, params)
+        self.sde = optical_trap_sde(params, closure)
         self.count_breakdown = closure == "self-consistent"
         self.noisy = params.d_trans > 0.0
         self.rotation_rows = orientation.noise_rows
         self.noise_rows = self.rotation_rows + (2 if self.noisy else 0)
         self.sqrt_dt = np.sqrt(dt)
-        self.y_noise_amplitude = np.sqrt(2.0 * params.d_trans * dt)
 
     def step(self, z: np.ndarray, step: int, table) -> None:
-        """One Ito Euler--Maruyama step of the closure equations; sets the bridge variance n(e_x)^2 dt."""
-        law, p, dt = self.law, self.params, self.dt
+        """One Ito Euler--Maruyama step of the closure's SDE; sets the bridge variance (sigma sigma^T)_xx dt.
+
+        q += A(q) dt + sigma(q) sqrt(dt) z with A, sigma of
+        :func:`fpe.models.dynamics.optical_trap_sde` (the drift clips the intensity
+        at 0; here the steps with I < 0 are counted, or refused with ``clip="raise"``).
+        """
+        sde, dt = self.sde, self.dt
         ex, ey = self.orientation.ex, self.orientation.ey
         self.x_old = self.x
-        intensity = self.clip_intensity(law.intensity(ex), table)
+        self.clip_intensity(sde.intensity(ex), table)
         if self.count_breakdown:
-            broken = self_consistent_breakdown(ex, p) & table.active
+            broken = self_consistent_breakdown(ex, self.params) & table.active
             table.counts[:, 2] += np.bincount(table.chunk[broken], minlength=table.counts.shape[0])
-        force = p.v0 * ey - p.eta0 * self.y
-        dx = law.x_velocity(ex) * dt
-        dy = intensity * force * dt
+        a_x, a_y = sde.drift(self.x, self.y, ex, ey)
+        dx = a_x * dt
+        dy = a_y * dt
         if self.noisy:
             r = self.rotation_rows
-            amplitude = law.x_noise(ex)
-            kick = z[r] * self.sqrt_dt
-            dx += amplitude * kick
-            dy += law.y_intensity_noise(ex) * force * kick + self.y_noise_amplitude * z[r + 1]
-            self.variance = amplitude * amplitude * dt
+            sigma = sde.noise(self.x, self.y, ex, ey)
+            kicks = (z[r] * self.sqrt_dt, z[r + 1] * self.sqrt_dt)
+            dx = _add_noise(dx, sigma, 0, kicks)
+            dy = _add_noise(dy, sigma, 1, kicks)
+            self.variance = (sigma.get((0, 0), 0.0) ** 2 + sigma.get((0, 1), 0.0) ** 2) * dt
         self.x = self.x + dx
         self.y = self.y + dy
         self.orientation.advance(z[: self.rotation_rows], step)
         self.apply_wall(noisy=self.noisy)
+
+
+def _add_noise(increment, sigma, row: int, kicks):
+    """increment + sum_k sigma[row, k] kick_k over the non-zero entries (k = 0: W_x, 1: W_y)."""
+    for k, kick in enumerate(kicks):
+        if (row, k) in sigma:
+            increment = increment + sigma[(row, k)] * kick
+    return increment
 
 
 class CoarseGrainedTrap(LineTargetModel):

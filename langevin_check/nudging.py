@@ -8,13 +8,16 @@ Paper eqs. ``vectors``, ``alpa``, ``hvectors``, ``velot``, ``1p``:
     \dot y = v(\alpha)\sin\phi + \sqrt{2D_T}\,\xi_{T,y},\quad
     \dot\phi = \sqrt{2 D_R}\,\xi_R,
 
-with v = :func:`~langevin_check.physics.nudging_motility` (equal to
-``params.motility``) at alpha = :func:`~langevin_check.physics.heading_angle` and alpha the angle between the heading
+with v = :func:`~fpe.models.kinematics.nudging_motility` (the formula behind
+``params.motility`` and the Fokker--Planck model) at alpha =
+:func:`~fpe.models.kinematics.heading_angle`, the angle between the heading
 estimate and r_T = (L - x, -y):
 
 * ``orientation="estimated"``: the heading is p = r(t) - r(t - delta), read
   from exact ring buffers of m = delta/dt past positions (x and y);
-* ``orientation="true"``: the heading is e = (cos phi, sin phi).
+* ``orientation="true"``: the heading is e = (cos phi, sin phi); this is the
+  Markov model :func:`fpe.models.dynamics.photon_nudging_sde` that the
+  Fokker--Planck solves use, integrated by Euler--Maruyama.
 
 While |p| = 0 the angle is undefined and the laser gives no boost, v = v0
 (f = 0).  This happens at the start: the history is r(t <= 0) = r(0) = (0, 0),

@@ -9,8 +9,10 @@ scalars and on arrays:
 * the compiled backend (:mod:`langevin_check.kernels`) compiles the *same*
   Python function with ``numba.njit`` and calls it per particle.
 
-Control flow (which rows a wall or an arrival applies to) stays with the
-caller; the formulas do not.  The functions do not call each other, so that
+The formulas that the Fokker--Planck models share (the nudging motility and
+heading angle, the trap's y-force) live in :mod:`fpe.models.kinematics` and
+are re-exported here.  Control flow (which rows a wall or an arrival applies
+to) stays with the caller; the formulas do not.  The functions do not call each other, so that
 each compiles on its own.  Because the two backends evaluate the same
 expressions in the same order, +, -, *, / and sqrt agree bit for bit;
 ``cos``/``sin`` agree on x86-64 glibc (numpy calls libm for float64), while
@@ -24,6 +26,10 @@ by the time step.
 from __future__ import annotations
 
 import numpy as np
+
+# Written once in the physics layer, used there by the Fokker--Planck models; re-exported
+# here so that the kernels compile them with the other formulas.
+from fpe.models.kinematics import heading_angle, nudging_motility
 
 __all__ = [
     "BRIDGE_REACH",
@@ -150,29 +156,6 @@ def bridge_uniform(key, particle, age):
     z = (z ^ (z >> _S27)) * _MIX2
     z = z ^ (z >> _S31)
     return np.float64(z >> _S11) * (1.0 / 9007199254740992.0)
-
-
-def nudging_motility(alpha, v0, f0, alpha0):
-    """Motility v(alpha) = v0 (1 + f0 max(alpha0 - alpha, 0) / alpha0) of eq. ``velot`` (alpha in rad).
-
-    Equal to :meth:`fpe.models.parameters.PhotonNudgingParameters.motility`
-    (tests/test_langevin_kernels.py checks it at random angles).
-    """
-    return v0 * (1.0 + f0 * np.maximum(alpha0 - alpha, 0.0) / alpha0)
-
-
-def heading_angle(hx, hy, x, y, target_x):
-    r"""Angle alpha (rad, in [0, pi]) between the heading h and r_T = (L - x, -y), eq. ``alpa``.
-
-    Where |h| |r_T| = 0 the angle is undefined; it is set to pi, where the
-    laser gives no boost (:func:`nudging_motility` = v0).
-    """
-    tx = target_x - x
-    ty = -y
-    norm = np.sqrt((hx * hx + hy * hy) * (tx * tx + ty * ty))
-    # Where norm = 0 the dot product is 0 too, so the first term is 0 and cos alpha = -1.
-    cosine = (hx * tx + hy * ty) / np.maximum(norm, _TINY) - (norm <= 0.0) * 1.0
-    return np.arccos(np.minimum(np.maximum(cosine, -1.0), 1.0))
 
 
 def disk_entry(x_old, y_old, x_new, y_new, centre_x, centre_y, radius):

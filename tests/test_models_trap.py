@@ -96,14 +96,16 @@ def test_channel_width_beta0_matches_exact():
     assert coarse_grained_channel_width_y2(p, t_long) / exact == pytest.approx(7.5, rel=1e-12)
 
 
-def test_linear_closure_channel_is_set_by_the_domain():
-    """beta = 10: the linear intensity 1 + beta delta v0 cos(phi) < 0 for cos(phi) < -0.1 makes y unstable.
+def test_linear_closure_channel_is_confined_by_the_clipped_intensity():
+    """beta = 10: the linear intensity 1 + beta delta v0 cos(phi) < 0 for cos(phi) < -0.1 is clipped at 0.
 
-    The (y, phi) stationary state then piles up at the reflecting walls y = +-Y:
-    a third of the mass sits in the two outermost cells and <y^2> grows like Y^2
-    (measured 1076 at Y = 52.7, 5214 at Y = 120).  The self-consistent closure
-    has I > 0 everywhere and a Y-independent width (52.8 sigma^2 at beta = 10).
-    Coarse grids without extrapolation: only the qualitative contrast is tested.
+    The model's drift uses max(I, 0) (the laser intensity cannot be negative,
+    and the Monte Carlo integrates the same SDE): where I would be negative the
+    trap is off, never repulsive, so the (y, phi) stationary state stays away from
+    the reflecting walls and its width does not depend on Y (measured <y^2> =
+    62.5 at Y = 50, 61.2 at Y = 100; unclipped, the mass piled up at the walls
+    and <y^2> grew like Y^2).  The self-consistent closure has I > 0 everywhere
+    (measured 53.0 / 53.5).  Coarse grids without extrapolation.
     """
     p = OpticalTrapParameters(beta=10.0)
     res = Resolution(n_x=64, n_angle=32, n_y=128)
@@ -111,12 +113,13 @@ def test_linear_closure_channel_is_set_by_the_domain():
            for y in (50.0, 100.0)]
     sc = [optical_trap_channel(p, closure="self-consistent", resolution=res, y_half_width=y, extrapolate=False)
           for y in (50.0, 100.0)]
-    assert all(c.wall_mass > 0.2 for c in lin)
-    assert lin[1].mean_y2 / lin[0].mean_y2 == pytest.approx(4.0, rel=0.15)  # ~ Y^2 (ratio measured 3.9)
-    assert all(c.wall_mass < 1e-12 for c in sc)
-    # dy doubles with Y at fixed n_y (first order upwind): 3 % covers the grid error.
-    assert sc[1].mean_y2 == pytest.approx(sc[0].mean_y2, rel=3e-2)
+    for runs in (lin, sc):
+        assert all(c.wall_mass < 1e-12 for c in runs)
+        # dy doubles with Y at fixed n_y (first order upwind): 3 % covers the grid error.
+        assert runs[1].mean_y2 == pytest.approx(runs[0].mean_y2, rel=3e-2)
     assert 40.0 < sc[0].mean_y2 < 60.0
+    # Clipping switches the trap off for a range of headings: a wider channel than self-consistent.
+    assert lin[0].mean_y2 > 1.1 * sc[0].mean_y2
 
 
 # ----------------------------------------------------------------------------

@@ -70,9 +70,10 @@ from fpe.engine.errors import ParameterError
 from fpe.engine.grid import Axis, Grid, uniform_axis
 from fpe.engine.spectrum import stationary_distribution
 from fpe.models.closures import closure_law
+from fpe.models.dynamics import ParticleSDE
 from fpe.models.parameters import OpticalTrapParameters
 
-__all__ = ["MemoryVelocityLaw", "clipped_velocity", "memory_velocity_law"]
+__all__ = ["MemoryVelocityLaw", "clipped_velocity", "delayed_closure_sde", "memory_velocity_law"]
 
 FloatArray = NDArray[np.float64]
 
@@ -148,6 +149,24 @@ class MemoryVelocityLaw:
                 "memory_range": list(self.memory_range), "edge_mass": self.edge_mass,
                 "memory_spread": self.memory_spread, "memory_grid_error": self.memory_grid_error,
                 "shape": list(self.shape), "seconds": self.seconds}
+
+
+def delayed_closure_sde(params: OpticalTrapParameters, law: MemoryVelocityLaw) -> ParticleSDE:
+    """The ``delayed`` closure as a :class:`~fpe.models.dynamics.ParticleSDE`: dx = h(e_x) dt, no noise (D_T = 0).
+
+    Only the x-row is modelled (the memory law describes the arrival problem), so the
+    exact reductions are ``x,phi`` (2d) and ``x,u`` (3d); the y-row is identically 0.
+    """
+    _check(params)
+
+    def drift(x: ArrayLike, y: ArrayLike, ex: ArrayLike, ey: ArrayLike) -> tuple[FloatArray, float]:
+        return law.x_velocity(ex), 0.0
+
+    def noise(x: ArrayLike, y: ArrayLike, ex: ArrayLike, ey: ArrayLike) -> dict[tuple[int, int], float]:
+        return {}
+
+    return ParticleSDE("delayed", params.rotation, params.d_rot, drift, noise,
+                       {**params.to_dict(), "closure": "delayed"})
 
 
 def _check(params: OpticalTrapParameters) -> None:

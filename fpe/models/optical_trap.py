@@ -35,8 +35,9 @@ from fpe.engine.checks import require_choice
 from fpe.engine.drift_diffusion import DriftDiffusionModel
 from fpe.engine.errors import ParameterError
 from fpe.engine.grid import Grid, uniform_axis
-from fpe.models.closures import CLOSURES, closure_law, coarse_grained_diffusion, coarse_grained_drift
-from fpe.models.delayed_closure import MemoryVelocityLaw, memory_velocity_law
+from fpe.models.closures import CLOSURES
+from fpe.models.delayed_closure import MemoryVelocityLaw, delayed_closure_sde, memory_velocity_law
+from fpe.models.dynamics import optical_trap_sde
 from fpe.models.parameters import OpticalTrapParameters
 
 __all__ = [
@@ -129,89 +130,20 @@ def optical_trap_model(params: OpticalTrapParameters, *, closure: str, coords: s
                        velocity_law: MemoryVelocityLaw | None = None) -> DriftDiffusionModel:
     """The Ito drift--diffusion model of ``closure`` on ``coords`` (see module docstring).
 
+    Derived from the closure's one SDE (:func:`fpe.models.dynamics.optical_trap_sde`, which the
+    Monte Carlo integrates too) by :meth:`~fpe.models.dynamics.ParticleSDE.reduced`.
     ``velocity_law`` is the precomputed law of closure ``"delayed"`` (computed here if omitted).
     """
     require_choice("closure", closure, TRAP_CLOSURES)
     allowed = COORDINATES[(params.rotation, closure)]
     require_choice(f"coords (rotation={params.rotation}, closure={closure})", coords, allowed)
     described = {**params.to_dict(), "closure": closure, "coords": coords}
-    d_t = params.d_trans
-    if closure == "coarse-grained":
-        v, dif = coarse_grained_drift(params), coarse_grained_diffusion(params)
-        if coords == "x":
-            return DriftDiffusionModel(("x",), lambda x: (v,), lambda x: {(0, 0): dif},
-                                       name=f"optical-trap/{closure}", parameters=described)
-        eta0 = params.eta0
-        return DriftDiffusionModel(("x", "y"), lambda x, y: (v, -eta0 * y),
-                                   lambda x, y: {(0, 0): dif, (1, 1): dif},
-                                   name=f"optical-trap/{closure}", parameters=described)
-    law: Any
     if closure == "delayed":
         law = velocity_law if velocity_law is not None else memory_velocity_law(params)
+        sde = delayed_closure_sde(params, law)
     else:
-        law = closure_law(closure, params)
-    v0, eta0, d_r = params.v0, params.eta0, params.d_rot
-
-    if coords == "x,phi":
-        def drift(x: Any, phi: Any) -> tuple[Any, Any]:
-            return law.x_velocity(np.cos(phi)), 0.0
-
-        def diffusion(x: Any, phi: Any) -> dict[tuple[int, int], Any]:
-            out: dict[tuple[int, int], Any] = {(1, 1): d_r}
-            if d_t > 0:
-                out[(0, 0)] = 0.5 * law.x_noise(np.cos(phi)) ** 2
-            return out
-
-        return DriftDiffusionModel(("x", "phi"), drift, diffusion, name=f"optical-trap/{closure}",
-                                   parameters=described)
-    if coords == "x,u":
-        def drift_u(x: Any, u: Any) -> tuple[Any, Any]:
-            return law.x_velocity(u), -2.0 * d_r * u
-
-        def diffusion_u(x: Any, u: Any) -> dict[tuple[int, int], Any]:
-            out: dict[tuple[int, int], Any] = {(1, 1): d_r * (1.0 - u * u)}
-            if d_t > 0:
-                out[(0, 0)] = 0.5 * law.x_noise(u) ** 2
-            return out
-
-        return DriftDiffusionModel(("x", "u"), drift_u, diffusion_u, name=f"optical-trap/{closure}",
-                                   parameters=described)
-
-    def y_terms(y: Any, phi: Any) -> tuple[Any, Any, Any]:
-        e_x = np.cos(phi)
-        push = v0 * np.sin(phi) - eta0 * y
-        return e_x, push, law.intensity(e_x) * push
-
-    if coords == "y,phi":
-        def drift_y(y: Any, phi: Any) -> tuple[Any, Any]:
-            return y_terms(y, phi)[2], 0.0
-
-        def diffusion_y(y: Any, phi: Any) -> dict[tuple[int, int], Any]:
-            out: dict[tuple[int, int], Any] = {(1, 1): d_r}
-            if d_t > 0:
-                e_x, push, _ = y_terms(y, phi)
-                out[(0, 0)] = 0.5 * ((law.y_intensity_noise(e_x) * push) ** 2 + 2 * d_t)
-            return out
-
-        return DriftDiffusionModel(("y", "phi"), drift_y, diffusion_y, name=f"optical-trap/{closure}",
-                                   parameters=described)
-
-    def drift_xyz(x: Any, y: Any, phi: Any) -> tuple[Any, Any, Any]:
-        return law.x_velocity(np.cos(phi)), y_terms(y, phi)[2], 0.0
-
-    def diffusion_xyz(x: Any, y: Any, phi: Any) -> dict[tuple[int, int], Any]:
-        out: dict[tuple[int, int], Any] = {(2, 2): d_r}
-        if d_t > 0:
-            e_x, push, _ = y_terms(y, phi)
-            n_x = law.x_noise(e_x)
-            c_y = law.y_intensity_noise(e_x) * push
-            out[(0, 0)] = 0.5 * n_x**2
-            out[(0, 1)] = 0.5 * n_x * c_y
-            out[(1, 1)] = 0.5 * (c_y**2 + 2 * d_t)
-        return out
-
-    return DriftDiffusionModel(("x", "y", "phi"), drift_xyz, diffusion_xyz, name=f"optical-trap/{closure}",
-                               parameters=described)
+        sde = optical_trap_sde(params, closure)
+    return sde.reduced(coords, name=f"optical-trap/{closure}", described=described)
 
 
 def resolve_resolution(resolution: str | Resolution) -> Resolution:
