@@ -44,6 +44,7 @@ from fpe.engine.forward import arrival_time_distribution
 from fpe.engine.geometry import Geometry
 from fpe.engine.grid import Axis, Grid, stretched_axis, uniform_axis
 from fpe.engine.results import ArrivalTimeDistribution
+from fpe.models.dynamics import photon_nudging_sde
 from fpe.models.parameters import PhotonNudgingParameters
 from fpe.models.solve import ModelMFPT, refined_mfpt, refuse_slow_forward_preset
 
@@ -106,40 +107,18 @@ def _resolve(resolution: str | NudgingResolution, coords: str = "rho,chi") -> Nu
 
 
 def photon_nudging_model(params: PhotonNudgingParameters, *, coords: str = "rho,chi") -> DriftDiffusionModel:
-    """Ito model of nudging with the true orientation on ``coords`` ("rho,chi" or "x,y,phi")."""
+    """Ito model of nudging with the true orientation on ``coords`` ("rho,chi" or "x,y,phi").
+
+    Derived from the one SDE of the model (:func:`fpe.models.dynamics.photon_nudging_sde`,
+    which the Monte Carlo with ``orientation="true"`` integrates too): (x, y, phi) is its
+    full state, (rho, chi) follows by Ito's formula (:meth:`~fpe.models.dynamics.ParticleSDE.polar`).
+    """
     require_choice("coords", coords, COORDS)
-    d_t, d_r, L = params.d_trans, params.d_rot, params.L
     described = {**params.to_dict(), "orientation": "true", "coords": coords}
+    sde = photon_nudging_sde(params)
     if coords == "rho,chi":
-        def drift(rho: Any, chi: Any) -> tuple[Any, Any]:
-            v = params.motility(np.abs(chi))
-            return -v * np.cos(chi) + d_t / rho, v * np.sin(chi) / rho
-
-        def diffusion(rho: Any, chi: Any) -> dict[tuple[int, int], Any]:
-            out: dict[tuple[int, int], Any] = {(1, 1): d_r + d_t / rho**2}
-            if d_t > 0:
-                out[(0, 0)] = d_t
-            return out
-
-        return DriftDiffusionModel(("rho", "chi"), drift, diffusion, name="photon-nudging/true", parameters=described)
-
-    def drift_xy(x: Any, y: Any, phi: Any) -> tuple[Any, Any, Any]:
-        tx, ty = L - x, -y
-        norm = np.hypot(tx, ty)
-        safe = np.where(norm > 0, norm, 1.0)
-        cos_a = np.clip((np.cos(phi) * tx + np.sin(phi) * ty) / safe, -1.0, 1.0)
-        v = params.motility(np.arccos(cos_a))
-        return v * np.cos(phi), v * np.sin(phi), 0.0
-
-    def diffusion_xy(x: Any, y: Any, phi: Any) -> dict[tuple[int, int], Any]:
-        out: dict[tuple[int, int], Any] = {(2, 2): d_r}
-        if d_t > 0:
-            out[(0, 0)] = d_t
-            out[(1, 1)] = d_t
-        return out
-
-    return DriftDiffusionModel(("x", "y", "phi"), drift_xy, diffusion_xy, name="photon-nudging/true",
-                               parameters=described)
+        return sde.polar(params.L, name="photon-nudging/true", described=described)
+    return sde.reduced(coords, name="photon-nudging/true", described=described)
 
 
 def _clustered_axis(name: str, lower: float, upper: float, center: float, n: int, ratio: float) -> Axis:
