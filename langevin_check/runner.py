@@ -207,7 +207,7 @@ def _summarise(config: SimulationConfig, outcomes: list[ChunkOutcome], *, comput
     trajectory = outcomes[0].trajectory
     params = config.params.to_dict()
     if "x_min" in params:
-        # The parameter object's x_min is the Fokker--Planck wall; record the wall this run actually used.
+        # config.params carries the wall the run used (make_config); only NO_WALL leaves x_min there unused.
         params["x_min"] = config.x_min
     return MonteCarloResult(
         times=times, n=n, arrived=arrived, censored=censored,
@@ -253,13 +253,15 @@ def simulate_first_passage(
     ----------
     params : OpticalTrapParameters or PhotonNudgingParameters
         Physical parameters (units sigma and delta).
-    dynamics : {"delayed", "small-delay", "self-consistent", "coarse-grained", "nudging"}
+    dynamics : {"delayed", "linear", "self-consistent", "coarse-grained", "nudging"}
         ``"delayed"``: eqs. ``bl`` (rotation "2d") / ``bio1`` ("3d"),
         :math:`\dot x = I (v_0 e_x - \eta_0 \Delta x) + \sqrt{2D_T}\xi_x`,
         :math:`I = 1 + \beta \Delta x`, :math:`\Delta x = x(t) - x(t-\delta)`.
-        ``"small-delay"`` (eq. ``fl``) and ``"self-consistent"``: the Markov closures of
-        :mod:`fpe.models.closures`.  ``"coarse-grained"``: eq. ``flf``.  ``"nudging"``:
-        eqs. ``velot``/``1p`` with target disk at (L, 0).
+        ``"linear"`` (eq. ``fl``; the old name ``"small-delay"`` is accepted, deprecated),
+        ``"self-consistent"``, ``"coarse-grained"`` (eq. ``flf``) and ``"nudging"``
+        with ``orientation="true"`` (eqs. ``velot``/``1p``, target disk at (L, 0)): the
+        Markov models of :mod:`fpe.models.dynamics`, the same SDEs the Fokker--Planck
+        solves are derived from.
     orientation : {"estimated", "true"}, optional
         Nudging only: heading p = r(t) - r(t - delta) (default) or the true e.
     clip : {"zero", "raise"}
@@ -272,10 +274,13 @@ def simulate_first_passage(
     seed : int
         Root seed; the result depends on it (and the configuration) only.
     t_max : float, optional
-        Censoring time (delta).  ``None`` runs until every particle arrived
-        (may not terminate for dynamics without drift, e.g. beta = 0).
+        Censoring time (delta).  ``None`` runs until every particle arrived; a
+        run whose MFPT is infinite (trap at beta = 0 without a wall, nudging at
+        f0 = 0 without an outer circle) is refused without ``t_max``.
     x_min : float, optional
-        Reflecting wall x = x_min < 0 (sigma) for the trap dynamics; ``None`` = no wall.
+        Reflecting wall x = x_min < 0 (sigma) of the trap dynamics.  ``None``
+        (default): the model's ``params.x_min``, the wall of the Fokker--Planck
+        solves, so both solve the same problem; ``langevin_check.NO_WALL``: no wall.
     workers : int
         Processes for the chunks (1 = in-process).  Results do not depend on it;
         :func:`default_workers` gives the number of usable cores.

@@ -96,10 +96,8 @@ def _results(kind: str, settings: Mapping[str, Any]) -> tuple[dict[str, Any], di
         return res, dict(dist.provenance.parameters or {})
     mc = api.run_monte_carlo(settings)
     d = mc.to_dict()
-    params = dict(d.get("params") or {})
-    if "x_min" in params:  # the wall the Monte Carlo really used (None = none), not the FPE default in params
-        params["x_min"] = d.get("x_min")
-    return {k: d.get(k) for k in RESULT_KEYS["mc"]}, params
+    # The Monte Carlo record's params carry the wall it used (the model's x_min unless NO_WALL).
+    return {k: d.get(k) for k in RESULT_KEYS["mc"]}, dict(d.get("params") or {})
 
 
 def run_point(task: Mapping[str, Any]) -> dict[str, Any]:

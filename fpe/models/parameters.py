@@ -16,6 +16,8 @@ import math
 from dataclasses import asdict, dataclass, field
 from typing import Any, Literal
 
+import numpy as np
+
 from fpe.engine.checks import (
     require_choice,
     require_nonnegative,
@@ -23,6 +25,7 @@ from fpe.engine.checks import (
     require_real,
 )
 from fpe.engine.errors import ParameterError
+from fpe.models.kinematics import nudging_motility
 
 __all__ = [
     "FreeABPParameters",
@@ -241,13 +244,11 @@ class PhotonNudgingParameters:
         return float(self.outer_radius)
 
     def motility(self, alpha: Any) -> Any:
-        """Motility v(alpha) of eq. ``velot`` (vectorised; alpha in radians in [0, pi])."""
-        import numpy as np
+        """Motility v(alpha) of eq. ``velot`` (vectorised; alpha in radians in [0, pi]).
 
-        alpha = np.asarray(alpha, dtype=float)
-        alpha0 = self.alpha0_rad
-        boost = np.where(alpha < alpha0, self.f0 * (alpha0 - alpha) / alpha0, 0.0)
-        return self.v0 * (1.0 + boost)
+        The formula is :func:`fpe.models.kinematics.nudging_motility`, which the Monte Carlo kernels compile.
+        """
+        return nudging_motility(np.asarray(alpha, dtype=float), self.v0, self.f0, self.alpha0_rad)
 
     def replace(self, **changes: Any) -> PhotonNudgingParameters:
         """A validated copy with some fields changed."""
