@@ -52,6 +52,7 @@ from fpe.engine.operators import (
     add_cross_diffusion,
     add_face_fluxes,
     axis_faces,
+    index_dtype,
 )
 from fpe.engine.schemes import Scheme, scheme_spec
 
@@ -298,6 +299,7 @@ def assemble_generator(
         add_face_fluxes(store, ctx, faces)
         add_absorbing_walls(store, ctx, faces)
         cross |= add_cross_diffusion(store, ctx, faces)
+    del faces  # the last axis's face arrays are not needed for the sparse conversion
     for label in masks:
         store.sink(label)  # every region gets its sink, in the order given, even if nothing flows in
     if lattice:
@@ -343,7 +345,7 @@ def _assembly_context(grid: Grid, model: DriftDiffusionModel, boundaries: Mappin
     ctx = AssemblyContext(
         grid=grid, model=model, boundaries=bcs, scheme=scheme, crossing=crossing,
         face_drift_axes=tuple(range(2, grid.ndim) if lattice else range(grid.ndim)),
-        idx=np.arange(grid.size).reshape(grid.shape),
+        idx=np.arange(grid.size, dtype=index_dtype(grid.size)).reshape(grid.shape),
         d_center=model.diffusion_entries(grid.center_coordinates(), grid.shape),
         active_cells=active_cells, absorbed=absorbed, region_of=region_of, regions=regions_callable)
     return ctx, masks, outside

@@ -81,17 +81,27 @@ def _flat_neighbour(shape: tuple[int, ...], index: tuple[IntArray, ...], cells: 
     return out
 
 
-def _bracketing_rates(u: FloatArray, w: FloatArray, ex: FloatArray, ey: FloatArray) -> tuple[IntArray, IntArray,
-                                                                                                FloatArray, FloatArray]:
-    """The two offsets bracketing (u, w) per cell and their rates a, b >= 0 with a E1 + b E2 = (u, w)."""
+def _bracketing_rates(u: FloatArray, w: FloatArray, offset: Callable[[int], tuple[FloatArray, FloatArray]],
+                      ) -> tuple[IntArray, IntArray, FloatArray, FloatArray]:
+    """The two offsets bracketing (u, w) per cell and their rates a, b >= 0 with a E1 + b E2 = (u, w).
+
+    ``offset(d)`` gives the displacement (E_x, E_y) of offset d from every cell; the
+    directions are visited one at a time (no (8, cells) arrays are kept).
+    """
     n_dir = len(LATTICE_OFFSETS)
-    angles = np.arctan2(ey, ex) % (2 * np.pi)  # (n_dir, cells), increasing with the offset order
     theta = np.arctan2(w, u) % (2 * np.pi)
-    first = (np.sum(angles <= theta[None, :], axis=0) - 1) % n_dir
+    count = np.zeros(u.size, dtype=np.int64)
+    for d in range(n_dir):
+        ex, ey = offset(d)
+        count += (np.arctan2(ey, ex) % (2 * np.pi)) <= theta  # the angles increase with the offset order
+    first = (count - 1) % n_dir
     second = (first + 1) % n_dir
-    cells = np.arange(u.size)
-    e1x, e1y = ex[first, cells], ey[first, cells]
-    e2x, e2y = ex[second, cells], ey[second, cells]
+    e1x, e1y, e2x, e2y = (np.empty(u.size) for _ in range(4))
+    for d in range(n_dir):
+        ex, ey = offset(d)
+        one, two = first == d, second == d
+        e1x[one], e1y[one] = ex[one], ey[one]
+        e2x[two], e2y[two] = ex[two], ey[two]
     det = e1x * e2y - e1y * e2x
     a = np.maximum((u * e2y - w * e2x) / det, 0.0)
     b = np.maximum((e1x * w - e1y * u) / det, 0.0)
@@ -139,11 +149,7 @@ class _LatticeJumps:
         u = np.broadcast_to(model.drift_component(0, centres, shape), shape).ravel()[active]
         w = np.broadcast_to(model.drift_component(1, centres, shape), shape).ravel()[active]
         self.index = np.unravel_index(active, shape)
-        i0, i1 = self.index[0], self.index[1]
-        c0, c1 = grid.axes[0].centers, grid.axes[1].centers
-        self.ex = np.stack([_extended_centres(c0, i0 + p) - self.coords[0] for p, _ in LATTICE_OFFSETS])
-        self.ey = np.stack([_extended_centres(c1, i1 + q) - self.coords[1] for _, q in LATTICE_OFFSETS])
-        self.first, self.second, self.a, self.b = _bracketing_rates(u, w, self.ex, self.ey)
+        self.first, self.second, self.a, self.b = _bracketing_rates(u, w, self.offset)
         self.position = -np.ones(grid.size, dtype=np.int64)
         self.position[active] = np.arange(active.size)
         self.labels = list(region_masks)
@@ -152,11 +158,19 @@ class _LatticeJumps:
             self.region_of[np.asarray(region_masks[label]).ravel()] = r
         self.callables = [region_callables.get(label) for label in self.labels]
 
+    def offset(self, d: int, cells: Any = slice(None)) -> tuple[FloatArray, FloatArray]:
+        """Displacement (E_x, E_y) of the jump with offset d from ``cells`` (centres continued beyond the grid)."""
+        p, q = LATTICE_OFFSETS[d]
+        ex = _extended_centres(self.grid.axes[0].centers, self.index[0][cells] + p) - self.coords[0][cells]
+        ey = _extended_centres(self.grid.axes[1].centers, self.index[1][cells] + q) - self.coords[1][cells]
+        return ex, ey
+
     def rate(self, d: int) -> FloatArray:
         """Rate of the jump with offset d from every active cell (0 where it does not bracket V)."""
         return np.where(self.first == d, self.a, 0.0) + np.where(self.second == d, self.b, 0.0)
 
-    def _face_exit(self, cells: IntArray, d: int, point: list[FloatArray]) -> tuple[FloatArray, IntArray, list[Any]]:
+    def _face_exit(self, cells: IntArray, d: int, point: list[FloatArray], dx: FloatArray,
+                   dy: FloatArray) -> tuple[FloatArray, IntArray, list[Any]]:
         """Fraction of each jump before it leaves the grid through a face (inf if it does not), and that face."""
         p, q = LATTICE_OFFSETS[d]
         axes = self.grid.axes
@@ -164,8 +178,8 @@ class _LatticeJumps:
         face_sink = np.full(cells.size, -1)
         face_labels: list[Any] = []
         for axis, (target, low, high, step) in enumerate(
-                ((self.index[0][cells] + p, axes[0].faces[0], axes[0].faces[-1], self.ex[d, cells]),
-                 (self.index[1][cells] + q, axes[1].faces[0], axes[1].faces[-1], self.ey[d, cells]))):
+                ((self.index[0][cells] + p, axes[0].faces[0], axes[0].faces[-1], dx),
+                 (self.index[1][cells] + q, axes[1].faces[0], axes[1].faces[-1], dy))):
             for side, beyond, wall in ((0, target < 0, low), (1, target >= self.shape[axis], high)):
                 sel = beyond & (step != 0.0)
                 if not sel.any():
@@ -178,10 +192,9 @@ class _LatticeJumps:
                 face_sink[idx] = len(face_labels) - 1
         return lam_face, face_sink, face_labels
 
-    def _region_entry(self, cells: IntArray, d: int, point: list[FloatArray],
+    def _region_entry(self, cells: IntArray, point: list[FloatArray], dx: FloatArray, dy: FloatArray,
                       lam_face: FloatArray) -> tuple[IntArray, FloatArray]:
         """The first callable region met along each jump before any face (sampled, then bisected), and where."""
-        dx, dy = self.ex[d, cells], self.ey[d, cells]
         lam_region = np.full(cells.size, np.inf)
         region_hit = np.full(cells.size, -1)
         for f in _SAMPLES:
@@ -230,10 +243,11 @@ class _LatticeJumps:
         """Add the jumps of offset d from ``cells`` at ``rate`` to the store; returns which were blocked."""
         p, q = LATTICE_OFFSETS[d]
         point = [c[cells] for c in self.coords]
-        lam_face, face_sink, face_labels = self._face_exit(cells, d, point)
+        dx, dy = self.offset(d, cells)
+        lam_face, face_sink, face_labels = self._face_exit(cells, d, point, dx, dy)
         dest = _flat_neighbour(self.shape, self.index, cells, p, q)
         inside = dest >= 0
-        region_hit, lam_region = self._region_entry(cells, d, point, lam_face)
+        region_hit, lam_region = self._region_entry(cells, point, dx, dy, lam_face)
         region_of, position = self.region_of, self.position
         to_region = region_hit >= 0
         masked = ~to_region & inside & (region_of[np.maximum(dest, 0)] >= 0)

@@ -47,15 +47,24 @@ from fpe.engine.grid import Grid
 from fpe.engine.schemes import Scheme, face_weights
 
 __all__ = ["AssemblyContext", "AxisFaces", "TripletStore", "add_absorbing_walls", "add_cross_diffusion",
-           "add_face_fluxes", "axis_faces", "cut_face_rates"]
+           "add_face_fluxes", "axis_faces", "cut_face_rates", "index_dtype"]
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 BoolArray = NDArray[np.bool_]
 
 
+def index_dtype(size: int) -> np.dtype:
+    """The integer type of flat cell indices on a grid of ``size`` cells: int32 where it fits."""
+    return np.dtype(np.int32 if size < np.iinfo(np.int32).max else np.int64)
+
+
 class TripletStore:
     """COO triplets of Q on the full grid, and the sink rates per label (each of shape (grid.size,)).
+
+    Row and column indices are kept as :attr:`index_dtype` (int32 below 2^31
+    cells: a third less memory per triplet than int64); :meth:`matrix`
+    consumes the triplets, freeing each list once it is concatenated.
 
     Parameters
     ----------
@@ -65,20 +74,27 @@ class TripletStore:
 
     def __init__(self, size: int) -> None:
         self.size = size
+        self.index_dtype = index_dtype(size)
         self.rows: list[IntArray] = []
         self.cols: list[IntArray] = []
         self.vals: list[FloatArray] = []
         self.sinks: dict[str, FloatArray] = {}
 
+    def index(self, cells: Any) -> IntArray:
+        """``cells`` as an index array of :attr:`index_dtype` (no copy if it already is one)."""
+        return np.asarray(cells, dtype=self.index_dtype)
+
     def transfer(self, to: IntArray, frm: IntArray, col: IntArray, rate: FloatArray) -> None:
         """Add ``rate * P[col]`` to d/dt P[to] and subtract it from d/dt P[frm]."""
-        self.rows += [to, frm]
+        col = self.index(col)
+        self.rows += [self.index(to), col if frm is col else self.index(frm)]
         self.cols += [col, col]
         self.vals += [rate, -rate]
 
     def add(self, row: IntArray, col: IntArray, val: FloatArray) -> None:
         """Add raw entries Q[row, col] += val (a caller that loses mass puts it in a sink)."""
-        self.rows.append(row)
+        col = self.index(col)
+        self.rows.append(col if row is col else self.index(row))
         self.cols.append(col)
         self.vals.append(val)
 
@@ -93,13 +109,16 @@ class TripletStore:
         self.sinks[label] = self.sinks.get(label, np.zeros(self.size)) + rates
 
     def matrix(self) -> sp.csr_matrix:
-        """All triplets summed into one CSR matrix of shape (size, size)."""
+        """All triplets summed into one CSR matrix of shape (size, size); the store's triplets are consumed."""
         n = self.size
         if not self.rows:
             return sp.csr_matrix((n, n))
-        rows = np.concatenate(self.rows)
-        cols = np.concatenate(self.cols)
-        vals = np.concatenate(self.vals)
+        parts = []
+        for pieces in (self.rows, self.cols, self.vals):
+            parts.append(np.concatenate(pieces))
+            pieces.clear()  # free the pieces before the next concatenation and the CSR conversion
+        rows, cols, vals = parts
+        del parts
         return sp.coo_matrix((vals, (rows, cols)), shape=(n, n)).tocsr()
 
     def restrict(self, active: IntArray, masks: Mapping[str, BoolArray],
@@ -120,14 +139,15 @@ class TripletStore:
             raise NonFiniteError("the assembled generator contains NaN or infinity")
         sinks = {label: rates[active] for label, rates in self.sinks.items()}
         if masks or outside is not None:
-            csc = full.tocsc()
+            # Column sums over the rows of a cell set: (1_set)^T Q, by a transposed product (no CSC copy).
+            transposed = full.T
             for label, mask in masks.items():
-                inflow = np.asarray(csc[mask.ravel()][:, active].sum(axis=0)).ravel()
+                inflow = (transposed @ mask.ravel().astype(float))[active]
                 sinks[label] = sinks.get(label, np.zeros(active.size)) + inflow
-            matrix = csc[active][:, active].tocsr()
+            matrix = full[active][:, active]
             if outside is not None:
                 # Cancel the loss towards inactive cells: the diagonal gets back what flowed out.
-                leak = np.asarray(csc[outside.ravel()][:, active].sum(axis=0)).ravel()
+                leak = (transposed @ outside.ravel().astype(float))[active]
                 matrix = (matrix + sp.diags(leak)).tocsr()
         else:
             matrix = full
@@ -153,7 +173,7 @@ class AssemblyContext:
     face_drift_axes : tuple of int
         Axes whose drift is carried by face fluxes (all but the lattice plane).
     idx : ndarray of int, grid shape
-        Flat index of every cell.
+        Flat index of every cell (of the store's index dtype).
     d_center : dict
         Diffusion entries D_kl at the cell centres (grid shape each).
     active_cells, absorbed : ndarray of bool, shape (grid.size,)
@@ -318,7 +338,7 @@ def add_absorbing_walls(store: TripletStore, ctx: AssemblyContext, faces: AxisFa
         store.add(cells, cells, -(alpha / widths[cell_i]).ravel())
 
 
-def _axis_neighbours(grid: Grid, l: int) -> tuple[IntArray, IntArray, FloatArray]:
+def _axis_neighbours(grid: Grid, idx: IntArray, l: int) -> tuple[IntArray, IntArray, FloatArray]:
     """Flat indices of the +/- neighbours along axis l and 1/(q+ - q-) for central differences."""
     axis = grid.axes[l]
     n = axis.n
@@ -333,7 +353,6 @@ def _axis_neighbours(grid: Grid, l: int) -> tuple[IntArray, IntArray, FloatArray
     else:
         jp, jm = np.minimum(j + 1, n - 1), np.maximum(j - 1, 0)
         span = centers[jp] - centers[jm]
-    idx = np.arange(grid.size).reshape(grid.shape)
     plus = np.take(idx, jp, axis=l).ravel()
     minus = np.take(idx, jm, axis=l).ravel()
     inv = np.broadcast_to(_shape_along(l, grid.ndim, 1.0 / span), grid.shape).ravel()
@@ -360,7 +379,7 @@ def add_cross_diffusion(store: TripletStore, ctx: AssemblyContext, faces: AxisFa
             continue
         added = True
         d_kl = d_kl.ravel()
-        plus, minus, inv = _axis_neighbours(grid, l)
+        plus, minus, inv = _axis_neighbours(grid, ctx.idx, l)
         area_left = volumes[lcell] / np.broadcast_to(
             _shape_along(k, ndim, widths[faces.left]), np.take(ctx.idx, faces.left, axis=k).shape).ravel()
         for base in (lcell, rcell):
