@@ -42,8 +42,8 @@ def test_checkpoint_path_that_is_a_file_is_refused(tmp_path, capsys):
 
 
 def test_steady_warns_when_the_channel_is_not_confined(capsys):
-    # The linear closure at beta = 10 has negative intensity for cos(phi) < -0.1: y is unstable.
-    assert main(["steady", "--beta", "10", "--closure", "linear", "--resolution", "coarse"]) == 0
+    # Without trap stiffness (eta0 = 0) nothing pulls y back: the density fills the domain.
+    assert main(["steady", "--beta", "0", "--eta0", "0", "--resolution", "coarse"]) == 0
     assert "not confined" in capsys.readouterr().out
     assert main(["steady", "--beta", "10", "--closure", "self-consistent", "--resolution", "coarse"]) == 0
     assert "not confined" not in capsys.readouterr().out

@@ -158,7 +158,7 @@ _MODEL_CHOICE = Setting(
 _OPTION_SETTINGS: tuple[Setting, ...] = (
     Setting("closure", str, "Markov closure of the delayed model: self-consistent (eq. sc), linear (eq. fl), "
             "coarse-grained, or delayed (one memory state for the window displacement, D_T = 0, with a closure "
-            "error estimate); in validate: restrict the table to this closure",
+            "error estimate); in validate: restrict the table to this closure (unset: every closure)",
             allowed="self-consistent, linear, coarse-grained, delayed", default="self-consistent",
             commands=FPE, models=("optical-trap",),
             choices=("self-consistent", "linear", "coarse-grained", "delayed")),
@@ -238,8 +238,10 @@ _OPTION_SETTINGS: tuple[Setting, ...] = (
             group="output"),
 )
 
-#: Physical keys the steady channel (y, phi) does not use: refused there instead of ignored.
-_NOT_IN_STEADY = ("L", "x_min", "phi0", "f0", "alpha0", "capture_radius", "outer_radius", "outer_boundary")
+#: Trap parameters the steady channel (y, phi) does not use: refused there instead of ignored.
+_NOT_IN_STEADY = ("L", "x_min")
+#: Option keys listed before the dataclass fields (in --help and the docs table).
+_SELECTORS = ("closure", "coords", "resolution", "phi0")
 
 
 def _parameter_settings() -> list[Setting]:
@@ -267,9 +269,8 @@ def _parameter_settings() -> list[Setting]:
             defaults = {m: defaults[m] for m in models}
         values = set(map(repr, defaults.values()))
         default = next(iter(defaults.values())) if len(values) == 1 else dict(defaults)
-        commands = tuple(c for c in COMMANDS if not (c == "steady" and key in _NOT_IN_STEADY))
-        if "optical-trap" not in models and "steady" in commands:
-            commands = tuple(c for c in commands if c != "steady")
+        in_steady = "optical-trap" in models and key not in _NOT_IN_STEADY
+        commands = tuple(c for c in COMMANDS if c != "steady" or in_steady)
         # The dataclass fields are floats (or None) unless they have choices (strings).
         kind = str if meta.get("choices") else float
         out.append(Setting(key, kind, meta["help"], unit=meta["unit"], allowed=meta["allowed"], default=default,
@@ -282,8 +283,9 @@ def _parameter_settings() -> list[Setting]:
 def _schema() -> dict[str, Setting]:
     """model, rotation, the FPE selectors and phi0, the dataclass fields, then the options."""
     physical = {s.key: s for s in _parameter_settings()}
-    keys = [_MODEL_CHOICE, physical.pop("rotation"), *_OPTION_SETTINGS[:4], *physical.values(),
-            *_OPTION_SETTINGS[4:]]
+    selectors = [s for s in _OPTION_SETTINGS if s.key in _SELECTORS]
+    options = [s for s in _OPTION_SETTINGS if s.key not in _SELECTORS]
+    keys = [_MODEL_CHOICE, physical.pop("rotation"), *selectors, *physical.values(), *options]
     return {s.key: s for s in keys}
 
 
