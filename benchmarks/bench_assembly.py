@@ -3,9 +3,10 @@
 Problem: an active Brownian particle (speed 1, D_rot = 0.1) on the square [-5, 5]^2 with absorbing
 edges and an absorbing disk of radius 1 (``region_boundary="crossing"``), 32 angles; at D_T = 0 and
 D_T = 0.005 with face fluxes, and at D_T = 0 with ``plane_transport="lattice"``.  Each point runs in
-a fresh subprocess.  ``peak B/cell`` is the tracemalloc peak of the assembly call itself (numpy and
-scipy buffers are traced) over the grid's cell count; ``RSS B/cell`` is the growth of the process's
-peak resident memory (``resource`` maxrss) during the call, which includes allocator slack.
+a fresh subprocess: one untimed-by-tracing assembly gives ``seconds`` and ``RSS B/cell`` (growth of
+the process's peak resident memory, ``resource`` maxrss, over the call: includes allocator slack),
+a second one under tracemalloc gives ``peak B/cell`` (numpy and scipy buffers are traced), both
+over the grid's cell count.
 
     python benchmarks/bench_assembly.py                      # 1e5 and 4e5 cells
     python benchmarks/bench_assembly.py --cells 1e5,1e6
@@ -54,15 +55,21 @@ def _single(cells: float, transport: str, d_trans: float) -> dict:
 
     model = fpe.DriftDiffusionModel(("x", "y", "phi"), drift, diffusion)
     edges = {"x": fpe.Absorbing("edge"), "y": fpe.Absorbing("edge")}
+
+    def assemble() -> fpe.Generator:
+        return fpe.assemble_generator(grid, model, edges, absorbing_regions={"disk": disk},
+                                      region_boundary="crossing", plane_transport=transport)
+
     rss_before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
-    tracemalloc.start()
     start = time.perf_counter()
-    gen = fpe.assemble_generator(grid, model, edges, absorbing_regions={"disk": disk},
-                                 region_boundary="crossing", plane_transport=transport)
+    gen = assemble()
     seconds = time.perf_counter() - start
+    rss_after = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+    del gen
+    tracemalloc.start()  # a second, traced assembly: tracing slows allocations, so it is not timed
+    gen = assemble()
     _, peak = tracemalloc.get_traced_memory()
     tracemalloc.stop()
-    rss_after = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
     return {"cells": grid.size, "seconds": seconds, "peak_per_cell": peak / grid.size,
             "rss_per_cell": (rss_after - rss_before) / grid.size, "nnz_per_cell": gen.matrix.nnz / grid.size}
 
