@@ -12,13 +12,16 @@ errors) every ``stride`` steps, for checking eq. ``mean``:
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import time
+from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
 from fpe.engine.checks import require_positive, require_positive_int, require_real
 from fpe.engine.errors import ParameterError
 from fpe.engine.geometry import Geometry
+from fpe.engine.results import Provenance, ResultBase
 from fpe.models.parameters import FreeABPParameters
 
 from .engine import BLOCK
@@ -32,8 +35,10 @@ __all__ = ["FreeABPMoments", "simulate_free_abp"]
 
 
 @dataclass(frozen=True)
-class FreeABPMoments:
+class FreeABPMoments(ResultBase):
     """Ensemble moments of the free ABP.
+
+    ``status`` is 0 when every moment is finite (a blown-up run has status 1).
 
     Attributes
     ----------
@@ -47,6 +52,14 @@ class FreeABPMoments:
         <x^2 + y^2> (sigma^2) and its standard error.
     n : int
         Number of particles.
+    params : dict
+        ``params.to_dict()`` of the simulated parameters.
+    dt : float
+        Time step (delta).
+    seed : int or None
+        Root seed.
+    wall_s : float
+        Wall time of the run (s).
     """
 
     t: np.ndarray
@@ -57,6 +70,27 @@ class FreeABPMoments:
     msd: np.ndarray
     sem_msd: np.ndarray
     n: int
+    params: dict[str, Any] = field(default_factory=dict)
+    dt: float = float("nan")
+    seed: int | None = None
+    wall_s: float = float("nan")
+
+    @property
+    def status(self) -> int:
+        """0 if every moment is finite, else 1."""
+        arrays = (self.mean_x, self.mean_y, self.msd)
+        return 0 if all(bool(np.all(np.isfinite(a))) for a in arrays) else 1
+
+    @property
+    def message(self) -> str:
+        """Human-readable status."""
+        return f"moments of {self.n} particles" if self.status == 0 else "a moment is not finite"
+
+    @property
+    def provenance(self) -> Provenance:
+        """Parameters, time step and seed of the run."""
+        return Provenance(parameters=dict(self.params), grid={}, scheme={"n": self.n, "dt": self.dt},
+                          seed=self.seed)
 
 
 def _chunk_sums(params: FreeABPParameters, size: int, dt: float, steps: int, stride: int,
@@ -132,6 +166,7 @@ def simulate_free_abp(params: FreeABPParameters, *, n: int, dt: float, t_max: fl
         after every step by :func:`langevin_check.obstacles.reflect_into_free_space`;
         they run on the numpy backend (the compiled kernel has no shapes).
     """
+    started = time.perf_counter()
     if not isinstance(params, FreeABPParameters):
         raise ParameterError("params", type(params).__name__, "FreeABPParameters")
     n = require_positive_int("n", n)
@@ -162,4 +197,5 @@ def simulate_free_abp(params: FreeABPParameters, *, n: int, dt: float, t_max: fl
         return np.sqrt(variance / n)
 
     t = np.arange(total.shape[0]) * stride * dt
-    return FreeABPMoments(t, mean[:, 0], mean[:, 2], sem(0), sem(2), mean[:, 4], sem(4), n)
+    return FreeABPMoments(t, mean[:, 0], mean[:, 2], sem(0), sem(2), mean[:, 4], sem(4), n,
+                          params=params.to_dict(), dt=dt, seed=seed, wall_s=time.perf_counter() - started)

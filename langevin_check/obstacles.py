@@ -34,6 +34,8 @@ import numpy as np
 from fpe.engine.checks import require_choice, require_positive, require_positive_int
 from fpe.engine.errors import BlowUpError, ParameterError
 from fpe.engine.geometry import MAIN_TARGET, Geometry
+from fpe.engine.io import to_jsonable
+from fpe.engine.results import Provenance, ResultBase
 from fpe.models.parameters import PhotonNudgingParameters
 
 from .config import steps_per_delay
@@ -176,8 +178,12 @@ class _Ensemble:
 
 
 @dataclass(frozen=True)
-class GeometryMonteCarlo:
+class GeometryMonteCarlo(ResultBase):
     """First-passage statistics among obstacles and several sinks.
+
+    ``status`` is 0 when ``mfpt`` estimates the mean exit time and 1 when the run has
+    none (more than half censored: only the restricted mean is known), as for
+    :class:`~langevin_check.result.MonteCarloResult`.
 
     Attributes
     ----------
@@ -202,8 +208,8 @@ class GeometryMonteCarlo:
         Ensemble size, time step (delta), root seed.
     params, geometry : dict
         Parameters and shapes that were simulated.
-    wall_seconds : float
-        Wall time of the run.
+    wall_s : float
+        Wall time of the run (s).
     """
 
     arrival_times: np.ndarray = field(repr=False)
@@ -218,18 +224,50 @@ class GeometryMonteCarlo:
     seed: int
     params: dict[str, Any]
     geometry: dict[str, Any]
-    wall_seconds: float
+    wall_s: float
     mfpt_method: str = "sample mean"
     restricted_mean: float = math.nan
     restricted_sem: float = math.nan
 
+    @property
+    def status(self) -> int:
+        """0 if ``mfpt`` estimates the mean exit time, 1 if the run has none."""
+        return 0 if math.isfinite(self.mfpt) else 1
+
+    @property
+    def message(self) -> str:
+        """What ``mfpt`` is, and why it is missing when it is."""
+        if self.censored == 0:
+            return f"sample mean of all {self.n} exit times"
+        tail = f"{self.censored} of {self.n} particles still free at t_max"
+        if math.isfinite(self.mfpt):
+            return f"{tail}; mfpt = {self.mfpt_method}"
+        return (f"no mean exit time: {tail}; only the restricted mean {self.restricted_mean:.6g} "
+                f"+- {self.restricted_sem:.2g} (a lower bound) is known -- raise --t-max")
+
+    @property
+    def provenance(self) -> Provenance:
+        """Parameters, shapes, time step and seed of the run."""
+        return Provenance(parameters=dict(self.params), grid={"geometry": self.geometry},
+                          scheme={"n": self.n, "dt": self.dt}, seed=self.seed)
+
+    @property
+    def wall_seconds(self) -> float:
+        """Deprecated name of :attr:`wall_s`."""
+        return self.wall_s
+
     def to_dict(self) -> dict[str, Any]:
+        """Same as :meth:`summary` (the name used before the result protocol)."""
+        return self.summary()
+
+    def summary(self) -> dict[str, Any]:
         """JSON-ready summary (used by ``fpe mc --obstacle/--target``)."""
-        return {"mfpt": self.mfpt, "sem": self.sem, "mfpt_method": self.mfpt_method,
+        return to_jsonable({**self._protocol_keys(), "mfpt": self.mfpt, "sem": self.sem,
+                "mfpt_method": self.mfpt_method,
                 "restricted_mean": self.restricted_mean, "restricted_sem": self.restricted_sem,
                 "splitting": self.splitting, "splitting_se": self.splitting_se,
                 "censored": self.censored, "n": self.n, "dt": self.dt, "seed": self.seed, "params": self.params,
-                "geometry": self.geometry, "wall_s": self.wall_seconds}
+                "geometry": self.geometry, "wall_s": self.wall_s})
 
 
 def simulate_geometry(params: PhotonNudgingParameters, geometry: Geometry, *, n: int, dt: float, seed: int,
@@ -294,4 +332,4 @@ def simulate_geometry(params: PhotonNudgingParameters, geometry: Geometry, *, n:
         restricted_mean=restricted, restricted_sem=restricted_sem,
         splitting=splitting, splitting_se={k: math.sqrt(p * (1.0 - p) / n) for k, p in splitting.items()},
         censored=censored, n=n, dt=dt, seed=seed, params=params.to_dict(), geometry=geometry.describe(),
-        wall_seconds=time.perf_counter() - start)
+        wall_s=time.perf_counter() - start)

@@ -8,6 +8,9 @@ from typing import Any
 
 import numpy as np
 
+from fpe.engine.io import to_jsonable
+from fpe.engine.results import Provenance, ResultBase
+
 __all__ = ["MonteCarloResult", "Trajectories"]
 
 
@@ -32,13 +35,14 @@ class Trajectories:
     phi: np.ndarray
 
 
-def _json_float(value: float) -> float | None:
-    return float(value) if math.isfinite(value) else None
-
-
 @dataclass(frozen=True)
-class MonteCarloResult:
+class MonteCarloResult(ResultBase):
     """First-passage statistics of one Monte Carlo run.
+
+    ``status`` is 0 when ``mfpt`` is an estimate of the mean first-passage time (no
+    censoring, or a tail extrapolation from a run in which at least half the particles
+    arrived) and 1 when the run has no MFPT (more than half censored at t_max: only the
+    restricted mean E[min(T, t_max)], a lower bound, is known); ``message`` says which.
 
     Attributes
     ----------
@@ -55,7 +59,8 @@ class MonteCarloResult:
     mfpt : float
         Mean first-passage time (delta).  Without censoring the sample mean;
         with censoring the tail-extrapolated estimate (see ``mfpt_method``),
-        NaN when even that is unavailable.
+        NaN when that is unavailable (more than half the particles censored:
+        :func:`~langevin_check.statistics.censored_mean`).
     sem : float
         Standard error of ``mfpt`` (delta).
     mfpt_method : str
@@ -135,12 +140,42 @@ class MonteCarloResult:
     backend: str = "numpy"
     trajectories: Trajectories | None = field(default=None, repr=False)
 
+    @property
+    def status(self) -> int:
+        """0 if ``mfpt`` estimates the MFPT, 1 if the run has none (see the class docstring)."""
+        return 0 if math.isfinite(self.mfpt) else 1
+
+    @property
+    def message(self) -> str:
+        """What ``mfpt`` is, and why it is missing when it is."""
+        if self.censored == 0:
+            return f"sample mean of all {self.n} arrival times"
+        tail = (f"{self.censored} of {self.n} particles ({self.censored_fraction:.0%}) still racing at "
+                f"t_max = {self.t_max:g}")
+        if math.isfinite(self.mfpt):
+            return f"{tail}; mfpt = {self.mfpt_method}"
+        return (f"no MFPT: {tail}; only the restricted mean E[min(T, t_max)] = {self.restricted_mean:.6g} "
+                f"+- {self.restricted_sem:.2g} (a lower bound of the MFPT) is known -- raise --t-max")
+
+    @property
+    def provenance(self) -> Provenance:
+        """Parameters, time-stepping settings, version and seed of the run."""
+        scheme = {"dynamics": self.dynamics, "orientation": self.orientation, "clip": self.clip, "dt": self.dt,
+                  "n": self.n, "t_max": self.t_max, "x_min": self.x_min, "backend": self.backend,
+                  "n_chunks": self.n_chunks, "config_hash": self.config_hash}
+        return Provenance(parameters=dict(self.params), grid={}, scheme=scheme, version=self.version,
+                          seed=self.seed)
+
     def to_dict(self) -> dict[str, Any]:
-        """JSON-ready summary (no arrays; non-finite numbers become None)."""
+        """Same as :meth:`summary` (the name used before the result protocol)."""
+        return self.summary()
+
+    def summary(self) -> dict[str, Any]:
+        """JSON-ready summary (the keys of ``fpe mc --json``; no arrays; non-finite numbers become null)."""
         floats = ("mfpt", "sem", "mfpt_arrived", "restricted_mean", "restricted_sem",
                   "arrived_fraction", "censored_fraction", "clipped_fraction",
                   "breakdown_fraction", "wall_s", "dt")
-        record: dict[str, Any] = {name: _json_float(getattr(self, name)) for name in floats}
+        record: dict[str, Any] = {**self._protocol_keys(), **{name: float(getattr(self, name)) for name in floats}}
         for name in ("n", "arrived", "censored", "particle_steps", "seed", "n_chunks",
                      "chunks_computed", "chunks_loaded"):
             record[name] = int(getattr(self, name))
@@ -149,4 +184,4 @@ class MonteCarloResult:
         record["t_max"] = None if self.t_max is None else float(self.t_max)
         record["x_min"] = None if self.x_min is None else float(self.x_min)
         record["params"] = dict(self.params)
-        return record
+        return to_jsonable(record)

@@ -24,6 +24,7 @@ from scipy import stats
 from fpe.engine.errors import ParameterError
 
 __all__ = [
+    "TAIL_FIT_MAX_SURVIVAL",
     "CensoredMean",
     "DistributionComparison",
     "WeakOrderEstimate",
@@ -95,6 +96,14 @@ def empirical_cdf(times, *, n_total: int | None = None) -> tuple[np.ndarray, np.
     return array, np.arange(1, array.size + 1) / total
 
 
+#: Largest censored fraction S(t_max) for which :func:`censored_mean` extrapolates an exponential
+#: tail.  Until the median arrival time has been observed the arrivals are the early, pre-asymptotic
+#: ones (e.g. the ballistic front of an active particle), and a rate fitted to them says nothing about
+#: the tail: ``fpe mc --L 20 --n 200 --t-max 3`` (79 % censored) extrapolated 5.8 +- 0.6 against an
+#: uncensored MFPT of 84.5 +- 8.2 (``fpe mc --L 20 --n 200``).
+TAIL_FIT_MAX_SURVIVAL = 0.5
+
+
 @dataclass(frozen=True)
 class CensoredMean:
     """MFPT estimates from a sample censored at t_max.
@@ -108,7 +117,9 @@ class CensoredMean:
     extrapolated_mean : float
         restricted_mean + S(t_max) / lambda, with lambda the exponential tail
         rate fitted to arrivals after the survival fell half-way to S(t_max);
-        NaN if no arrivals are available for the fit.  An extrapolation.
+        NaN if no arrivals are available for the fit, or if S(t_max) >
+        :data:`TAIL_FIT_MAX_SURVIVAL` (fewer than half arrived: the arrivals seen
+        are the early ones, not a tail).  An extrapolation.
     extrapolated_sem : float
         Delta-method standard error of ``extrapolated_mean`` (delta).
     tail_rate : float
@@ -147,6 +158,8 @@ def censored_mean(times, *, censored: int, t_max: float) -> CensoredMean:
     survival = censored / total
     if censored == 0:
         return CensoredMean(restricted, restricted_sem, restricted, restricted_sem, math.nan, 0.0)
+    if survival > TAIL_FIT_MAX_SURVIVAL:
+        return CensoredMean(restricted, restricted_sem, math.nan, math.nan, math.nan, survival)
     # Tail window: from the time the survival fell half-way from 1 to S(t_max).
     half_way = 0.5 * (1.0 + survival)
     survival_curve = 1.0 - np.arange(1, arrived.size + 1) / total
@@ -180,7 +193,8 @@ class DistributionComparison:
         Monte Carlo mean (delta) -- the restricted mean E[min(T, t_max)] when
         censored -- and its standard error.
     reference_mean : float
-        The corresponding reference value: ``reference.mean`` or, when censored,
+        The corresponding reference value: ``reference.mfpt`` (``reference.mean`` if it
+        has none; NaN when the reference did not resolve its mean) or, when censored,
         the integral of 1 - F(t) from 0 to t_max.
     conditional : bool
         True when censoring forced the conditional/restricted comparison.
@@ -236,7 +250,8 @@ def compare_with_distribution(times, reference, *, censored: int = 0,
     else:
         ks = stats.kstest(arrived, reference_cdf)
         mc_mean, mc_sem = mean_and_sem(arrived)
-        reference_mean = float(reference.mean)
+        # A distribution that did not resolve its mean (fpe's ``mfpt`` is NaN then) gives no z-score.
+        reference_mean = float(getattr(reference, "mfpt", reference.mean))
     z = (mc_mean - reference_mean) / mc_sem if mc_sem > 0 else math.nan
     return DistributionComparison(float(ks.statistic), float(ks.pvalue), float(z), mc_mean,
                                   mc_sem, reference_mean, bool(censored))

@@ -30,8 +30,7 @@ def _assert_same(a, b):
         elif f.name == "provenance":
             assert x.to_dict() == y.to_dict()
         elif f.name == "diagnostics":
-            # JSON turns tuples into lists and NaN into null: compare the JSON-ready form
-            assert to_jsonable(x) == y, f.name
+            assert x == y, f.name  # tuples stay tuples: the saved state is exact, not its JSON-ready form
         else:
             assert x == y, f.name  # floats survive JSON exactly (repr round trip)
 
@@ -68,6 +67,20 @@ def test_provenance_records_version_grid_scheme_parameters(gen):
     dist = fpe.arrival_time_distribution(gen, {"x": 0.0})
     assert dist.provenance.scheme["forward"] == "bdf2" and dist.provenance.scheme["rtol"] == 1e-4
     json.dumps(prov.to_dict())  # JSON-ready
+
+
+def test_files_of_the_previous_layout_still_load(gen, tmp_path):
+    """Fields at the top level of the JSON file and arrays by field name (files written before the protocol)."""
+    res = fpe.mean_first_passage_time(gen, {"x": 0.0}, moments=2)
+    summary = {f.name: getattr(res, f.name) for f in fields(res)
+               if f.name not in ("field", "moment_fields", "splitting_fields")}
+    summary["provenance"] = res.provenance.to_dict()
+    (tmp_path / "old.json").write_text(json.dumps({"kind": "MFPTResult", **to_jsonable(summary)}))
+    np.savez(tmp_path / "old.npz", field=res.field, moment_fields=res.moment_fields,
+             **{f"splitting_fields/{k}": v for k, v in res.splitting_fields.items()})
+    back = load_result(tmp_path / "old")
+    assert isinstance(back, MFPTResult) and back.value == res.value and back.moments == res.moments
+    np.testing.assert_array_equal(back.splitting_fields["target"], res.splitting_fields["target"])
 
 
 def test_load_rejects_foreign_files(tmp_path):

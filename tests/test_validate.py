@@ -74,3 +74,19 @@ def test_photon_nudging(tmp_path, capsys):
     stdout, _ = capsys.readouterr()
     assert code == 0
     assert "true-orientation" in stdout and "delayed" in stdout
+
+
+def test_a_mostly_censored_own_model_check_is_not_ok(capsys):
+    """``--t-max 2``: 9 in 10 particles still race at t_max; comparing restricted means over [0, 2] is no check.
+
+    The row used to read ``ok`` (z from the restricted means) although the KS p-value was 0.006.
+    """
+    code = main(["validate", "--L", "20", "--beta", "10", "--n", "100", "--dt", "0.05", "--resolution", "coarse",
+                 "--closure", "linear", "--t-max", "2", "--workers", "1", "--quiet", "--json"])
+    report = json.loads(capsys.readouterr().out)
+    assert code == 0 and report["status"] == 0 and report["success"] is True
+    row = next(r for r in report["rows"] if r["method"] == "linear")
+    assert report["mc"]["linear"]["status"] == 1 and report["mc"]["linear"]["mfpt"] is None
+    assert row["check"] == "censored" and row["check"] != "ok"
+    assert any("restricted means" in note and "no check" in note for note in report["notes"])
+    assert report["fpe"]["linear"]["status"] == 0

@@ -138,8 +138,14 @@ def _settings(args: argparse.Namespace) -> dict[str, Any]:
     return merge_settings(file_values, flags)
 
 
+def _num(value: Any, spec: str = ".6g") -> str:
+    """``value`` formatted with ``spec``; ``n/a`` for a missing (null) or non-finite number."""
+    return "n/a" if value is None or value != value or value in (float("inf"), float("-inf")) else format(value, spec)
+
+
 def _finish(args: argparse.Namespace, settings: dict[str, Any], summary: dict[str, Any], start: float,
             write: Callable[[Path], None] | None = None, table: str | None = None) -> int:
+    """Write ``--out``, print the summary (table or JSON); exit 3 with one line if the result's status failed."""
     from fpe.app.config import json_dumps, prepare_output_dir, provenance_record, write_record
 
     summary.setdefault("wall_s", time.perf_counter() - start)
@@ -158,6 +164,10 @@ def _finish(args: argparse.Namespace, settings: dict[str, Any], summary: dict[st
                                                          if not isinstance(v, (dict, list))))
         if out:
             print(f"results written to {summary['out']}/")
+    if summary.get("status") not in (None, 0):
+        reason = str(summary.get("message") or f"status {summary['status']}").splitlines()[0]
+        print(f"fpe {args.command}: failed (exit {EXIT_NUMERICAL}): {reason}", file=sys.stderr)
+        return EXIT_NUMERICAL
     return EXIT_OK
 
 
@@ -180,13 +190,13 @@ def _cmd_mfpt(args: argparse.Namespace) -> int:
     def write(directory: Path) -> None:
         result.result.save(directory / "mfpt")
 
-    table = (f"mean arrival time {summary['mfpt']:.6g} delta  (grid value {summary['mfpt_grid']:.6g}, "
-             f"error estimate {summary['grid_error_estimate']:.2g}")
+    table = (f"mean arrival time {_num(summary['mfpt'])} delta  (grid value {_num(summary['mfpt_grid'])}, "
+             f"error estimate {_num(summary['grid_error_estimate'], '.2g')}")
     closure_error = summary.get("closure_error_estimate")
-    if closure_error is not None and closure_error == closure_error:
-        table += f", closure error estimate {closure_error:.2g}"
+    if closure_error is not None:
+        table += f", closure error estimate {_num(closure_error, '.2g')}"
     paper = summary.get("paper_formula")
-    table += f"; paper formula {paper:.6g})" if paper is not None and paper == paper else ")"
+    table += f"; paper formula {_num(paper)})" if paper is not None else ")"
     return _finish(args, settings, summary, start, write, table)
 
 
@@ -205,20 +215,19 @@ def _cmd_arrival(args: argparse.Namespace) -> int:
                                       **options)
     else:
         dist = solve_arrival(settings)
-    summary = {"mean": dist.mean, "std": dist.std, "quantiles": dist.quantiles,
-               "survival_end": dist.survival_end, "t_end": float(dist.t[-1]),
-               "mass_balance": dist.mass_balance, "min_probability": dist.min_probability,
-               "splitting": dist.splitting, "status": dist.status, "message": dist.message,
-               "params": dist.provenance.parameters, "grid": dist.provenance.grid,
-               "linear_solver": dist.diagnostics.get("linear_solver"),
-               "peak_rss_mb": dist.diagnostics.get("peak_rss_mb")}
+    summary = dist.summary()
 
     def write(directory: Path) -> None:
         dist.to_csv(directory / "arrival.csv")
         dist.save(directory / "arrival")
 
-    table = (f"mean {dist.mean:.6g}, std {dist.std:.6g}, median {dist.quantiles.get(0.5, float('nan')):.6g}; "
-             f"survival at t_end={dist.t[-1]:.6g}: {dist.survival_end:.2e}; mass balance {dist.mass_balance:.1e}")
+    if dist.has_mean:
+        table = (f"mean {dist.mean:.6g}, std {dist.std:.6g}, median {_num(dist.quantiles.get(0.5))}; "
+                 f"survival at t_end={dist.t[-1]:.6g}: {dist.survival_end:.2e}; mass balance {dist.mass_balance:.1e}")
+    else:
+        table = (f"no mean: the distribution is not resolved by t_end = {dist.t[-1]:.6g} (survival "
+                 f"{dist.survival_end:.3g}, arrived fraction {dist.arrived_fraction:.3g}); integral of S up to t_end "
+                 f"{dist.mean_truncated:.6g} (a lower bound of the mean) -- raise --t-max")
     return _finish(args, settings, summary, start, write, table)
 
 
@@ -268,11 +277,17 @@ def _cmd_mc(args: argparse.Namespace) -> int:
 
         atomic_save_npz(directory / "arrival_times.npz", {"times": result.times})
 
-    table = (f"MFPT {summary['mfpt']} +- {summary['sem']} (n={summary['n']}, arrived {summary['arrived_fraction']}, "
-             f"clipped {summary['clipped_fraction']})")
-    if summary.get("censored"):
-        table += (f"\nwarning: {summary['censored']} of {summary['n']} particles censored at t_max; the MFPT is a "
-                  f"{summary.get('mfpt_method')} -- raise --t-max for a direct estimate")
+    if result.status != 0:
+        table = (f"no MFPT: {result.censored} of {result.n} particles still racing at t_max = {result.t_max:g}; "
+                 f"restricted mean E[min(T, t_max)] {result.restricted_mean:.6g} +- {result.restricted_sem:.2g} "
+                 "(a lower bound, not the MFPT) -- raise --t-max")
+    else:
+        table = (f"MFPT {summary['mfpt']} +- {summary['sem']} (n={summary['n']}, arrived "
+                 f"{summary['arrived_fraction']}, clipped {summary['clipped_fraction']})")
+    if result.censored and result.status == 0:
+        table += (f"\nwarning: {result.censored} of {result.n} particles censored at t_max = {result.t_max:g}; the "
+                  f"MFPT is a {result.mfpt_method}; restricted mean E[min(T, t_max)] {result.restricted_mean:.6g} "
+                  f"+- {result.restricted_sem:.2g} -- raise --t-max for a direct estimate")
     return _finish(args, settings, summary, start, write, table)
 
 
@@ -326,7 +341,7 @@ def _geometry_mc(args: argparse.Namespace, settings: dict[str, Any], geometry: A
                                                           "sinks": result.sinks.astype("U")})
 
     split = ", ".join(f"{k} {v:.4f} +- {result.splitting_se[k]:.4f}" for k, v in result.splitting.items())
-    table = f"mean exit time {result.mfpt:.6g} +- {result.sem:.2g} (n={result.n}); splitting: {split}"
+    table = f"mean exit time {_num(result.mfpt)} +- {_num(result.sem, '.2g')} (n={result.n}); splitting: {split}"
     if result.censored:
         table += (f"\nwarning: {result.censored} particles censored at t_max; the mean is "
                   f"{result.mfpt_method}; restricted mean {result.restricted_mean:.6g} +- {result.restricted_sem:.2g}")

@@ -9,8 +9,6 @@ schema :mod:`fpe.app.settings`.
 
 from __future__ import annotations
 
-import json
-import math
 import platform
 import sys
 import tomllib
@@ -23,6 +21,7 @@ from fpe.app.settings import MODELS, SETTINGS, choices_for, default, keys_for
 from fpe.engine.checks import nearest_name, require_choice
 from fpe.engine.errors import ParameterError
 from fpe.engine.io import atomic_write_json
+from fpe.engine.io import json_dumps as _strict_json_dumps
 
 __all__ = [
     "GEOMETRY_KEYS",
@@ -215,16 +214,5 @@ def write_record(path: Path, record: Mapping[str, Any]) -> Path:
 
 
 def json_dumps(payload: Any) -> str:
-    """Compact JSON for ``--json`` output (non-finite floats become null)."""
-    from fpe.engine.io import to_jsonable
-
-    def clean(value: Any) -> Any:
-        if isinstance(value, float) and not math.isfinite(value):
-            return None
-        if isinstance(value, dict):
-            return {k: clean(v) for k, v in value.items()}
-        if isinstance(value, list):
-            return [clean(v) for v in value]
-        return value
-
-    return json.dumps(clean(to_jsonable(payload)), sort_keys=True)
+    """Compact JSON for ``--json`` output: :func:`fpe.engine.io.json_dumps` (non-finite floats become null)."""
+    return _strict_json_dumps(payload)

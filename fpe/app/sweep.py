@@ -88,12 +88,11 @@ def _results(kind: str, settings: Mapping[str, Any]) -> tuple[dict[str, Any], di
         res["coords_used"] = d.get("coords")
         return res, dict(d.get("params") or {})
     if kind == "arrival":
-        dist = api.solve_arrival(settings)
-        q = dist.quantiles
-        res = {"mean": dist.mean, "std": dist.std, "median": q.get(0.5), "q05": q.get(0.05), "q95": q.get(0.95),
-               "survival_end": dist.survival_end, "t_end": float(dist.t[-1]), "mass_balance": dist.mass_balance,
-               "arrival_status": int(dist.status)}
-        return res, dict(dist.provenance.parameters or {})
+        summary = api.solve_arrival(settings).summary()
+        q = summary["quantiles"]
+        res = {k: summary[k] for k in ("mean", "std", "survival_end", "t_end", "mass_balance")}
+        res.update(median=q.get("0.5"), q05=q.get("0.05"), q95=q.get("0.95"), arrival_status=summary["status"])
+        return res, dict(summary["params"] or {})
     mc = api.run_monte_carlo(settings)
     d = mc.to_dict()
     # The Monte Carlo record's params carry the wall it used (the model's x_min unless NO_WALL).

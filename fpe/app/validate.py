@@ -57,7 +57,9 @@ class ValidationRow:
     ``ks_*`` are Kolmogorov--Smirnov distances between Monte Carlo arrival times
     and the FPE arrival-time distribution; ``z_own`` compares the FPE MFPT with
     the Monte Carlo of its own Markov model; ``check`` is ``ok``, ``ALARM``
-    (|z_own| > 4), ``reference`` or ``n/a``.
+    (|z_own| > 4), ``reference``, ``n/a`` or ``censored`` (the own-model ensemble has
+    no MFPT: more than half of it was still racing at t_max, and a comparison of
+    restricted means over [0, t_max] is no check of the model).
     """
 
     method: str
@@ -142,9 +144,11 @@ def run_validation(settings: Mapping[str, Any], *,
     """Run every applicable FPE closure and Monte Carlo for ``settings`` (flat CLI/TOML keys).
 
     ``settings["closure"]``, if given, restricts the table to that closure (plus
-    the delayed reference).  Returns a JSON-ready report with ``rows`` (list of
-    :class:`ValidationRow` as dicts), ``alarms`` (rows with |z_own| > 4),
-    ``notes``, ``mc`` (the Monte Carlo summaries) and ``fpe`` (the FPE summaries).
+    the delayed reference).  Returns a JSON-ready report with the result-protocol keys
+    ``kind``, ``status`` (1 if an FPE solve failed: ``fpe validate`` exits 3),
+    ``success`` and ``message``, and ``rows`` (list of :class:`ValidationRow` as dicts),
+    ``alarms`` (rows with |z_own| > 4), ``notes``, ``mc`` (the Monte Carlo summaries)
+    and ``fpe`` (the FPE summaries).
     """
     from fpe.app import commands as api
     from fpe.app.config import build_parameters
@@ -160,6 +164,7 @@ def run_validation(settings: Mapping[str, Any], *,
     rows: list[ValidationRow] = []
     fpe_summaries: dict[str, Any] = {}
     mc_summaries: dict[str, Any] = {}
+    failures: list[str] = []
 
     if model == "photon-nudging":
         # The FPE domain always has a reflecting outer circle; give both Monte Carlo runs the same one,
@@ -190,7 +195,8 @@ def run_validation(settings: Mapping[str, Any], *,
         notes.append(f"delayed MC: intensity clipped at 0 in {delayed.clipped_fraction:.2%} of the particle-steps")
     if delayed.censored:
         notes.append(f"delayed MC: {delayed.censored} of {delayed.n} particles censored at t_max = {delayed.t_max:g}; "
-                     f"MFPT by {delayed.mfpt_method}")
+                     + (f"MFPT estimate: {delayed.mfpt_method}" if delayed.success else
+                        "no MFPT (more than half censored), so no relative deviations"))
 
     for method, closure, extra in jobs:
         fpe = _fpe_settings(settings, closure)
@@ -206,29 +212,44 @@ def run_validation(settings: Mapping[str, Any], *,
         step(f"{method}: Monte Carlo of its own Markov model ({own_dynamics})")
         own = api.run_monte_carlo(_mc_settings(settings, **extra))
         mc_summaries[method] = own.to_dict()
+        arrival = dist.summary()
         fpe_summaries[method] = {"mfpt": solved.mfpt, "mfpt_grid": solved.mfpt_grid,
                                  "grid_error_estimate": solved.grid_error_estimate, "coords": solved.coords,
-                                 "resolution": solved.resolution, "arrival_mean": dist.mean,
-                                 "arrival_survival_end": dist.survival_end, "arrival_status": dist.status,
+                                 "resolution": solved.resolution, "status": solved.status,
+                                 "message": solved.message, "arrival_mean": arrival["mean"],
+                                 "arrival_survival_end": arrival["survival_end"],
+                                 "arrival_status": arrival["status"], "arrival_message": arrival["message"],
                                  "arrival_forward": "split" if split else "generator"}
+        failures += [f"{method}: {what} failed: {r.message}" for what, r in (("MFPT solve", solved),
+                                                                            ("arrival-time solve", dist))
+                     if r.status != 0]
         dev, low, high = _relative_deviation(solved.mfpt, delayed.mfpt, delayed.sem)
         ks_d, ks_d_p, _ = _compare(delayed, dist)
         ks_o, ks_o_p, z_censored = _compare(own, dist)
         z = _own_z(solved.mfpt, solved.grid_error_estimate, own, z_censored)
-        check = "n/a" if not math.isfinite(z) else ("ALARM" if abs(z) > ALARM_Z else "ok")
+        if not own.success:
+            # No MFPT from a mostly censored ensemble: z compares restricted means over [0, t_max], which
+            # says little about the model, so the row is no consistency check.
+            check = "censored"
+        else:
+            check = "n/a" if not math.isfinite(z) else ("ALARM" if abs(z) > ALARM_Z else "ok")
         rows.append(ValidationRow(method=method, kind="fpe", mfpt=solved.mfpt,
                                   grid_error_estimate=solved.grid_error_estimate, rel_dev=dev, rel_dev_low=low,
                                   rel_dev_high=high, ks_delayed=ks_d, ks_delayed_pvalue=ks_d_p,
                                   own_dynamics=own_dynamics, own_mc_mfpt=own.mfpt, own_mc_sem=own.sem, z_own=z,
                                   ks_own=ks_o, ks_own_pvalue=ks_o_p, check=check))
         if own.censored:
-            notes.append(f"{method} own-model MC: {own.censored} of {own.n} censored; z from the restricted mean")
+            notes.append(f"{method} own-model MC: {own.censored} of {own.n} censored at t_max; z compares the "
+                         "restricted means E[min(T, t_max)] of FPE and MC, not MFPTs"
+                         + ("" if own.success else "; more than half censored: no check (raise --t-max)"))
 
     dev, low, high = _relative_deviation(delayed.mfpt, delayed.mfpt, delayed.sem)
     rows.append(ValidationRow(method="delayed", kind="mc", mfpt=delayed.mfpt, mfpt_sem=delayed.sem, rel_dev=dev,
                               rel_dev_low=low, rel_dev_high=high, own_dynamics=delayed.dynamics, check="reference"))
     alarms = [r.method for r in rows if r.check == "ALARM"]
-    return {"model": model, "params": params.to_dict(), "rows": [asdict(r) for r in rows], "alarms": alarms,
+    return {"kind": "ValidationReport", "status": 1 if failures else 0, "success": not failures,
+            "message": "; ".join(failures) or "every FPE solve converged",
+            "model": model, "params": params.to_dict(), "rows": [asdict(r) for r in rows], "alarms": alarms,
             "alarm_z": ALARM_Z, "notes": notes, "mc": mc_summaries, "fpe": fpe_summaries,
             "mc_settings": {"n": delayed.n, "dt": delayed.dt, "seed": delayed.seed, "t_max": delayed.t_max},
             "wall_s": time.perf_counter() - start}

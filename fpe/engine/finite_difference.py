@@ -41,7 +41,7 @@ from fpe.engine.checks import require_positive_int
 from fpe.engine.drift_diffusion import DriftDiffusionModel
 from fpe.engine.errors import NonFiniteError, ParameterError
 from fpe.engine.grid import Grid
-from fpe.engine.results import Provenance
+from fpe.engine.results import Provenance, ResultBase
 
 __all__ = ["FiniteDifferenceMFPT", "backward_operator", "finite_difference_mfpt"]
 
@@ -50,7 +50,7 @@ _ACCURACIES = (2, 4, 6)
 
 
 @dataclass(frozen=True)
-class FiniteDifferenceMFPT:
+class FiniteDifferenceMFPT(ResultBase):
     """First-passage moments from the finite-difference backward equation.
 
     Attributes
@@ -89,9 +89,9 @@ class FiniteDifferenceMFPT:
     provenance: Provenance
 
     @property
-    def success(self) -> bool:
-        """Whether ``status == 0``."""
-        return self.status == 0
+    def wall_s(self) -> float:
+        """Wall time of the solve (s), NaN if not recorded."""
+        return float(self.diagnostics.get("wall_seconds", float("nan")))
 
 
 def _axis_nodes(grid: Grid) -> tuple[FloatArray, ...]:

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import io
 import json
+import math
 import os
 import tempfile
 from pathlib import Path
@@ -15,7 +16,8 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["atomic_save_npz", "atomic_write_bytes", "atomic_write_json", "atomic_write_text", "to_jsonable"]
+__all__ = ["atomic_save_npz", "atomic_write_bytes", "atomic_write_json", "atomic_write_text", "json_dumps",
+           "to_jsonable"]
 
 
 def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> Path:
@@ -46,25 +48,40 @@ def atomic_write_text(path: str | os.PathLike[str], text: str) -> Path:
 
 
 def to_jsonable(value: Any) -> Any:
-    """Convert numpy scalars/arrays, tuples and paths to JSON-ready Python objects."""
+    """The one JSON converter of the package: numpy scalars/arrays, tuples, sets and paths to JSON types.
+
+    Non-finite floats (NaN, +-inf) become ``None`` (JSON ``null``): strict JSON has no
+    such numbers, and a string such as ``"inf"`` would read back as text.  Dict keys
+    become strings (``0.5`` -> ``"0.5"``).  Objects with a ``summary()`` method (the
+    result protocol of :mod:`fpe.engine.results`) are replaced by their summary.
+    The output always passes ``json.dumps(..., allow_nan=False)``.
+    """
     if isinstance(value, dict):
         return {str(k): to_jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
+    if isinstance(value, (list, tuple, set, frozenset)):
         return [to_jsonable(v) for v in value]
     if isinstance(value, np.ndarray):
         return to_jsonable(value.tolist())
     if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, float) and not np.isfinite(value):
-        return None if np.isnan(value) else ("inf" if value > 0 else "-inf")
+        return to_jsonable(value.item())
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
     if isinstance(value, Path):
         return str(value)
+    summary = getattr(value, "summary", None)
+    if callable(summary) and not isinstance(value, type):
+        return to_jsonable(summary())
     return value
 
 
+def json_dumps(payload: Any, *, indent: int | None = None) -> str:
+    """``payload`` as strict JSON text through :func:`to_jsonable` (sorted keys; compact unless ``indent``)."""
+    return json.dumps(to_jsonable(payload), indent=indent, sort_keys=True, allow_nan=False)
+
+
 def atomic_write_json(path: str | os.PathLike[str], payload: Any) -> Path:
-    """Write ``payload`` as indented JSON atomically."""
-    return atomic_write_text(path, json.dumps(to_jsonable(payload), indent=2, sort_keys=True) + "\n")
+    """Write ``payload`` as indented strict JSON atomically (see :func:`to_jsonable`)."""
+    return atomic_write_text(path, json_dumps(payload, indent=2) + "\n")
 
 
 def atomic_save_npz(path: str | os.PathLike[str], arrays: dict[str, Any]) -> Path:

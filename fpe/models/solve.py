@@ -16,7 +16,8 @@ from fpe.engine.backward import mean_first_passage_time
 from fpe.engine.checks import require_choice
 from fpe.engine.errors import ParameterError
 from fpe.engine.forward import arrival_time_distribution
-from fpe.engine.results import ArrivalTimeDistribution, MFPTResult
+from fpe.engine.io import to_jsonable
+from fpe.engine.results import ArrivalTimeDistribution, MFPTResult, Provenance, ResultBase
 from fpe.engine.spectrum import stationary_distribution
 from fpe.models.delayed_closure import memory_velocity_law
 from fpe.models.optical_trap import (
@@ -73,7 +74,7 @@ def paper_formula_for(params: OpticalTrapParameters) -> float:
 
 
 @dataclass(frozen=True)
-class ModelMFPT:
+class ModelMFPT(ResultBase):
     """Mean arrival time of a model, with its grid-refinement evidence.
 
     Attributes
@@ -100,8 +101,8 @@ class ModelMFPT:
         What was solved.
     result : MFPTResult
         The finest grid's full backward result (field, moments, splitting, diagnostics, provenance).
-    wall_seconds : float
-        Wall time of all solves.
+    wall_s : float
+        Wall time of all solves (s).
     angular_error_estimate : float
         |T(n) - T(n/2)|/3 from one extra solve with half the angular cells on the
         finest grid (second-order angular error), or NaN where not measured.
@@ -122,14 +123,32 @@ class ModelMFPT:
     coords: str
     resolution: str
     result: MFPTResult = field(repr=False)
-    wall_seconds: float = 0.0
+    wall_s: float = 0.0
     angular_error_estimate: float = float("nan")
     closure_error_estimate: float = float("nan")
 
+    status: int = 0
+    message: str = "converged"
+
+    @property
+    def provenance(self) -> Provenance:
+        """Provenance of the finest grid's solve."""
+        return self.result.provenance
+
+    @property
+    def wall_seconds(self) -> float:
+        """Deprecated name of :attr:`wall_s`."""
+        return self.wall_s
+
     def to_dict(self) -> dict[str, Any]:
+        """Same as :meth:`summary` (the name used before the result protocol)."""
+        return self.summary()
+
+    def summary(self) -> dict[str, Any]:
         """JSON-ready summary (keys used by ``fpe mfpt --json``)."""
         r = self.result
-        return {
+        return to_jsonable({
+            **self._protocol_keys(),
             "mfpt": self.mfpt, "mfpt_grid": self.mfpt_grid, "extrapolated": self.extrapolated,
             "observed_order": self.observed_order, "grid_error_estimate": self.grid_error_estimate,
             "angular_error_estimate": self.angular_error_estimate,
@@ -139,9 +158,9 @@ class ModelMFPT:
             "resolution": self.resolution, "refinement": self.refinement,
             "params": r.provenance.parameters, "grid": r.provenance.grid, "scheme": r.provenance.scheme,
             "wall_layer_fraction": r.diagnostics.get("wall_layer_fraction"),
-            "residual": r.residual, "version": r.provenance.version, "wall_s": self.wall_seconds,
+            "residual": r.residual, "version": r.provenance.version, "wall_s": self.wall_s,
             "linear_solver": r.diagnostics.get("solver"), "peak_rss_mb": r.diagnostics.get("peak_rss_mb"),
-        }
+        })
 
 
 def _start_spec(params: OpticalTrapParameters, coords: str, phi0: float | None) -> dict[str, Any]:
@@ -223,9 +242,12 @@ def optical_trap_mfpt(
     lower = optical_trap_mfpt(params, closure="self-consistent", coords=coords, resolution=resolution,
                               extrapolate=extrapolate, phi0=phi0, moments=1, method=method)
     # The memory-grid error (relative change of the mean velocity at half the memory cells) adds to the grid error.
+    if lower.status != 0:
+        result = replace(result, status=1, message=f"{result.message}; the self-consistent solve behind the "
+                         f"closure error estimate failed: {lower.message}".removeprefix("converged; "))
     return replace(result, closure_error_estimate=abs(result.mfpt - lower.mfpt),
                    grid_error_estimate=result.grid_error_estimate + abs(result.mfpt) * law.memory_grid_error,
-                   wall_seconds=time.perf_counter() - start)
+                   wall_s=time.perf_counter() - start)
 
 
 #: Presets of the full (x, y, phi) trap.  The arrival at x = L does not depend on y
@@ -314,22 +336,36 @@ def refined_mfpt(
                                          wall_diagnostics=finest)
         refinement.append({"dx": float(gen.grid.axes[0].widths.max()), "cells": gen.size,
                            "shape": list(gen.grid.shape), "mfpt": result.value,
-                           "seconds": time.perf_counter() - t0})
+                           "seconds": time.perf_counter() - t0, "status": int(result.status),
+                           "message": result.message})
     assert result is not None
-    best, order, extrapolated, error = richardson([r["mfpt"] for r in refinement])
+    failed = [(r, f) for r, f in zip(refinement, factors, strict=True) if r["status"] != 0]
+    if failed:
+        # A failed solve is never extrapolated: the finest value stands alone if it succeeded, else NaN.
+        best, order, extrapolated = (result.value if result.status == 0 else float("nan")), float("nan"), False
+        error = float("nan")
+        status = 1
+        message = "; ".join(f"the solve on grid {r['shape']} (coarsened {f}x) failed: {r['message']}"
+                            for r, f in failed) + " -- not extrapolated"
+    else:
+        best, order, extrapolated, error = richardson([r["mfpt"] for r in refinement])
+        status, message = 0, "converged"
     angular = float("nan")
     if build_half_angles is not None:
         # Kept out of ``refinement``, whose records are one per spacing of the first axis.
         half = mean_first_passage_time(build_half_angles(), start_spec, moments=1, method=method,
-                                       wall_diagnostics=False).value
-        # Second order in the angular step: the error of the fine value is a third of the difference.
-        angular = abs(result.value - half) / 3.0
+                                       wall_diagnostics=False)
+        if half.status != 0:
+            status, message = 1, f"the half-angle solve failed: {half.message} -- no angular error estimate"
+        else:
+            # Second order in the angular step: the error of the fine value is a third of the difference.
+            angular = abs(result.value - half.value) / 3.0
     return ModelMFPT(
         mfpt=float(best), mfpt_grid=float(result.value), extrapolated=extrapolated,
         observed_order=order, grid_error_estimate=float(error) + (0.0 if np.isnan(angular) else angular),
         refinement=refinement, std=result.std, paper_formula=paper_formula, closure=closure, coords=coords,
-        resolution=resolution, result=result, wall_seconds=time.perf_counter() - started,
-        angular_error_estimate=angular,
+        resolution=resolution, result=result, wall_s=time.perf_counter() - started,
+        angular_error_estimate=angular, status=status, message=message,
     )
 
 
@@ -368,7 +404,7 @@ def optical_trap_arrival(
 
 
 @dataclass(frozen=True)
-class ChannelStatistics:
+class ChannelStatistics(ResultBase):
     """Stationary channel statistics of the (y, phi) reduction (no target: the channel is closed).
 
     Attributes
@@ -397,8 +433,12 @@ class ChannelStatistics:
         Parameters.
     grid : dict
         Finest grid description.
-    wall_seconds : float
-        Wall time.
+    wall_s : float
+        Wall time (s).
+    status : int
+        0: every stationary solve succeeded (a failed solve raises).
+    message : str
+        Human-readable status.
     """
 
     mean_y2: float
@@ -413,14 +453,32 @@ class ChannelStatistics:
     closure: str
     params: dict[str, Any]
     grid: dict[str, Any]
-    wall_seconds: float
+    wall_s: float
+    status: int = 0
+    message: str = "converged"
+
+    @property
+    def provenance(self) -> Provenance:
+        """Parameters and the finest grid of the channel solve."""
+        return Provenance(parameters=self.params, grid=self.grid,
+                          scheme={"solver": "stationary", "extrapolated": self.extrapolated})
+
+    @property
+    def wall_seconds(self) -> float:
+        """Deprecated name of :attr:`wall_s`."""
+        return self.wall_s
 
     def to_dict(self) -> dict[str, Any]:
+        """Same as :meth:`summary` (the name used before the result protocol)."""
+        return self.summary()
+
+    def summary(self) -> dict[str, Any]:
         """JSON-ready summary (keys used by ``fpe steady --json``)."""
-        return {"mean_y2": self.mean_y2, "mean_y2_grid": self.mean_y2_grid, "extrapolated": self.extrapolated,
+        return to_jsonable({**self._protocol_keys(), "mean_y2": self.mean_y2, "mean_y2_grid": self.mean_y2_grid,
+                "extrapolated": self.extrapolated,
                 "observed_order": self.observed_order, "grid_error_estimate": self.grid_error_estimate,
                 "refinement": self.refinement, "wall_mass": self.wall_mass, "closure": self.closure,
-                "params": self.params, "grid": self.grid, "wall_s": self.wall_seconds}
+                "params": self.params, "grid": self.grid, "wall_s": self.wall_s})
 
 
 def optical_trap_channel(
@@ -458,5 +516,5 @@ def optical_trap_channel(
         y=y_axis.centers, density_y=marginal / y_axis.widths,
         wall_mass=float(marginal[0] + marginal[-1]), closure=closure,
         params={**params.to_dict(), "closure": closure}, grid=gen.grid.describe(),
-        wall_seconds=time.perf_counter() - start,
+        wall_s=time.perf_counter() - start,
     )
