@@ -8,7 +8,7 @@ or ``--quick`` for a smoke run (~1.5 min, small N, few points).  Stages (``--sta
 plus ``report``, which writes ``<out>/tables.md`` from the finished stages):
 
 ``markov``
-    MC of each Markov model against its reference at N = 1e4: small-delay MC vs FPE
+    MC of each Markov model against its reference at N = 1e4: linear-closure MC vs FPE
     ``linear``, self-consistent MC vs FPE ``self-consistent``, coarse-grained MC vs the
     analytic mean with the wall (:func:`fpe.models.formulas.coarse_grained_mean_arrival_time`)
     and, for the KS test, the FPE ``coarse-grained`` distribution.  MC and FPE use the
@@ -57,7 +57,7 @@ from langevin_check.statistics import weak_order
 # --------------------------------------------------------------------------------------
 X_MIN = -100.0
 #: Markov dynamics -> FPE closure.
-MODELS = {"small-delay": "linear", "self-consistent": "self-consistent", "coarse-grained": "coarse-grained"}
+MODELS = {"linear": "linear", "self-consistent": "self-consistent", "coarse-grained": "coarse-grained"}
 #: (beta, L, rotation) of the Markov comparisons.
 MARKOV_POINTS = [(5.0, 50.0, "2d"), (10.0, 100.0, "2d"), (20.0, 100.0, "2d"), (10.0, 100.0, "3d")]
 MARKOV_N = 10_000

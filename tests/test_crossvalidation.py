@@ -35,13 +35,13 @@ _spec.loader.exec_module(cv)
 
 # Particles: the self-consistent arrival time has CV ~ 1.4 (orientation turning), so it
 # needs more particles for a 5 % error to exceed 3.5 SE.
-FAST_N = {"small-delay": 10_000, "self-consistent": 14_000, "coarse-grained": 10_000}
+FAST_N = {"linear": 10_000, "self-consistent": 14_000, "coarse-grained": 10_000}
 # Time steps.  With D_T = 0 the closures' x-increment is g(e_x) dt with e_x driven by an
 # exactly integrated angle: the only errors are the left Riemann sum of g(e_x(t)) (relative
 # O(D_R dt) ~ 1.5e-3 at dt = 0.1) and the O(dt^2) linear crossing interpolation, far below
 # the ~1.4 % SE.  The coarse-grained model has noise in x; its Brownian-bridge midpoint
 # rule is O(dt), so it gets a smaller step (bias ~ 0.01 SE at dt = 0.01).
-FAST_DT = {"small-delay": 0.05, "self-consistent": 0.1, "coarse-grained": 0.01}
+FAST_DT = {"linear": 0.05, "self-consistent": 0.1, "coarse-grained": 0.01}
 FAST_X_MIN = -20.0
 FAST_SEED = 424242
 FAST_GRIDS = (Resolution(n_x=128, n_angle=32, n_y=8), Resolution(n_x=256, n_angle=32, n_y=8))
@@ -107,11 +107,11 @@ def test_fast_distribution_matches_fpe(fast_case):
 
 
 def test_fast_ks_has_power():
-    # Non-vacuity of the KS test at this N: the small-delay sample must be rejected
+    # Non-vacuity of the KS test at this N: the linear-closure sample must be rejected
     # against the self-consistent FPE distribution (a different model, 4x slower).
     params = cv.point_params(10.0, 20.0, "2d", x_min=FAST_X_MIN)
     wrong = optical_trap_arrival(params, closure="self-consistent", resolution=FAST_GRIDS[0])
-    mc = simulate_first_passage(params, dynamics="small-delay", n=2000, dt=FAST_DT["small-delay"],
+    mc = simulate_first_passage(params, dynamics="linear", n=2000, dt=FAST_DT["linear"],
                                 seed=FAST_SEED + 1, x_min=FAST_X_MIN, chunk_size=2000)
     assert compare_with_distribution(mc, wrong).ks_pvalue < 1e-6
 

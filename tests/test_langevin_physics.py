@@ -62,7 +62,7 @@ def test_sphere_rotation_preserves_norm_and_decorrelates_as_exp_minus_t_over_tau
 
 def test_all_trap_dynamics_run_and_report(tmp_path):
     params = OpticalTrapParameters(beta=10.0, L=10.0, rotation="3d", d_trans=0.1)
-    for dynamics in ("delayed", "small-delay", "self-consistent", "coarse-grained"):
+    for dynamics in ("delayed", "linear", "self-consistent", "coarse-grained"):
         result = simulate_first_passage(params, dynamics=dynamics, n=64, dt=0.02, seed=1,
                                         t_max=200.0)
         assert result.n == 64 and result.arrived > 0
