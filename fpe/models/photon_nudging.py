@@ -30,16 +30,17 @@ cells, so the two describe the same physics.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
 
 from fpe.engine.assembly import Generator, assemble_generator
+from fpe.engine.backward import mean_first_passage_time
 from fpe.engine.boundary import Absorbing, Reflecting
 from fpe.engine.checks import require_choice
 from fpe.engine.drift_diffusion import DriftDiffusionModel
-from fpe.engine.errors import BoundaryError, ParameterError
+from fpe.engine.errors import BoundaryError, ConvergenceError, ParameterError
 from fpe.engine.forward import arrival_time_distribution
 from fpe.engine.geometry import Geometry
 from fpe.engine.grid import Axis, Grid, stretched_axis, uniform_axis
@@ -129,11 +130,152 @@ def _clustered_axis(name: str, lower: float, upper: float, center: float, n: int
     return Axis(name, np.concatenate([low.edges, high.edges[1:]]))
 
 
+#: Ratio of the largest to the smallest rho cell on [R_c, R_near] (cells shrink towards the capture disk).
+RHO_STRETCH = 16.0
+#: The open plane's R_out - L grows by OPEN_PLANE_GROWTH per step until T changes by less than this fraction.
+OPEN_PLANE_TOLERANCE = 1e-3
+#: Growth of R_out - L per step: the last step overshoots the needed radius by at most this factor.
+OPEN_PLANE_GROWTH = 1.5
+#: At most this many steps (R_out - L up to 1.5^16 ~ 660 times R_near - L) before giving up.
+OPEN_PLANE_MAX_STEPS = 16
+#: Far cells (beyond R_near) grow from the last near cell's width by e^(FAR_GROWTH/n_rho) per cell up to
+#: FAR_WIDTH_CAP times that width: wider far cells make the upwind numerical diffusion compete with the
+#: physical spreading (measured at L = 20, default preset: far cells growing to 11 sigma at R_out = 260 gave
+#: T = 2036 against 2001 with cells of <= 1 sigma).
+FAR_GROWTH = 2.0
+FAR_WIDTH_CAP = 2.0
+
+
+def near_radius(params: PhotonNudgingParameters) -> float:
+    """R_near = 2 L + 10 R_c: the bounded preset's outer radius, and the inner part of the open-plane grid."""
+    return 2.0 * params.L + 10.0 * params.capture_radius
+
+
+def is_open_plane(params: PhotonNudgingParameters) -> bool:
+    """Whether ``params`` asks for the paper's open plane (no outer radius given, reflecting outer side)."""
+    return params.outer_radius is None and params.outer_boundary == "reflecting"
+
+
+def _far_edges(r_near: float, r_out: float, slope: float, n_rho: int) -> np.ndarray:
+    """Edges on [r_near, r_out] that continue the near map r(s), s in [0, 1] over n_rho cells, beyond s = 1.
+
+    dr/ds = slope * min(e^(FAR_GROWTH (s - 1)), FAR_WIDTH_CAP) for s > 1, sampled with
+    about n_rho cells per unit of s: the map does not depend on the cell count, so a
+    coarsened grid samples the same map (the Richardson extrapolation in the rho
+    spacing stays consistent), and the first far cell is as wide as the last near one.
+    """
+    lam, cap, span = FAR_GROWTH, FAR_WIDTH_CAP, (r_out - r_near) / slope
+    u_cap = np.log(cap) / lam  # s - 1 where the widths reach the cap
+    grown = (cap - 1.0) / lam  # (r - r_near)/slope covered while growing
+    total = np.log1p(lam * span) / lam if span <= grown else u_cap + (span - grown) / cap
+    u = np.linspace(0.0, total, max(1, int(np.ceil(n_rho * total))) + 1)
+    edges = r_near + slope * np.where(u <= u_cap, np.expm1(lam * np.minimum(u, u_cap)) / lam,
+                                      grown + cap * (u - u_cap))
+    edges[-1] = r_out
+    return edges
+
+
+def nudging_rho_axis(params: PhotonNudgingParameters, n_rho: int, outer_radius: float | None = None) -> Axis:
+    """The rho axis on [R_c, R_out].
+
+    With an explicit ``params.outer_radius`` the n_rho cells span [R_c, R_out], shrinking
+    RHO_STRETCH-fold towards R_c.  In the open plane (:func:`is_open_plane`) the same
+    n_rho cells span [R_c, R_near] and cells growing slowly to FAR_WIDTH_CAP times the
+    last near cell's width continue them to ``outer_radius`` (see :func:`open_plane_domain`).
+    """
+    r_c = params.capture_radius
+    if not is_open_plane(params) or outer_radius is None:
+        return stretched_axis("rho", r_c, params.effective_outer_radius, n_rho, refine="lower", ratio=RHO_STRETCH,
+                              measure="radial")
+    r_near = near_radius(params)
+    near = stretched_axis("rho", r_c, r_near, n_rho, refine="lower", ratio=RHO_STRETCH, measure="radial")
+    if outer_radius <= r_near:
+        return near
+    # dr/ds at s = 1 of stretched_axis's map r_c + (r_near - r_c) (1 + tanh(k (s - 1))/tanh(k)).
+    k = float(np.arccosh(np.sqrt(RHO_STRETCH)))
+    slope = (r_near - r_c) * k / np.tanh(k)
+    far = _far_edges(r_near, float(outer_radius), slope, n_rho)
+    return Axis("rho", np.concatenate([near.edges, far[1:]]), measure="radial")
+
+
+@dataclass(frozen=True)
+class OpenPlaneDomain:
+    """The outer radius that stands in for the open plane, and the evidence.
+
+    Attributes
+    ----------
+    outer_radius : float
+        R_out (sigma) of the reflecting circle used for the open plane.
+    domain_error_estimate : float
+        |T(R_out) - T(R_prev)| (delta) of the last step of R_out - L, on the
+        coarsest grid of the refinement: an upper estimate of the open-plane error of
+        T(R_out) (the influence of a reflecting circle decays exponentially in R_out
+        when there is a net drift towards the target).
+    radii, values : tuple of float
+        The sequence R_out and T (coarsest grid) that was measured.
+    """
+
+    outer_radius: float
+    domain_error_estimate: float
+    radii: tuple[float, ...]
+    values: tuple[float, ...]
+
+
+def open_plane_domain(params: PhotonNudgingParameters, *, resolution: str | NudgingResolution = "default",
+                      scheme: str = "sg", coarsening: int = 4) -> OpenPlaneDomain:
+    """Grow the reflecting circle until the MFPT no longer depends on it (open plane, (rho, chi)).
+
+    R_out - L grows OPEN_PLANE_GROWTH-fold per step from R_near - L (R_near = 2 L + 10 R_c) on the grid
+    ``resolution`` coarsened ``coarsening`` times in rho until T changes by less
+    than OPEN_PLANE_TOLERANCE (relative).
+
+    Raises
+    ------
+    ParameterError
+        f0 = 0 (no drift towards the target: the open-plane MFPT is infinite).
+    ConvergenceError
+        No convergence within OPEN_PLANE_MAX_STEPS steps.
+    """
+    if params.f0 == 0.0:
+        raise ParameterError("outer_radius", None, "a finite outer radius when f0 = 0",
+                             "without a motility boost there is no drift towards the target and the mean capture "
+                             "time in the open plane is infinite; pass --outer-radius for a bounded cell")
+    coarse = _resolve(resolution).coarsened(coarsening)
+    r_near, L = near_radius(params), params.L
+    radii: list[float] = []
+    values: list[float] = []
+    for step in range(OPEN_PLANE_MAX_STEPS + 1):
+        r_out = L + (r_near - L) * OPEN_PLANE_GROWTH**step
+        gen = photon_nudging_generator(params, resolution=coarse, scheme=scheme, open_plane_radius=r_out)
+        radii.append(r_out)
+        values.append(mean_first_passage_time(gen, {"rho": L}, moments=1, wall_diagnostics=False).value)
+        if len(values) >= 2 and abs(values[-1] - values[-2]) <= OPEN_PLANE_TOLERANCE * abs(values[-1]):
+            change = abs(values[-1] - values[-2])
+            # The remaining changes sum to change * q / (1 - q) if they shrink geometrically by q: the last
+            # change bounds the rest when q <= 1/2, else that sum is the estimate.
+            q = change / abs(values[-2] - values[-3]) if len(values) >= 3 and values[-2] != values[-3] else 0.0
+            error = change if q <= 0.5 else (change * q / (1.0 - q) if q < 1.0 else float("inf"))
+            if error <= OPEN_PLANE_TOLERANCE * abs(values[-1]):
+                return OpenPlaneDomain(r_out, error, tuple(radii), tuple(values))
+    raise ConvergenceError(
+        f"the open-plane mean capture time did not converge in the outer radius: T = {values[-2]:.6g} at "
+        f"R_out = {radii[-2]:.6g}, {values[-1]:.6g} at {radii[-1]:.6g} (relative tolerance {OPEN_PLANE_TOLERANCE}); "
+        "the drift towards the target is too weak for a finite open-plane MFPT at these parameters; pass "
+        "--outer-radius for a bounded cell")
+
+
 def photon_nudging_generator(params: PhotonNudgingParameters, *, coords: str = "rho,chi",
                              resolution: str | NudgingResolution = "default", scheme: str = "sg",
                              region_boundary: str = "crossing", plane_transport: str = "auto",
-                             geometry: Geometry | None = None) -> Generator:
+                             geometry: Geometry | None = None, open_plane_radius: float | None = None) -> Generator:
     """Assemble the nudging generator on (rho, chi) or (x, y, phi).
+
+    In the open plane (:func:`is_open_plane`: no ``outer_radius``, reflecting) the
+    (rho, chi) grid reaches ``open_plane_radius`` (default: measured by
+    :func:`open_plane_domain`) with geometrically growing far cells
+    (:func:`nudging_rho_axis`); the (x, y, phi) grid stays a square around a
+    reflecting circle at R_near = 2 L + 10 R_c (its open-plane error is reported by
+    :func:`photon_nudging_mfpt`).
 
     On (x, y, phi) the capture disk (and an absorbing outer circle) are
     absorbing regions whose curved boundary enters the upwind fluxes at its
@@ -167,7 +309,11 @@ def photon_nudging_generator(params: PhotonNudgingParameters, *, coords: str = "
         # Cells shrink 16-fold towards the capture radius, where the 1/rho
         # turning of the target direction is fastest; measured: the rho-error
         # at n_rho = 256 drops from 0.5 % (uniform) to 0.02 %.
-        grid = Grid((stretched_axis("rho", r_c, r_out, res.n_rho, refine="lower", ratio=16.0, measure="radial"),
+        if is_open_plane(params):
+            if open_plane_radius is None:
+                open_plane_radius = open_plane_domain(params, resolution=res, scheme=scheme).outer_radius
+            model = _with_outer_radius(model, open_plane_radius)
+        grid = Grid((nudging_rho_axis(params, res.n_rho, open_plane_radius),
                      uniform_axis("chi", -np.pi, np.pi, res.n_angle, periodic=True)))
         outer = Absorbing("outer") if params.outer_boundary == "absorbing" else Reflecting()
         return assemble_generator(grid, model, {"rho": (Absorbing("target"), outer)}, scheme=scheme)
@@ -216,6 +362,13 @@ def photon_nudging_generator(params: PhotonNudgingParameters, *, coords: str = "
     if plane_transport == "lattice" and solid is not None:
         return _lattice_with_walls(params, model, grid, geometry, assemble)
     return assemble(model, plane_transport)
+
+
+def _with_outer_radius(model: DriftDiffusionModel, r_out: float) -> DriftDiffusionModel:
+    """``model`` whose provenance parameters record the open-plane outer radius actually used."""
+    described = {**model.parameters, "outer_radius_used": float(r_out), "domain": "open plane"}
+    return DriftDiffusionModel(model.coordinates, model.drift, model.diffusion, name=model.name,
+                               parameters=described)
 
 
 def _lattice_with_walls(params: PhotonNudgingParameters, model: DriftDiffusionModel, grid: Grid,
@@ -318,21 +471,46 @@ def photon_nudging_mfpt(params: PhotonNudgingParameters, *, coords: str = "rho,c
     """
     start = time.perf_counter()
     res = _resolve(resolution, coords)
+    domain = _domain_evidence(params, coords, resolution, scheme, geometry)
+    r_open = domain.outer_radius if coords == "rho,chi" and domain is not None else None
     half_angles = None
     if extrapolate and coords == "rho,chi" and res.n_angle >= 8:
         half = NudgingResolution(res.n_rho, res.n_angle // 2, res.n_xy)
 
         def half_angles() -> Generator:
-            return photon_nudging_generator(params, coords=coords, resolution=half, scheme=scheme)
+            return photon_nudging_generator(params, coords=coords, resolution=half, scheme=scheme,
+                                            open_plane_radius=r_open)
 
-    return refined_mfpt(
+    result = refined_mfpt(
         lambda factor: photon_nudging_generator(params, coords=coords, resolution=res.coarsened(factor),
                                                 scheme=scheme, plane_transport=plane_transport,
-                                                geometry=geometry),
+                                                geometry=geometry, open_plane_radius=r_open),
         _start(coords, params), factors=[4, 2, 1] if extrapolate and coords == "rho,chi" else [1],
         moments=moments, method=method, paper_formula=float("nan"), closure="true-orientation",
         coords=coords, resolution=resolution if isinstance(resolution, str) else "custom", started=start,
         build_half_angles=half_angles)
+    if domain is None:
+        return result
+    # ``start`` went to refined_mfpt, so the wall time already includes the domain's solves.
+    return replace(result, domain_error_estimate=domain.domain_error_estimate)
+
+
+def _domain_evidence(params: PhotonNudgingParameters, coords: str, resolution: str | NudgingResolution,
+                     scheme: str, geometry: Geometry | None) -> OpenPlaneDomain | None:
+    """The open-plane domain of a default-domain solve, or None (explicit outer radius, absorbing circle).
+
+    On (rho, chi) this is the domain that is solved.  On (x, y, phi) the grid keeps the
+    reflecting circle at R_near; its open-plane error |T(R_open) - T(R_near)| is measured
+    on (rho, chi) (without obstacles, which (rho, chi) cannot hold) and returned as the
+    domain error estimate.
+    """
+    if not is_open_plane(params):
+        return None
+    if coords == "rho,chi":
+        return open_plane_domain(params, resolution=resolution, scheme=scheme)
+    domain = open_plane_domain(params, resolution="default", scheme=scheme)
+    near_error = abs(domain.values[-1] - domain.values[0])
+    return OpenPlaneDomain(near_radius(params), near_error, domain.radii, domain.values)
 
 
 def photon_nudging_arrival(params: PhotonNudgingParameters, *, coords: str = "rho,chi",

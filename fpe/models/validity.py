@@ -1,0 +1,145 @@
+"""Where the optical-trap closures are valid: their measured error against the delayed model.
+
+The data are the validity map of docs/validation.md: the delayed Monte Carlo of eq. ``bl``
+(``langevin_check.simulate_first_passage(dynamics="delayed")``, N = 1e4 per point, dt = 0.02,
+intensity clipped at 0) over beta sigma in {2.5, 5, 10, 15, 20} x delta/tau_R in {1/130, 1/65,
+1/26, 1/13, 1/6.5}, at 2d rotation, L = 200 sigma, reflecting wall at x = -100 sigma, v0 = 1,
+eta0 = 0.1, delta = 1, D_T = 0; and each closure's relative MFPT error T_FPE/T_MC - 1 there.
+
+Made by (from the repository root, ``OMP_NUM_THREADS=1``)::
+
+    python benchmarks/delayed_closure_map.py --out delayed-map --dt 0.02   # MC, self-consistent, delayed
+    python benchmarks/validity_closures.py                                # linear, coarse-grained (same MC)
+
+:func:`validity_note` turns them into the sentence every optical-trap MFPT / arrival result
+carries: the closure's error at the nearest map point, or "outside the mapped range".
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from fpe.models.parameters import OpticalTrapParameters
+
+__all__ = ["MAP_BETAS", "MAP_DELAY_RATIOS", "MAP_MC", "MAP_RELATIVE_ERROR", "nearest_map_point",
+           "validity_note"]
+
+#: beta sigma of the map columns (beta delta v0 with delta = v0 = 1).
+MAP_BETAS = (2.5, 5.0, 10.0, 15.0, 20.0)
+#: delta / tau_R of the map rows.
+MAP_DELAY_RATIOS = (1 / 130, 1 / 65, 1 / 26, 1 / 13, 1 / 6.5)
+
+#: Delayed-model MFPT (delta) and its standard error at each (tau_R, beta sigma): docs/validation.md,
+#: column "delayed MC, dt = 0.02".
+MAP_MC: dict[tuple[float, float], tuple[float, float]] = {
+    (130.0, 2.5): (362.9, 4.3), (130.0, 5.0): (285.9, 3.5), (130.0, 10.0): (252.8, 3.1),
+    (130.0, 15.0): (242.6, 3.0), (130.0, 20.0): (233.6, 2.9),
+    (65.0, 2.5): (251.3, 2.6), (65.0, 5.0): (192.0, 2.0), (65.0, 10.0): (171.4, 1.8),
+    (65.0, 15.0): (162.7, 1.7), (65.0, 20.0): (160.9, 1.7),
+    (26.0, 2.5): (183.6, 1.4), (26.0, 5.0): (135.6, 1.1), (26.0, 10.0): (116.0, 1.0),
+    (26.0, 15.0): (111.5, 0.9), (26.0, 20.0): (108.2, 0.9),
+    (13.0, 2.5): (165.0, 1.0), (13.0, 5.0): (117.4, 0.7), (13.0, 10.0): (99.4, 0.6),
+    (13.0, 15.0): (95.6, 0.6), (13.0, 20.0): (93.5, 0.6),
+    (6.5, 2.5): (161.3, 0.7), (6.5, 5.0): (112.8, 0.5), (6.5, 10.0): (95.4, 0.5),
+    (6.5, 15.0): (90.5, 0.4), (6.5, 20.0): (88.9, 0.4),
+}
+
+#: Relative error T_FPE/T_MC - 1 of each closure at each (tau_R, beta sigma), FPE on the default grids.
+#: self-consistent and delayed: docs/validation.md; linear and coarse-grained:
+#: ``python benchmarks/validity_closures.py`` against the same MC means.
+MAP_RELATIVE_ERROR: dict[str, dict[tuple[float, float], float]] = {
+    "self-consistent": {
+        (130.0, 2.5): -0.025, (130.0, 5.0): -0.011, (130.0, 10.0): -0.017, (130.0, 15.0): -0.024,
+        (130.0, 20.0): -0.011,
+        (65.0, 2.5): -0.024, (65.0, 5.0): -0.014, (65.0, 10.0): -0.031, (65.0, 15.0): -0.024, (65.0, 20.0): -0.036,
+        (26.0, 2.5): -0.037, (26.0, 5.0): -0.044, (26.0, 10.0): -0.037, (26.0, 15.0): -0.045, (26.0, 20.0): -0.040,
+        (13.0, 2.5): -0.068, (13.0, 5.0): -0.067, (13.0, 10.0): -0.061, (13.0, 15.0): -0.074, (13.0, 20.0): -0.078,
+        (6.5, 2.5): -0.118, (6.5, 5.0): -0.118, (6.5, 10.0): -0.119, (6.5, 15.0): -0.122, (6.5, 20.0): -0.130,
+    },
+    "delayed": {
+        (130.0, 2.5): -0.021, (130.0, 5.0): -0.003, (130.0, 10.0): -0.009, (130.0, 15.0): -0.013,
+        (130.0, 20.0): 0.001,
+        (65.0, 2.5): -0.015, (65.0, 5.0): -0.002, (65.0, 10.0): -0.018, (65.0, 15.0): -0.010, (65.0, 20.0): -0.021,
+        (26.0, 2.5): -0.016, (26.0, 5.0): -0.023, (26.0, 10.0): -0.016, (26.0, 15.0): -0.024, (26.0, 20.0): -0.019,
+        (13.0, 2.5): -0.029, (13.0, 5.0): -0.034, (13.0, 10.0): -0.031, (13.0, 15.0): -0.045, (13.0, 20.0): -0.050,
+        (6.5, 2.5): -0.047, (6.5, 5.0): -0.066, (6.5, 10.0): -0.076, (6.5, 15.0): -0.082, (6.5, 20.0): -0.093,
+    },
+    "linear": {
+        (130.0, 2.5): -0.456, (130.0, 5.0): -0.654, (130.0, 10.0): -0.783, (130.0, 15.0): -0.836, (130.0, 20.0): -0.864,
+        (65.0, 2.5): -0.273, (65.0, 5.0): -0.528, (65.0, 10.0): -0.718, (65.0, 15.0): -0.788, (65.0, 20.0): -0.830,
+        (26.0, 2.5): -0.074, (26.0, 5.0): -0.375, (26.0, 10.0): -0.625, (26.0, 15.0): -0.731, (26.0, 20.0): -0.785,
+        (13.0, 2.5): 0.000, (13.0, 5.0): -0.298, (13.0, 10.0): -0.579, (13.0, 15.0): -0.703, (13.0, 20.0): -0.768,
+        (6.5, 2.5): 0.007, (6.5, 5.0): -0.280, (6.5, 10.0): -0.571, (6.5, 15.0): -0.696, (6.5, 20.0): -0.766,
+    },
+    "coarse-grained": {
+        (130.0, 2.5): -0.576, (130.0, 5.0): -0.721, (130.0, 10.0): -0.842, (130.0, 15.0): -0.890, (130.0, 20.0): -0.914,
+        (65.0, 2.5): -0.365, (65.0, 5.0): -0.583, (65.0, 10.0): -0.767, (65.0, 15.0): -0.836, (65.0, 20.0): -0.876,
+        (26.0, 2.5): -0.129, (26.0, 5.0): -0.410, (26.0, 10.0): -0.655, (26.0, 15.0): -0.761, (26.0, 20.0): -0.815,
+        (13.0, 2.5): -0.030, (13.0, 5.0): -0.319, (13.0, 10.0): -0.598, (13.0, 15.0): -0.721, (13.0, 20.0): -0.786,
+        (6.5, 2.5): -0.008, (6.5, 5.0): -0.291, (6.5, 10.0): -0.581, (6.5, 15.0): -0.705, (6.5, 20.0): -0.775,
+    },
+}
+
+#: A parameter set is "at" a map point when log(beta sigma) and log(delta/tau_R) are each within this
+#: factor of the point's (the map's steps are factors 1.3-2.5); farther away it is outside the mapped range.
+NEAREST_FACTOR = 1.5
+
+#: Fixed settings of the map (the note says which of them a run departs from).
+MAP_SETTINGS = {"L": 200.0, "x_min": -100.0, "v0": 1.0, "eta0": 0.1, "delay": 1.0, "d_trans": 0.0,
+                "rotation": "2d"}
+
+
+def nearest_map_point(params: OpticalTrapParameters) -> tuple[float, float] | None:
+    """The (tau_R, beta sigma) map point nearest to ``params`` in log(beta delta v0), log(delta/tau_R).
+
+    None if beta delta v0 or delta/tau_R is farther than NEAREST_FACTOR from every map point
+    (or beta = 0).
+    """
+    feedback, ratio = params.beta * params.delay * params.v0, params.delay / params.tau_r
+    if feedback <= 0.0 or not math.isfinite(feedback) or not math.isfinite(ratio) or ratio <= 0.0:
+        return None
+    beta = min(MAP_BETAS, key=lambda b: abs(math.log(feedback / b)))
+    row = min(MAP_DELAY_RATIOS, key=lambda r: abs(math.log(ratio / r)))
+    limit = math.log(NEAREST_FACTOR)
+    if abs(math.log(feedback / beta)) > limit or abs(math.log(ratio / row)) > limit:
+        return None
+    return (round(1.0 / row, 6), beta)
+
+
+def _fmt(value: Any) -> str:
+    return f"{value:g}" if isinstance(value, (int, float)) else str(value)
+
+
+def _departures(params: OpticalTrapParameters) -> list[tuple[str, Any, Any]]:
+    """(name, map value, this run's value) of each fixed map setting that ``params`` changes."""
+    return [(k, v, getattr(params, k)) for k, v in MAP_SETTINGS.items() if getattr(params, k) != v]
+
+
+def validity_note(params: OpticalTrapParameters, closure: str) -> str:
+    """One sentence on how well ``closure`` predicts the delayed model at ``params``.
+
+    The closure's measured relative error at the nearest validity-map point (with the MC's
+    standard error), or "outside the mapped range" with the ranges; the map's fixed settings
+    that ``params`` departs from are named (the error was measured at those).
+    """
+    feedback, ratio = params.beta * params.delay * params.v0, params.delay / params.tau_r
+    errors = MAP_RELATIVE_ERROR.get(closure)
+    point = nearest_map_point(params)
+    where = f"beta delta v0 = {feedback:.3g}, delta/tau_R = {ratio:.3g}"
+    if point is None:
+        return (f"validity: outside the mapped range ({where}; the map covers beta delta v0 = "
+                f"{MAP_BETAS[0]:g}-{MAP_BETAS[-1]:g}, delta/tau_R = 1/130-1/6.5): the closure's error against "
+                "the delayed model was not measured here")
+    if errors is None:
+        return f"validity: closure {closure!r} has no measured error on the validity map"
+    tau, beta = point
+    mean, sem = MAP_MC[point]
+    text = (f"validity: at the nearest validity-map point (beta delta v0 = {beta:g}, delta/tau_R = 1/{tau:g}) "
+            f"closure {closure!r} was {100 * errors[point]:+.1f} % off the delayed model "
+            f"(MC SE {100 * sem / mean:.1f} %)")
+    departures = _departures(params)
+    if departures:
+        text += ("; measured at " + ", ".join(f"{k} = {_fmt(m)}" for k, m, _ in departures) + ", this run has "
+                 + ", ".join(f"{k} = {_fmt(r)}" for k, _, r in departures))
+    return text
