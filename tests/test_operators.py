@@ -116,13 +116,16 @@ def test_cross_diffusion_contribution_conserves_on_its_own(c):
 
 
 @pytest.mark.parametrize("scheme", SCHEMES)
-def test_each_contribution_conserves_on_its_own(scheme):
-    """Every contribution's triplets have column sums equal to minus its own sink rates."""
-    grid = Grid((stretched_axis("x", -3, 3, 11), uniform_axis("y", -3, 3, 9)))
-    model = _cross_model(0.3)
-    ctx, _, _ = assembly._assembly_context(grid, model, {"x": fpe.Absorbing("x"), "y": fpe.Absorbing("y")},
-                                           absorbing_regions=None, inactive=None, scheme=scheme_spec(scheme),
-                                           crossing=False, lattice=False)
+@pytest.mark.parametrize("problem", ["cross-diffusion", "abp-crossing"])
+def test_each_contribution_conserves_on_its_own(scheme, problem):
+    """Every contribution's triplets have column sums equal to minus its own sink rates (cut faces included)."""
+    if problem == "cross-diffusion":
+        grid = Grid((stretched_axis("x", -3, 3, 11), uniform_axis("y", -3, 3, 9)))
+        model, bcs, regions = _cross_model(0.3), {"x": fpe.Absorbing("x"), "y": fpe.Absorbing("y")}, None
+    else:
+        grid, model, bcs, regions = _grid(), _abp(0.05), EDGES, {"disk": _disk}
+    ctx, _, _ = assembly._assembly_context(grid, model, bcs, absorbing_regions=regions, inactive=None,
+                                           scheme=scheme_spec(scheme), crossing=regions is not None, lattice=False)
     for k in range(grid.ndim):
         faces = axis_faces(ctx, k)
         for contribution in (add_face_fluxes, add_absorbing_walls, add_cross_diffusion):
