@@ -330,11 +330,17 @@ def run_group(model, specs: list[ChunkSpec], *, t_max: float | None, backend: st
                 progress(reported - table.remaining)
                 reported, next_report = table.remaining, time.monotonic() + _REPORT_EVERY_S
         if kernel is not None:
-            step_end, status = kernel(table, block, step, step + BLOCK,
-                                      -1 if max_steps is None else max_steps)
-            _raise_for_status(status, model, step_end)
-            step = step_end
-            continue
+            # With recording, the kernel stops before each recorded step, which numpy then runs
+            # (on the same arrays; the two backends agree step by step) to take the snapshot.
+            stop = (step // BLOCK + 1) * BLOCK
+            if record:
+                stop = min(stop, step + (stride - 1 - step % stride))
+            if stop > step:
+                step_end, status = kernel(table, block[step % BLOCK:], step, stop,
+                                          -1 if max_steps is None else max_steps)
+                _raise_for_status(status, model, step_end)
+                step = step_end
+                continue
         table.counts[:, 0] += table.active_count
         due = record and (step + 1) % stride == 0
         _numpy_step(model, table, block[step % BLOCK], step, max_steps,

@@ -99,7 +99,7 @@ def compute_group(config: SimulationConfig, indices: list[int], checkpoint_dir: 
     with np.errstate(over="ignore", invalid="ignore", under="ignore", divide="ignore"):
         initial = _initial_orientations(config, specs)
         model = _build_model(config, sum(s.width for s in specs), initial)
-        if backend == "numba" and not record:
+        if backend == "numba":
             model.kernel = model.numba_kernel()
         save = None
         if checkpoint_dir is not None:
@@ -109,7 +109,7 @@ def compute_group(config: SimulationConfig, indices: list[int], checkpoint_dir: 
                 save_chunk(checkpoint_dir, indices[position], outcome, fingerprint)
 
         outcomes = run_group(model, specs, t_max=config.t_max, record=record, stride=config.stride,
-                             backend=backend if not record else "numpy", progress=report, on_chunk_done=save)
+                             backend=backend, progress=report, on_chunk_done=save)
     return dict(zip(indices, outcomes, strict=True))
 
 
@@ -295,7 +295,7 @@ def simulate_first_passage(
         ``"auto"`` uses them when numba is installed and the dynamics has one
         (all but the Markov closures), else numpy.  Both run the same formulas
         (:mod:`langevin_check.physics`) in the same order and agree to round-off
-        (see docs/langevin_check.md); trajectory recording always uses numpy.
+        (see docs/langevin_check.md); with ``record``, the recorded steps run on numpy, the others compiled.
     progress : callable, optional
         Called with the number of particles finished since the last call
         (roughly every block of 32 steps per worker).  Without it, a tqdm bar

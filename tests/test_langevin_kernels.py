@@ -103,6 +103,22 @@ def test_numba_delayed_trap_is_bit_identical_to_numpy(rotation, d_trans):
 
 
 @needs_numba
+@pytest.mark.parametrize("stride", [1, 7, 45])
+def test_recording_on_the_numba_backend_is_bit_identical_to_numpy(stride):
+    # With record, numba runs every step but the recorded ones (numpy takes those and the snapshot);
+    # the trajectories, including the censored particles' last frames, must not depend on that.
+    params = OpticalTrapParameters(beta=10.0, L=8.0)
+    runs = [simulate_first_passage(params, dynamics="delayed", n=200, dt=0.05, seed=3, x_min=-3.0,
+                                   chunk_size=100, slots=100, t_max=30.0, record=6, stride=stride,
+                                   backend=backend) for backend in ("numpy", "numba")]
+    assert runs[1].backend == "numba"
+    np.testing.assert_array_equal(runs[0].times, runs[1].times)
+    assert runs[0].particle_steps == runs[1].particle_steps
+    for name in ("t", "x", "y", "phi"):
+        np.testing.assert_array_equal(getattr(runs[0].trajectories, name), getattr(runs[1].trajectories, name))
+
+
+@needs_numba
 def test_numba_coarse_grained_is_bit_identical_to_numpy():
     params = OpticalTrapParameters(beta=10.0, L=5.0)
     runs = [simulate_first_passage(params, dynamics="coarse-grained", n=300, dt=0.05, seed=2, x_min=-2.0,
