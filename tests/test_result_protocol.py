@@ -273,3 +273,14 @@ def test_a_forced_solver_failure_exits_3(monkeypatch):
     assert summary["status"] == 1 and summary["extrapolated"] is False
     assert summary["mfpt"] == summary["mfpt_grid"]
     assert err.count("\n") == 1 and "failed" in err and "sum to" in err
+
+
+def test_a_sweep_point_whose_result_failed_is_recorded_failed_and_exits_3(tmp_path):
+    config = tmp_path / "sweep.toml"
+    config.write_text('[sweep]\nkind = "mc"\nL = 20\nn = 60\ndt = 0.05\nt_max = [3.0]\n')
+    code, out, _ = _run(["sweep", "--config", str(config), "--out", str(tmp_path / "out"), "--scheduler", "serial",
+                         "--quiet"])
+    assert code == 3 and "no MFPT" in out
+    record = json.loads(next((tmp_path / "out" / "points").glob("*.json")).read_text())
+    assert record["status"] == "failed" and "restricted mean" in record["error"]
+    assert record["results"]["mfpt"] is None and record["results"]["restricted_mean"] > 0

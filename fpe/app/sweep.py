@@ -78,29 +78,31 @@ def _init_worker() -> None:
     _pin_blas_threads()
 
 
-def _results(kind: str, settings: Mapping[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:
+def _results(kind: str, settings: Mapping[str, Any]) -> tuple[dict[str, Any], dict[str, Any], dict[str, Any]]:
+    """The point's result columns, its parameters and its result summary (status, message, ...)."""
     from fpe.app import commands as api
 
     if kind == "mfpt":
-        solved = api.solve_mfpt(settings)
-        d = solved.to_dict()
+        d = api.solve_mfpt(settings).summary()
         res = {k: d.get(k) for k in RESULT_KEYS["mfpt"] if k in d}
         res["coords_used"] = d.get("coords")
-        return res, dict(d.get("params") or {})
+        return res, dict(d.get("params") or {}), d
     if kind == "arrival":
         summary = api.solve_arrival(settings).summary()
         q = summary["quantiles"]
         res = {k: summary[k] for k in ("mean", "std", "survival_end", "t_end", "mass_balance")}
         res.update(median=q.get("0.5"), q05=q.get("0.05"), q95=q.get("0.95"), arrival_status=summary["status"])
-        return res, dict(summary["params"] or {})
-    mc = api.run_monte_carlo(settings)
-    d = mc.to_dict()
+        return res, dict(summary["params"] or {}), summary
+    d = api.run_monte_carlo(settings).summary()
     # The Monte Carlo record's params carry the wall it used (the model's x_min unless NO_WALL).
-    return {k: d.get(k) for k in RESULT_KEYS["mc"]}, dict(d.get("params") or {})
+    return {k: d.get(k) for k in RESULT_KEYS["mc"]}, dict(d.get("params") or {}), d
 
 
 def run_point(task: Mapping[str, Any]) -> dict[str, Any]:
     """Solve one grid point; never raises for a failing point (status ``error`` with the message instead).
+
+    A point whose result comes back with a failed status (e.g. a Monte Carlo run without an MFPT, an
+    arrival run stopped at t_max) keeps its results and gets status ``failed`` with the result's message.
 
     ``task`` holds ``index``, ``point_id``, ``settings`` (flat CLI keys, with ``kind``) and ``seed``.
     """
@@ -116,8 +118,10 @@ def run_point(task: Mapping[str, Any]) -> dict[str, Any]:
         settings["seed"] = task["seed"]
         settings["workers"] = 1
     try:
-        results, params = _results(kind, settings)
-        record.update(status="ok", error="", results=results, params=params)
+        results, params, summary = _results(kind, settings)
+        ok = summary.get("status") in (None, 0)
+        record.update(status="ok" if ok else "failed", error="" if ok else str(summary.get("message")),
+                      results=results, params=params)
     except Exception as exc:  # a failing point is recorded, never fatal for the sweep
         record.update(status="error", error=f"{type(exc).__name__}: {exc}", results={}, params={})
     record["wall_s"] = time.perf_counter() - start

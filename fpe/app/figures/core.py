@@ -10,26 +10,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
+from fpe.engine.io import to_jsonable
 from langevin_check import simulate_first_passage
 
 __all__ = ["Context", "FigureResult"]
-
-
-def _jsonable(value: Any) -> Any:
-    if isinstance(value, dict):
-        return {str(k): _jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_jsonable(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return _jsonable(value.tolist())
-    if isinstance(value, (np.floating, float)):
-        v = float(value)
-        return v if np.isfinite(v) else None
-    if isinstance(value, np.integer):
-        return int(value)
-    return value
 
 
 @dataclass
@@ -107,13 +91,13 @@ class FigureResult:
 
     def caption_markdown(self, *, command: str, wall_s: float, version: str) -> str:
         """The text of ``fig_<name>.md``: caption, parameters and the command that made the figure."""
-        params = json.dumps(_jsonable(self.settings), indent=1, sort_keys=True)
+        params = json.dumps(to_jsonable(self.settings), indent=1, sort_keys=True)
         return (f"# fig_{self.name}\n\n{self.caption}\n\n## Parameters\n\n```json\n{params}\n```\n\n"
                 f"## Made by\n\n`{command}` (fpe-arrival {version}; {wall_s:.1f} s wall).  "
                 f"Plotted numbers: `fig_{self.name}.json`.\n")
 
     def data_json(self) -> dict[str, Any]:
         """The plotted numbers, JSON-ready."""
-        return _jsonable({"figure": self.name, "settings": self.settings, "data": self.data})
+        return to_jsonable({"figure": self.name, "settings": self.settings, "data": self.data})
 
 
