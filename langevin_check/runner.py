@@ -27,6 +27,7 @@ import numpy as np
 from fpe import __version__
 from fpe.engine.checks import require_positive_int
 from fpe.engine.errors import ParameterError
+from fpe.engine.processes import ignore_sigint, terminate_pool, workers_ignore_sigint
 
 from .checkpoint import load_chunk, save_chunk
 from .config import CLOSURE_OF_DYNAMICS, DEFAULT_CHUNK_SIZE, SimulationConfig, make_config
@@ -147,18 +148,21 @@ def _run_chunks(config: SimulationConfig, indices: list[int], *, workers: int,
     owned = executor is None
     context = multiprocessing.get_context("spawn")
     if owned:
-        executor = ProcessPoolExecutor(max_workers=workers, mp_context=context)
+        # Ctrl-C reaches every worker of the terminal's process group: they leave it to this driver.
+        executor = ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=ignore_sigint)
     manager = queue = None
     if progress is not None and isinstance(executor, ProcessPoolExecutor):
         # Worker processes report through a manager queue; threads share the caller's memory
         # (and a manager process would need a __main__ guard in the user's script).
-        manager = context.Manager()
+        with workers_ignore_sigint():
+            manager = context.Manager()
         queue = manager.Queue()
     elif progress is not None:
         queue = SimpleQueue()
     try:
-        futures = [executor.submit(compute_group, config, group, checkpoint_dir, backend, queue)
-                   for group in groups]
+        with workers_ignore_sigint():  # the workers start here; Ctrl-C is the driver's
+            futures = [executor.submit(compute_group, config, group, checkpoint_dir, backend, queue)
+                       for group in groups]
         pending = set(futures)
         while pending:
             done, pending = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
@@ -167,6 +171,10 @@ def _run_chunks(config: SimulationConfig, indices: list[int], *, workers: int,
                 results.update(future.result())
         _drain(queue, progress)
         return results
+    except BaseException:
+        if owned:  # Ctrl-C / SIGTERM: stop the running groups too (their finished chunks are saved)
+            terminate_pool(executor)
+        raise
     finally:
         if owned:
             executor.shutdown(cancel_futures=True)

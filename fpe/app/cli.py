@@ -8,7 +8,9 @@ from __future__ import annotations
 
 import argparse
 import re
+import signal
 import sys
+import threading
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -19,6 +21,23 @@ from fpe import __version__
 __all__ = ["build_parser", "main"]
 
 EXIT_OK, EXIT_BAD_INPUT, EXIT_NUMERICAL = 0, 2, 3
+#: Ctrl-C (SIGINT) and SIGTERM: 128 + the signal number, as a shell reports a process killed by it.
+EXIT_INTERRUPTED, EXIT_TERMINATED = 130, 143
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised in the main thread like Ctrl-C, so the same clean-up (worker shutdown) runs."""
+
+
+def _raise_terminated(signum: int, frame: Any) -> None:
+    raise Terminated()
+
+
+def _interrupted(command: str, exc: BaseException, hint: str = "") -> int:
+    """Print the one line of an interrupted command; its exit code (130 Ctrl-C, 143 SIGTERM)."""
+    terminated = isinstance(exc, Terminated)
+    print(f"fpe {command}: interrupted by {'SIGTERM' if terminated else 'Ctrl-C (SIGINT)'}{hint}", file=sys.stderr)
+    return EXIT_TERMINATED if terminated else EXIT_INTERRUPTED
 
 DESCRIPTION = """\
 Arrival-time (first-passage-time) distributions of feedback-controlled active
@@ -143,19 +162,40 @@ def _num(value: Any, spec: str = ".6g") -> str:
     return "n/a" if value is None or value != value or value in (float("inf"), float("-inf")) else format(value, spec)
 
 
+def _refuse_channel_coords(settings: dict[str, Any]) -> None:
+    """mfpt/arrival need the target's axis: (y, phi) is the channel cross-section of ``fpe steady``."""
+    from fpe.engine.errors import ParameterError
+
+    if settings.get("coords") == "y,phi":
+        raise ParameterError("--coords", "y,phi", "a reduction with the target's axis (x,phi, x,y,phi, x, x,y, x,u; "
+                             "rho,chi for photon nudging)", "y,phi has no target: it is the channel of fpe steady")
+
+
+def _check_out(settings: dict[str, Any]) -> None:
+    """Refuse an unusable --out before any work (exit 2), not after the computation."""
+    from fpe.app.output import check_output_dir
+
+    check_output_dir(settings.get("out"), force=bool(settings.get("force")), keep=(settings.get("checkpoint"),))
+
+
 def _finish(args: argparse.Namespace, settings: dict[str, Any], summary: dict[str, Any], start: float,
             write: Callable[[Path], None] | None = None, table: str | None = None) -> int:
     """Write ``--out``, print the summary (table or JSON); exit 3 with one line if the result's status failed."""
-    from fpe.app.config import json_dumps, prepare_output_dir, provenance_record, write_record
+    from fpe.app.config import json_dumps, provenance_record, write_record
+    from fpe.app.output import listing, open_output_dir
 
     summary.setdefault("wall_s", time.perf_counter() - start)
     out = settings.get("out")
-    if out:
-        directory = prepare_output_dir(out, force=bool(settings.get("force")))
+    if out is not None:
+        keep = (settings.get("checkpoint"),)
+        directory = open_output_dir(out, force=bool(settings.get("force")), keep=keep)
+        before = set(listing(directory, keep))  # files no fpe command wrote (kept by --force)
         if write is not None:
             write(directory)
-        write_record(directory / "provenance.json",
-                     provenance_record(args.command, settings, summary, wall_s=time.perf_counter() - start))
+        record = provenance_record(args.command, settings, summary, wall_s=time.perf_counter() - start)
+        # What this run wrote, so that a later --force removes exactly the files of fpe commands.
+        record["files"] = sorted((set(listing(directory, keep)) - before) | {"provenance.json"})
+        write_record(directory / "provenance.json", record)
         summary["out"] = str(directory)
     if settings.get("json"):
         print(json_dumps(summary))
@@ -174,6 +214,8 @@ def _finish(args: argparse.Namespace, settings: dict[str, Any], summary: dict[st
 def _cmd_mfpt(args: argparse.Namespace) -> int:
     start = time.perf_counter()
     settings = _settings(args)
+    _check_out(settings)
+    _refuse_channel_coords(settings)
     from fpe.app.commands import solve_mfpt
 
     geometry = _geometry(settings)
@@ -190,19 +232,27 @@ def _cmd_mfpt(args: argparse.Namespace) -> int:
     def write(directory: Path) -> None:
         result.result.save(directory / "mfpt")
 
-    table = (f"mean arrival time {_num(summary['mfpt'])} delta  (grid value {_num(summary['mfpt_grid'])}, "
+    splitting = summary.get("splitting") or {}
+    # With a second sink (an absorbing outer circle, extra targets) the mean is that of the exit time
+    # through any sink; the capture probability says how many particles reach the target.
+    label = "mean exit time" if len(splitting) > 1 else "mean arrival time"
+    table = (f"{label} {_num(summary['mfpt'])} delta  (grid value {_num(summary['mfpt_grid'])}, "
              f"error estimate {_num(summary['grid_error_estimate'], '.2g')}")
     closure_error = summary.get("closure_error_estimate")
     if closure_error is not None:
         table += f", closure error estimate {_num(closure_error, '.2g')}"
     paper = summary.get("paper_formula")
     table += f"; paper formula {_num(paper)})" if paper is not None else ")"
+    if len(splitting) > 1:
+        table += "\nsplitting (capture) probabilities: " + ", ".join(f"{k} {v:.4g}" for k, v in splitting.items())
     return _finish(args, settings, summary, start, write, table)
 
 
 def _cmd_arrival(args: argparse.Namespace) -> int:
     start = time.perf_counter()
     settings = _settings(args)
+    _check_out(settings)
+    _refuse_channel_coords(settings)
     from fpe.app.commands import solve_arrival
 
     geometry = _geometry(settings)
@@ -234,6 +284,7 @@ def _cmd_arrival(args: argparse.Namespace) -> int:
 def _cmd_steady(args: argparse.Namespace) -> int:
     start = time.perf_counter()
     settings = _settings(args)
+    _check_out(settings)
     from fpe.app.commands import solve_steady
 
     stats = solve_steady(settings)
@@ -256,6 +307,7 @@ def _cmd_steady(args: argparse.Namespace) -> int:
 def _cmd_mc(args: argparse.Namespace) -> int:
     start = time.perf_counter()
     settings = _settings(args)
+    _check_out(settings)
     from fpe.app.commands import run_monte_carlo
 
     geometry = _geometry(settings, mc=True)
@@ -286,7 +338,7 @@ def _cmd_mc(args: argparse.Namespace) -> int:
                  f"{summary['arrived_fraction']}, clipped {summary['clipped_fraction']})")
     if result.censored and result.status == 0:
         table += (f"\nwarning: {result.censored} of {result.n} particles censored at t_max = {result.t_max:g}; the "
-                  f"MFPT is a {result.mfpt_method}; restricted mean E[min(T, t_max)] {result.restricted_mean:.6g} "
+                  f"MFPT estimate: {result.mfpt_method}; restricted mean E[min(T, t_max)] {result.restricted_mean:.6g} "
                   f"+- {result.restricted_sem:.2g} -- raise --t-max for a direct estimate")
     return _finish(args, settings, summary, start, write, table)
 
@@ -351,7 +403,8 @@ def _geometry_mc(args: argparse.Namespace, settings: dict[str, Any], geometry: A
 def _cmd_validate(args: argparse.Namespace) -> int:
     start = time.perf_counter()
     settings = _settings(args)
-    from fpe.app.validate import format_table, run_validation, stderr_progress, write_tables
+    _check_out(settings)
+    from fpe.app.validate import checked, format_table, run_validation, stderr_progress, write_tables
     from langevin_check.progress import progress_bars
     from langevin_check.runner import default_workers
 
@@ -365,6 +418,10 @@ def _cmd_validate(args: argparse.Namespace) -> int:
         print(f"fpe validate: --strict: {', '.join(report['alarms'])} disagree(s) with Monte Carlo of the same "
               f"Markov model by more than {report['alarm_z']:g} standard errors", file=sys.stderr)
         return EXIT_NUMERICAL
+    if settings.get("strict") and code == EXIT_OK and not checked(report):
+        print("fpe validate: --strict: no FPE solve could be checked against Monte Carlo of its own Markov model "
+              "(every check n/a: too few arrivals?); raise --n or --t-max", file=sys.stderr)
+        return EXIT_NUMERICAL
     return code
 
 
@@ -377,10 +434,9 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     spec = load_sweep_config(args.config, overrides=flags, force=bool(args.force))
     try:
         summary = run_sweep(spec, command_settings={**flags, "config": args.config})
-    except KeyboardInterrupt:
-        print(f"fpe sweep: interrupted; finished points are kept in {spec.out}/points/ -- rerun the same command "
-              "to resume", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as exc:
+        return _interrupted("sweep", exc, f"; finished points are kept in {spec.out}/points/ -- rerun the same "
+                            "command to resume")
     return format_summary(summary, as_json=bool(args.json))
 
 
@@ -392,6 +448,13 @@ def _cmd_demo(args: argparse.Namespace) -> int:
         from fpe.app.config import json_dumps
 
         print(json_dumps(summary))
+    else:  # the progress went to stderr; the table is the command's output
+        print(f"{'method':<18}{'MFPT':>12}  {'vs delayed MC':>14}  {'KS distance':>11}")
+        for row in summary["methods"]:
+            ks = row["ks_distance"]
+            print(f"{row['method']:<18}{row['mfpt']:>12.6g}  {100 * row['rel_dev_from_delayed_mc']:>+13.1f}%  "
+                  f"{'-' if ks != ks else format(ks, '.3f'):>11}")
+        print(f"results written to {args.out}/")
     return EXIT_OK
 
 
@@ -422,7 +485,8 @@ def _cmd_info(args: argparse.Namespace) -> int:
                          "photon-nudging": PhotonNudgingParameters().to_dict()},
             "results": "written only where --out DIR says (atomically, with provenance.json); "
                        "fpe demo writes ./fpe-demo/",
-            "exit_codes": {"0": "success", "2": "bad input", "3": "numerical failure"}}
+            "exit_codes": {"0": "success", "2": "bad input", "3": "numerical failure",
+                           "130": "interrupted (Ctrl-C, SIGINT)", "143": "terminated (SIGTERM)"}}
     try:
         import numpy
         import scipy
@@ -438,7 +502,7 @@ def _cmd_info(args: argparse.Namespace) -> int:
         for model, values in info["defaults"].items():
             print(f"{model} defaults: " + ", ".join(f"{k}={v}" for k, v in values.items() if k != "model"))
         print(f"results: {info['results']}")
-        print("exit codes: 0 success, 2 bad input, 3 numerical failure")
+        print("exit codes: " + ", ".join(f"{code} {text}" for code, text in info["exit_codes"].items()))
     return EXIT_OK
 
 
@@ -455,6 +519,10 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     parser = build_parser()
     args = parser.parse_args(argv)
+    # SIGTERM unwinds like Ctrl-C (worker pools are shut down, one line, exit 143); only the main
+    # thread may install a handler, and the previous one is restored for in-process callers.
+    previous = (signal.signal(signal.SIGTERM, _raise_terminated)
+                if threading.current_thread() is threading.main_thread() else None)
     try:
         return COMMANDS[args.command](args)
     except ParameterError as exc:
@@ -463,6 +531,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     except NumericalError as exc:
         print(f"fpe {args.command}: numerical failure ({type(exc).__name__}): {exc}", file=sys.stderr)
         return EXIT_NUMERICAL
+    except KeyboardInterrupt as exc:
+        checkpoint = getattr(args, "checkpoint", None)
+        hint = (f"; finished chunks are kept in {checkpoint}/ -- rerun the same command to resume"
+                if checkpoint else "")
+        return _interrupted(args.command, exc, hint)
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -12,12 +12,14 @@ Writes to the output folder (default ``./fpe-demo/``):
 
 from __future__ import annotations
 
+import sys
 import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from fpe.app.output import check_output_dir, open_output_dir
 from fpe.engine.io import atomic_write_json, atomic_write_text
 from fpe.models.parameters import OpticalTrapParameters
 
@@ -43,9 +45,16 @@ def run_demo(*, beta: float = 10.0, L: float = 1000.0, n: int = 2000, dt: float 
     n, dt, seed : int, float, int
         Delayed Monte Carlo ensemble size, time step (delta/dt must be an integer) and root seed.
     out : path
-        Output directory (created; existing files of the same names are replaced).
+        Output directory, checked before any work and created when the Monte Carlo has finished
+        (existing files of the same names are replaced).
     echo : bool
-        Print progress and the headline numbers.
+        Print progress and the headline numbers on stderr (stdout stays free for ``--json``).
+
+    Raises
+    ------
+    ParameterError
+        For a bad parameter or an unusable ``out`` (a file, below a file, not writable), before
+        anything is computed or created.
     """
     from fpe import __version__
     from fpe.app.config import provenance_record
@@ -53,9 +62,8 @@ def run_demo(*, beta: float = 10.0, L: float = 1000.0, n: int = 2000, dt: float 
     from langevin_check import compare_with_distribution, simulate_first_passage
 
     start = time.perf_counter()
-    say = print if echo else (lambda *a, **k: None)
-    directory = Path(out)
-    directory.mkdir(parents=True, exist_ok=True)
+    say = (lambda *a, **k: print(*a, **k, file=sys.stderr)) if echo else (lambda *a, **k: None)
+    check_output_dir(out, allow_existing=True)
     params = OpticalTrapParameters(beta=beta, L=L)
     say(f"fpe demo: optical trap, beta={beta:g}, L={L:g} (v0=1, eta0=0.1, tau_r=65, delta=1, D_T=0)")
 
@@ -63,6 +71,8 @@ def run_demo(*, beta: float = 10.0, L: float = 1000.0, n: int = 2000, dt: float 
     mc = simulate_first_passage(params, dynamics="delayed", n=n, dt=dt, seed=seed)
     say(f"    MFPT {mc.mfpt:.2f} +- {mc.sem:.2f}  (clipped intensity in {100 * mc.clipped_fraction:.2f} % of steps, "
         f"{mc.wall_s:.1f} s)")
+    # Created only now: a parameter the Monte Carlo refuses leaves no empty folder behind.
+    directory = open_output_dir(out, allow_existing=True)
     atomic_write_json(directory / "delayed_mc.json", mc.to_dict())
     from fpe.engine.io import atomic_save_npz
 

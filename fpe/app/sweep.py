@@ -43,6 +43,7 @@ from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from fpe.app.output import check_output_dir
 from fpe.app.sweep_grid import (
     BLAS_ENV,
     KINDS,
@@ -55,11 +56,16 @@ from fpe.app.sweep_grid import (
     point_id,
     point_seed,
 )
+from fpe.engine.processes import ignore_sigint, terminate_pool, workers_ignore_sigint
 
 # The grid half (SweepSpec, load_sweep_config, point_seed, parse_scheduler, ...) lives in
 # fpe.app.sweep_grid and is imported above; it is documented there.
 __all__ = ["assemble_table", "format_summary", "run_point", "run_sweep"]
 
+
+
+#: Seconds to wait for a dask scheduler given as tcp://HOST:PORT.
+DASK_CONNECT_TIMEOUT_S = 3.0
 
 
 def _pin_blas_threads() -> None:
@@ -75,6 +81,12 @@ def _pin_blas_threads() -> None:
 
 def _init_worker() -> None:
     """Initializer of pool and dask workers."""
+    _pin_blas_threads()
+
+
+def _init_pool_worker() -> None:
+    """Initializer of pool workers: one BLAS thread, and Ctrl-C left to the driver."""
+    ignore_sigint()
     _pin_blas_threads()
 
 
@@ -146,9 +158,10 @@ def _iter_pool(tasks: list[dict[str, Any]], workers: int) -> Iterator[dict[str, 
     saved = {name: os.environ.get(name) for name in BLAS_ENV}
     os.environ.update(dict.fromkeys(BLAS_ENV, "1"))  # inherited by the spawned workers before numpy loads
     pool = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
-                               initializer=_init_worker)
+                               initializer=_init_pool_worker)
     try:
-        futures = [pool.submit(run_point, task) for task in tasks]
+        with workers_ignore_sigint():  # the workers start here; Ctrl-C is the driver's
+            futures = [pool.submit(run_point, task) for task in tasks]
     finally:
         for name, value in saved.items():
             if value is None:
@@ -159,7 +172,7 @@ def _iter_pool(tasks: list[dict[str, Any]], workers: int) -> Iterator[dict[str, 
         for future in as_completed(futures):
             yield future.result()
     except BaseException:
-        pool.shutdown(wait=False, cancel_futures=True)
+        terminate_pool(pool)
         raise
     pool.shutdown()
 
@@ -180,7 +193,15 @@ def _iter_dask(tasks: list[dict[str, Any]], kind: str, argument: Any) -> Iterato
                                processes=True, dashboard_address=None, silence_logs=logging.ERROR)
         client = Client(cluster)
     else:
-        client = Client(argument)
+        try:
+            # An address where no scheduler answers fails in seconds, not after dask's 30 s default.
+            client = Client(argument, timeout=DASK_CONNECT_TIMEOUT_S)
+        except (OSError, TimeoutError) as exc:
+            from fpe.engine.errors import ParameterError
+
+            raise ParameterError("--scheduler", argument, "the address of a running dask scheduler",
+                                 f"none answered within {DASK_CONNECT_TIMEOUT_S:g} s "
+                                 f"({type(exc).__name__})") from None
     try:
         client.run(_init_worker)
         futures = client.map(run_point, tasks, pure=False)
@@ -310,6 +331,9 @@ def run_sweep(spec: SweepSpec, *, command_settings: Mapping[str, Any] | None = N
     start = time.perf_counter()
     if not spec.out:
         raise ParameterError("--out", None, "a directory for the sweep table and its point files")
+    # A file, a path below a file or a read-only place: refused before any point runs (resuming a
+    # folder of the same sweep is _prepare's decision).
+    check_output_dir(spec.out, allow_existing=True)
     directory = Path(spec.out)
     points = spec.points
     tasks = []

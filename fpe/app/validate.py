@@ -255,6 +255,11 @@ def run_validation(settings: Mapping[str, Any], *,
             "wall_s": time.perf_counter() - start}
 
 
+def checked(report: Mapping[str, Any]) -> list[str]:
+    """The FPE methods whose own-model check could be made (``ok`` or ``ALARM``, not ``n/a``)."""
+    return [r["method"] for r in report["rows"] if r["kind"] == "fpe" and r["check"] in ("ok", "ALARM")]
+
+
 def _fmt(value: float, spec: str = ".5g") -> str:
     return "-" if value is None or not math.isfinite(value) else format(value, spec)
 
@@ -286,7 +291,8 @@ def format_table(report: Mapping[str, Any]) -> str:
                      f"{_fmt(r['z_own'], '+.2f'):>7}{_fmt(r['ks_own'], '.3f'):>8}  {r['check']}")
     lines += [f"note: {n}" for n in report["notes"]]
     lines.append(f"check: |z| = |FPE - own-model MC| / sqrt(sem^2 + grid_error^2) <= {report['alarm_z']:g}; "
-                 + (f"ALARM for {', '.join(report['alarms'])}" if report["alarms"] else "all consistent"))
+                 + (f"ALARM for {', '.join(report['alarms'])}" if report["alarms"] else
+                    "no check was possible (every check n/a)" if not checked(report) else "all consistent"))
     return "\n".join(lines)
 
 

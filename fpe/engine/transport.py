@@ -70,7 +70,9 @@ def _check_transport_axis(generator: Generator) -> tuple[FloatArray, float]:
     diffusion = model.diffusion_entries(centers, grid.shape)
     if any(0 in key for key in diffusion):
         raise ParameterError("generator", f"diffusion along {axis.name!r}", "D = 0 along the transport axis",
-                             "with D_T > 0 use fpe.arrival_time_distribution")
+                             "this model diffuses along the transport axis (translational noise D_T > 0, or an "
+                             "effective diffusion such as the coarse-grained closure's); use the generator's "
+                             "forward solve (fpe.arrival_time_distribution, fpe arrival --forward generator)")
     for other, sides in zip(grid.axes[1:], generator.boundaries[1:], strict=True):
         if any(isinstance(side, Absorbing) for side in sides):
             raise ParameterError("generator", f"absorbing boundary on {other.name!r}",

@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from fpe.app.figures.core import Context, FigureResult
+from fpe.app.output import open_output_dir
 
 __all__ = ["FIGURES", "Context", "FigureResult", "build_figure", "run_figures"]
 
@@ -93,8 +94,8 @@ def run_figures(out: str | Path, *, only: Sequence[str] | None = None, quick: bo
     unknown = [n for n in names if n not in FIGURES]
     if unknown:
         raise ParameterError("only", ",".join(unknown), f"names from {', '.join(FIGURES)}")
-    directory = Path(out)
-    directory.mkdir(parents=True, exist_ok=True)
+    # A file, a path below a file or a read-only place is refused here, before any work.
+    directory = open_output_dir(out, allow_existing=True)
     say = print if echo else (lambda *a, **k: None)
     if command is None:
         command = "fpe figures" + (" --quick" if quick else "") + (f" --only {','.join(names)}" if only else "") \
