@@ -243,9 +243,23 @@ def _cmd_mfpt(args: argparse.Namespace) -> int:
         table += f", closure error estimate {_num(closure_error, '.2g')}"
     paper = summary.get("paper_formula")
     table += f"; paper formula {_num(paper)})" if paper is not None else ")"
+    domain_error = summary.get("domain_error_estimate")
+    if domain_error is not None and domain_error == domain_error:  # None/NaN: a bounded domain was asked for
+        table += (f"\nopen plane: reflecting circle at R_out = {_num(summary['params'].get('outer_radius_used'))}, "
+                  f"domain error estimate {_num(domain_error, '.2g')}")
+    table += _validity_line(args.command, summary.get("validity"))
     if len(splitting) > 1:
         table += "\nsplitting (capture) probabilities: " + ", ".join(f"{k} {v:.4g}" for k, v in splitting.items())
     return _finish(args, settings, summary, start, write, table)
+
+
+def _validity_line(command: str, note: Any) -> str:
+    """The result's validity note as a table line; on stderr too where the closure's error was not measured."""
+    if not note:
+        return ""
+    if "outside the mapped range" in note:
+        print(f"fpe {command}: warning: {note}", file=sys.stderr)
+    return f"\n{note}"
 
 
 def _cmd_arrival(args: argparse.Namespace) -> int:
@@ -266,6 +280,7 @@ def _cmd_arrival(args: argparse.Namespace) -> int:
     else:
         dist = solve_arrival(settings)
     summary = dist.summary()
+    summary.setdefault("validity", dist.diagnostics.get("validity"))
 
     def write(directory: Path) -> None:
         dist.to_csv(directory / "arrival.csv")
@@ -278,6 +293,7 @@ def _cmd_arrival(args: argparse.Namespace) -> int:
         table = (f"no mean: the distribution is not resolved by t_end = {dist.t[-1]:.6g} (survival "
                  f"{dist.survival_end:.3g}, arrived fraction {dist.arrived_fraction:.3g}); integral of S up to t_end "
                  f"{dist.mean_truncated:.6g} (a lower bound of the mean) -- raise --t-max")
+    table += _validity_line(args.command, summary.get("validity"))
     return _finish(args, settings, summary, start, write, table)
 
 

@@ -29,6 +29,7 @@ from fpe.models.optical_trap import (
     resolve_resolution,
 )
 from fpe.models.parameters import OpticalTrapParameters
+from fpe.models.validity import validity_note
 
 __all__ = [
     "FORWARD_PRESET_CELL_LIMIT_3D",
@@ -109,6 +110,13 @@ class ModelMFPT(ResultBase):
     closure_error_estimate : float
         Closure ``"delayed"`` only: |T_delayed - T_self-consistent| on the same grids, the spread
         between the memory closure and the level below it (memory slaved); NaN otherwise.
+    domain_error_estimate : float
+        Photon nudging with the default (open-plane) domain: the change of the mean when the
+        outer radius last grew (see :func:`fpe.models.photon_nudging.open_plane_domain`;
+        on (x, y, phi) the open-plane error of its bounded circle); NaN otherwise.
+    validity : str
+        A note on the model's validity at these parameters (the closure's measured error at the
+        nearest point of :mod:`fpe.models.validity`), or "" where there is none.
     """
 
     mfpt: float
@@ -126,6 +134,8 @@ class ModelMFPT(ResultBase):
     wall_s: float = 0.0
     angular_error_estimate: float = float("nan")
     closure_error_estimate: float = float("nan")
+    domain_error_estimate: float = float("nan")
+    validity: str = ""
 
     status: int = 0
     message: str = "converged"
@@ -153,6 +163,7 @@ class ModelMFPT(ResultBase):
             "observed_order": self.observed_order, "grid_error_estimate": self.grid_error_estimate,
             "angular_error_estimate": self.angular_error_estimate,
             "closure_error_estimate": self.closure_error_estimate,
+            "domain_error_estimate": self.domain_error_estimate, "validity": self.validity,
             "std": self.std, "moments": list(r.moments), "splitting": r.splitting,
             "paper_formula": self.paper_formula, "closure": self.closure, "coords": self.coords,
             "resolution": self.resolution, "refinement": self.refinement,
@@ -225,6 +236,7 @@ def optical_trap_mfpt(
     require_choice("closure", closure, TRAP_CLOSURES)
     coords = coords or default_coordinates(params.rotation, closure)
     res = trap_resolution(resolution, coords)
+    refuse_unresolved_grid(params, res, closure)
     try:
         formula = paper_formula_for(params)
     except ParameterError:
@@ -238,7 +250,7 @@ def optical_trap_mfpt(
         method=method, paper_formula=formula, closure=closure, coords=coords,
         resolution=resolution if isinstance(resolution, str) else "custom", started=start)
     if law is None:
-        return result
+        return replace(result, validity=validity_note(params, closure))
     lower = optical_trap_mfpt(params, closure="self-consistent", coords=coords, resolution=resolution,
                               extrapolate=extrapolate, phi0=phi0, moments=1, method=method)
     # The memory-grid error (relative change of the mean velocity at half the memory cells) adds to the grid error.
@@ -247,7 +259,7 @@ def optical_trap_mfpt(
                          f"closure error estimate failed: {lower.message}".removeprefix("converged; "))
     return replace(result, closure_error_estimate=abs(result.mfpt - lower.mfpt),
                    grid_error_estimate=result.grid_error_estimate + abs(result.mfpt) * law.memory_grid_error,
-                   wall_s=time.perf_counter() - start)
+                   wall_s=time.perf_counter() - start, validity=validity_note(params, closure))
 
 
 #: Presets of the full (x, y, phi) trap.  The arrival at x = L does not depend on y
@@ -269,6 +281,41 @@ def trap_resolution(resolution: str | Resolution, coords: str) -> Resolution:
     if coords == "x,y,phi" and isinstance(resolution, str):
         return XYPHI_TRAP_RESOLUTIONS[require_choice("resolution", resolution, tuple(XYPHI_TRAP_RESOLUTIONS))]
     return resolve_resolution(resolution)
+
+
+#: The finest x-cell may be at most L / MIN_CELLS_PER_L wide: wider cells cannot resolve the distance to
+#: the target (x_min = -1e6 on the coarse preset gave 3900-sigma cells for L = 1000 and a mean of 8.8 against
+#: 790 on the finest grid alone).
+MIN_CELLS_PER_L = 10
+
+
+def refuse_unresolved_grid(params: OpticalTrapParameters, res: Resolution, closure: str = "self-consistent") -> None:
+    """ParameterError if the finest x-spacing dx = (L - x_min)/n_x cannot resolve the problem.
+
+    Refused: dx > L / MIN_CELLS_PER_L (the distance to the target), and, for the closures
+    with an orientation, a cell Peclet number v0 dx / (2 D_x) > 1, D_x = D_T + v0^2 tau_R/2
+    (2d) or D_T + v0^2 tau_R/3 (3d) the x-diffusion of the free ABP at long times: then the
+    upwind flux's numerical diffusion v0 dx/2 exceeds the physical spreading (the persistence
+    length v0 tau_R is below one cell), and the answer would be the scheme's, not the model's.
+    """
+    dx = (params.L - params.x_min) / res.n_x
+    if dx > params.L / MIN_CELLS_PER_L:
+        needed = int(np.ceil(MIN_CELLS_PER_L * (params.L - params.x_min) / params.L))
+        closest = -(res.n_x / MIN_CELLS_PER_L - 1.0) * params.L
+        raise ParameterError(
+            "x_min", params.x_min, f">= {closest:.6g} for L = {params.L:g} on {res.n_x} x-cells (a spacing "
+            f"<= L/{MIN_CELLS_PER_L})",
+            f"the x-cells would be {dx:.4g} sigma wide, too wide to resolve the distance L = {params.L:g} to the "
+            f"target; move the reflecting wall closer (e.g. --x-min -100), use a finer --resolution, or pass a "
+            f"Resolution with n_x >= {needed} (Python API)")
+    spread = params.d_trans + params.v0**2 * params.tau_r / (2.0 if params.rotation == "2d" else 3.0)
+    if closure != "coarse-grained" and params.v0 * dx / (2.0 * spread) > 1.0:
+        raise ParameterError(
+            "tau_r", params.tau_r, f"a persistence length v0 tau_R resolved by the x-cells (cell Peclet number "
+            f"v0 dx/(2 D_x) <= 1; here {params.v0 * dx / (2.0 * spread):.3g} with dx = {dx:.3g} sigma)",
+            "the orientation decorrelates within one cell, so the grid's numerical diffusion would exceed the "
+            "physical one; use a larger --tau-r, a shorter domain (--L, --x-min), a finer --resolution, or "
+            "--closure coarse-grained (the diffusive limit)")
 
 
 def _refuse_slow_preset(gen: Generator, resolution: str) -> None:
@@ -391,6 +438,7 @@ def optical_trap_arrival(
     """
     require_choice("forward", forward, ("generator", "split"))
     coords = coords or default_coordinates(params.rotation, closure)
+    refuse_unresolved_grid(params, trap_resolution(resolution, coords), closure)
     law = memory_velocity_law(params) if closure == "delayed" else None
     gen = optical_trap_generator(params, closure=closure, coords=coords, resolution=trap_resolution(resolution, coords),
                                  velocity_law=law)
@@ -399,8 +447,11 @@ def optical_trap_arrival(
     if forward == "split":
         from fpe.engine.transport import split_arrival_time_distribution
 
-        return split_arrival_time_distribution(gen, _start_spec(params, coords, phi0), **options)
-    return arrival_time_distribution(gen, _start_spec(params, coords, phi0), **options)
+        dist = split_arrival_time_distribution(gen, _start_spec(params, coords, phi0), **options)
+    else:
+        dist = arrival_time_distribution(gen, _start_spec(params, coords, phi0), **options)
+    # The closure's measured error against the delayed model, as for the MFPT (ModelMFPT.validity).
+    return replace(dist, diagnostics={**dist.diagnostics, "validity": validity_note(params, closure)})
 
 
 @dataclass(frozen=True)
@@ -481,6 +532,25 @@ class ChannelStatistics(ResultBase):
                 "params": self.params, "grid": self.grid, "wall_s": self.wall_s})
 
 
+#: Largest stationary probability in the two outermost y-cells of a channel solve; above it the walls of the
+#: y-domain, not the trap, set <y^2>.  A confined channel leaves ~1e-19 there (beta = 10, 30, 100, both closures,
+#: eta0 = 0.1), the unconfined linear channel with a negative intensity 0.38 (beta = 10).
+CHANNEL_WALL_MASS_LIMIT = 1e-3
+
+
+def _refuse_unconfined(params: OpticalTrapParameters, closure: str, wall_mass: float, half_width: float) -> None:
+    """ParameterError if the stationary state piles up at the y-walls (the trap does not confine y)."""
+    if wall_mass > CHANNEL_WALL_MASS_LIMIT:
+        raise ParameterError(
+            "beta", params.beta, f"a confined channel (stationary mass in the outermost y-cells <= "
+            f"{CHANNEL_WALL_MASS_LIMIT:g})",
+            f"with closure={closure!r}, eta0={params.eta0:g} {wall_mass:.1%} of the probability sits at the walls "
+            f"y = +-{half_width:.4g}, so <y^2> would be the domain's size, not the channel's; the trap does not "
+            "confine y here (an intensity that turns negative for some headings repels from the trap): use "
+            "--closure self-consistent, a smaller beta, a stiffer trap (--eta0) or, in the Python API, a wider "
+            "y_half_width")
+
+
 def optical_trap_channel(
     params: OpticalTrapParameters,
     *,
@@ -500,6 +570,10 @@ def optical_trap_channel(
                              "the coarse-grained channel is the OU process of fpe.models.formulas")
     if params.rotation != "2d":
         raise ParameterError("rotation", params.rotation, "'2d' for the (y, phi) channel")
+    if params.eta0 <= 0.0:
+        raise ParameterError("eta0", params.eta0, "> 0 for the channel statistics",
+                             "without the trap's stiffness nothing confines y and there is no stationary channel; "
+                             "the default is 0.1")
     res = resolve_resolution(resolution)
     refinement: list[dict[str, Any]] = []
     for factor in ([4, 2, 1] if extrapolate else [1]):
@@ -508,6 +582,7 @@ def optical_trap_channel(
         p = stationary_distribution(gen)
         y_axis = gen.grid.axis("y")
         marginal = p.sum(axis=1)
+        _refuse_unconfined(params, closure, float(marginal[0] + marginal[-1]), y_axis.edges[-1])
         refinement.append({"n_y": y_axis.n, "mean_y2": float(marginal @ y_axis.centers**2)})
     best, order, extrapolated, error = richardson([r["mean_y2"] for r in refinement])
     return ChannelStatistics(
