@@ -87,7 +87,7 @@ def test_translational_noise_curve_mc_points_and_stokes_einstein_line(tmp_path):
     from fpe.models.photon_nudging import photon_nudging_mfpt
 
     result = build_figure("translational_noise", _ctx(tmp_path))
-    expected = [photon_nudging_mfpt(PhotonNudgingParameters(alpha0_deg=45.0, L=5.0, d_trans=d),
+    expected = [photon_nudging_mfpt(PhotonNudgingParameters(alpha0_deg=45.0, L=5.0, d_trans=d, outer_radius=20.0),
                                     resolution="coarse").mfpt for d in (0.0, 0.01)]
     np.testing.assert_allclose(result.artists["fpe"][45.0].get_ydata(), expected, rtol=1e-12)
     mc = result.data["mc"][45.0]

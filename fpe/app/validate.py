@@ -167,13 +167,16 @@ def run_validation(settings: Mapping[str, Any], *,
     failures: list[str] = []
 
     if model == "photon-nudging":
-        # The FPE domain always has a reflecting outer circle; give both Monte Carlo runs the same one,
-        # so the own-model check compares the same Markov model (on the unbounded plane it differs).
-        wall = params.effective_outer_radius
+        # The FPE and both Monte Carlo runs share the domain, so the own-model check compares the same
+        # Markov model: the open plane by default (the FPE grows its reflecting circle until the MFPT no
+        # longer depends on it, the MC has none), else the given circle.
+        wall = params.outer_radius
         jobs = [("true-orientation", None, {"orientation": "true", "outer_radius": wall})]
         delayed_extra: dict[str, Any] = {"orientation": "estimated", "outer_radius": wall}
-        notes.append(f"photon nudging: reflecting outer circle {wall:g} sigma from the target in the FPE and in "
-                     "both Monte Carlo runs; own-model MC orientation 'true', delayed MC orientation 'estimated'")
+        where = ("the open plane (no outer circle)" if wall is None
+                 else f"a reflecting outer circle {wall:g} sigma from the target")
+        notes.append(f"photon nudging: {where} in the FPE and in both Monte Carlo runs; own-model MC orientation "
+                     "'true', delayed MC orientation 'estimated'")
     elif model == "optical-trap":
         closures = (settings["closure"],) if settings.get("closure") else CLOSURE_ORDER
         jobs = [(c, c, {"dynamics": CLOSURE_DYNAMICS[c], "x_min": params.x_min}) for c in closures]

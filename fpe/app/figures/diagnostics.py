@@ -202,7 +202,9 @@ def make_grid_convergence(ctx: Context) -> FigureResult:
     ax1.set_ylabel(r"$|\tau(\Delta x)/\tau_\infty - 1|$")
     ax1.set_title(rf"optical trap, $\beta\sigma={s['beta']:g}$, $L={s['L']:g}\sigma$", fontsize=7)
     ax1.legend(loc="lower right", fontsize=6.0)
-    nud = PhotonNudgingParameters(alpha0_deg=s["alpha0"], L=s["L_nudging"])
+    # A fixed reflecting circle at 2 L + 10 R_c: the open-plane default sizes its domain per preset, which
+    # would mix a (< 0.1 %) domain change into the grid convergence.
+    nud = PhotonNudgingParameters(alpha0_deg=s["alpha0"], L=s["L_nudging"], outer_radius=2.0 * s["L_nudging"] + 10.0)
     solves = [photon_nudging_mfpt(nud, resolution=r) for r in s["resolutions"]]
     points = {rec["shape"][0]: rec["mfpt"] for sol in solves for rec in sol.refinement}
     n_rho = np.array(sorted(points))

@@ -205,13 +205,14 @@ def make_translational_noise(ctx: Context) -> FigureResult:
 
     s = ctx.settings("translational_noise", NOISE_QUICK, NOISE_FULL)
     base = PhotonNudgingParameters(L=s["L"])
-    # The MC gets the FPE's reflecting circle explicitly (it has none by default).
+    # FPE and MC share a reflecting circle at 2 L + 10 R_c, given explicitly to both (the default of
+    # both is the open plane).
     r_out = base.effective_outer_radius
     data: dict[str, Any] = {"alphas": list(s["alphas"]), "d_curve": list(s["d_curve"]), "d_mc": list(s["d_mc"]),
                             "outer_radius": r_out, "fpe": {}, "fpe_error": {}, "mc": {}}
     for alpha in s["alphas"]:
-        solves = [photon_nudging_mfpt(base.replace(alpha0_deg=alpha, d_trans=d), resolution=s["resolution"])
-                  for d in s["d_curve"]]
+        solves = [photon_nudging_mfpt(base.replace(alpha0_deg=alpha, d_trans=d, outer_radius=r_out),
+                                      resolution=s["resolution"]) for d in s["d_curve"]]
         data["fpe"][alpha] = [r.mfpt for r in solves]
         data["fpe_error"][alpha] = [r.grid_error_estimate for r in solves]
         rows = []
