@@ -153,3 +153,13 @@ def test_mfpt_and_arrival_results_carry_the_note(capsys: pytest.CaptureFixture[s
     assert main(["mfpt", "--tau-r", "500", "--resolution", "coarse"]) == 0
     captured = capsys.readouterr()
     assert "outside the mapped range" in captured.err and "outside the mapped range" in captured.out
+
+
+def test_nudging_cli_states_the_domain(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["mfpt", "--model", "photon-nudging", "--L", "5", "--resolution", "coarse", "--no-extrapolate"]) == 0
+    captured = capsys.readouterr()
+    assert "outer circle at R_out" in captured.out and "open-plane error estimate" in captured.out
+    assert "warning" not in captured.err  # converged: the open plane itself
+    assert main(["mfpt", "--model", "photon-nudging", "--L", "5", "--resolution", "coarse", "--outer-radius", "20",
+                 "--no-extrapolate"]) == 0
+    assert "outer circle" not in capsys.readouterr().out  # a bounded cell was asked for

@@ -245,8 +245,12 @@ def _cmd_mfpt(args: argparse.Namespace) -> int:
     table += f"; paper formula {_num(paper)})" if paper is not None else ")"
     domain_error = summary.get("domain_error_estimate")
     if domain_error is not None and domain_error == domain_error:  # None/NaN: a bounded domain was asked for
-        table += (f"\nopen plane: reflecting circle at R_out = {_num(summary['params'].get('outer_radius_used'))}, "
-                  f"domain error estimate {_num(domain_error, '.2g')}")
+        r_out = _num(summary["params"].get("outer_radius_used"))
+        table += f"\nouter circle at R_out = {r_out}; open-plane error estimate {_num(domain_error, '.2g')}"
+        if domain_error > 1e-3 * abs(summary["mfpt"]):  # (x, y, phi) keeps its circle at 2L + 10 R_c
+            print(f"fpe {args.command}: warning: the reflecting circle at R_out = {r_out} moves the mean by about "
+                  f"{_num(domain_error, '.2g')} from the open plane (measured on rho,chi); use the default coords "
+                  "rho,chi for the open plane", file=sys.stderr)
     table += _validity_line(args.command, summary.get("validity"))
     if len(splitting) > 1:
         table += "\nsplitting (capture) probabilities: " + ", ".join(f"{k} {v:.4g}" for k, v in splitting.items())
