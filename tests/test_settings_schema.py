@@ -308,7 +308,8 @@ def test_steady_refuses_keys_it_does_not_use(flag, capsys):
     with pytest.raises(SystemExit) as exc:
         main(["steady", *flag])
     assert exc.value.code == 2
-    assert flag[0] in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert f"{flag[0]} is not used by fpe steady" in err and "Traceback" not in err
 
 
 def test_steady_refuses_keys_it_does_not_use_in_toml(tmp_path, capsys):

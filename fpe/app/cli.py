@@ -64,6 +64,24 @@ class _Parser(argparse.ArgumentParser):
             return None  # a positional-like value, as argparse does for ``-5`` and ``-0.5``
         return super()._parse_optional(arg_string)
 
+    def parse_args(self, args: Sequence[str] | None = None, namespace: Any = None) -> argparse.Namespace:
+        """As argparse, but a flag of a key the command does not use names the commands that use it."""
+        parsed, extras = self.parse_known_args(args, namespace)
+        if extras:
+            from fpe.app.settings import SETTINGS
+
+            options = {s.option: s for s in SETTINGS.values()}
+            message = f"unrecognized arguments: {' '.join(extras)}"
+            for token in extras:
+                setting = options.get(token.split("=", 1)[0])
+                if setting is not None and getattr(parsed, "command", None):
+                    message += (f" ({setting.option} is not used by fpe {parsed.command}; it is used by "
+                                f"{', '.join(setting.commands)})")
+                    break
+            self.error(message)
+        return parsed
+
+
 
 def _add_settings_flags(p: argparse.ArgumentParser, command: str) -> None:
     """The flags of ``command``, one per key of the settings schema (fpe.app.settings) that it uses."""
