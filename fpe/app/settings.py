@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import functools
 import sys
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -295,7 +295,7 @@ class _Schema(Mapping[str, Setting]):
     def __getitem__(self, key: str) -> Setting:
         return _schema()[key]
 
-    def __iter__(self):  # type: ignore[no-untyped-def]
+    def __iter__(self) -> Iterator[str]:
         return iter(_schema())
 
     def __len__(self) -> int:
