@@ -111,7 +111,7 @@ def fpe_mfpt(params: OpticalTrapParameters, closure: str, resolution: str = "def
     r = optical_trap_mfpt(params, closure=closure, resolution=resolution)
     wall = r.result.diagnostics.get("wall_layer_fraction") or {}
     return {"mfpt": r.mfpt, "grid_err": r.grid_error_estimate, "order_dx": r.observed_order,
-            "wall_layer_fraction": float(wall.get("x.lower", float("nan"))), "fpe_s": r.wall_seconds}
+            "wall_layer_fraction": float(wall.get("x.lower", float("nan"))), "fpe_s": r.wall_s}
 
 
 def mc_summary(r) -> dict[str, Any]:

@@ -41,7 +41,7 @@ def _emit(record: dict) -> None:
 def rho_chi(params: PhotonNudgingParameters) -> dict:
     """(rho, chi) at n_rho = 512, 128 angles (converged to ~0.1 %, docs/models.md)."""
     r = photon_nudging_mfpt(params, resolution=NudgingResolution(512, 128, 16), extrapolate=False, moments=1)
-    return {"mfpt": r.mfpt, "p_target": r.result.splitting["target"], "wall_s": r.wall_seconds}
+    return {"mfpt": r.mfpt, "p_target": r.result.splitting["target"], "wall_s": r.wall_s}
 
 
 def cartesian(params: PhotonNudgingParameters, n: int) -> dict:

@@ -74,7 +74,7 @@ def main() -> None:
         a, b = rows[-2], rows[-1]
         extrapolated = {k: 2.0 * b[k] - a[k] for k in keys}
         columns.append(f"extrap. {a['n_xy']}->{b['n_xy']}")
-    print(f"case {args.case}: MC N = {mc.n}, dt = {mc.dt}, seed = {mc.seed} ({mc.wall_seconds:.0f} s); "
+    print(f"case {args.case}: MC N = {mc.n}, dt = {mc.dt}, seed = {mc.seed} ({mc.wall_s:.0f} s); "
           + ", ".join(f"FPE n={r['n_xy']}: {r['cells']} cells {r['seconds']:.0f} s" for r in rows))
     print(f"{'quantity':10s} " + " ".join(f"{c:>18s}" for c in columns) + f" {'MC':>18s} {'z (last FPE col)':>18s}")
     for k in keys:

@@ -251,11 +251,6 @@ class GeometryMonteCarlo(ResultBase):
         return Provenance(parameters=dict(self.params), grid={"geometry": self.geometry},
                           scheme={"n": self.n, "dt": self.dt}, seed=self.seed)
 
-    @property
-    def wall_seconds(self) -> float:
-        """Deprecated name of :attr:`wall_s`."""
-        return self.wall_s
-
     def to_dict(self) -> dict[str, Any]:
         """Same as :meth:`summary` (the name used before the result protocol)."""
         return self.summary()

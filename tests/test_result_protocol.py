@@ -125,7 +125,7 @@ def test_result_protocol(results, name, tmp_path):
     json.dumps(result.provenance.to_dict(), allow_nan=False)
     # one name for the wall time, and for the mean where a result has one
     assert isinstance(result.wall_s, float)
-    assert "wall_seconds" not in {f.name for f in fields(result)}
+    assert not hasattr(result, "wall_seconds")
     if name not in ("ChannelStatistics", "FreeABPMoments"):
         assert isinstance(result.mfpt, float)
     summary = result.summary()

@@ -145,11 +145,6 @@ class ModelMFPT(ResultBase):
         """Provenance of the finest grid's solve."""
         return self.result.provenance
 
-    @property
-    def wall_seconds(self) -> float:
-        """Deprecated name of :attr:`wall_s`."""
-        return self.wall_s
-
     def to_dict(self) -> dict[str, Any]:
         """Same as :meth:`summary` (the name used before the result protocol)."""
         return self.summary()
@@ -513,11 +508,6 @@ class ChannelStatistics(ResultBase):
         """Parameters and the finest grid of the channel solve."""
         return Provenance(parameters=self.params, grid=self.grid,
                           scheme={"solver": "stationary", "extrapolated": self.extrapolated})
-
-    @property
-    def wall_seconds(self) -> float:
-        """Deprecated name of :attr:`wall_s`."""
-        return self.wall_s
 
     def to_dict(self) -> dict[str, Any]:
         """Same as :meth:`summary` (the name used before the result protocol)."""
