@@ -176,7 +176,12 @@ class PhotonNudgingParameters:
         Radius R_c of the absorbing disk around the target (sigma), > 0.
     outer_radius : float or None
         Distance from the target of the outer boundary used by the
-        Fokker--Planck solves (sigma); ``None`` means 2 L + 10 capture radii.
+        Fokker--Planck solves and the Monte Carlo (sigma).  ``None`` with a
+        reflecting boundary is the open plane: no circle in the Monte Carlo, a
+        circle grown until the MFPT no longer depends on it in the (rho, chi)
+        solves (:func:`fpe.models.photon_nudging.open_plane_domain`), and one at
+        2 L + 10 capture radii on (x, y, phi) (its open-plane error reported);
+        ``None`` with an absorbing boundary means 2 L + 10 capture radii.
     outer_boundary : {"reflecting", "absorbing"}
         What the outer circle does: reflect (default, the physical set-up of
         a bounded sample cell) or absorb into a second sink ``"outer"`` (then
@@ -238,7 +243,7 @@ class PhotonNudgingParameters:
 
     @property
     def effective_outer_radius(self) -> float:
-        """The outer radius actually used (sigma)."""
+        """``outer_radius``, or 2 L + 10 R_c where none is given (the bounded circle of the (x, y, phi) grid)."""
         if self.outer_radius is None:
             return 2.0 * self.L + 10.0 * self.capture_radius
         return float(self.outer_radius)
@@ -256,8 +261,10 @@ class PhotonNudgingParameters:
 
     def to_dict(self) -> dict[str, Any]:
         """Plain-dict form for provenance records."""
+        # The open plane's circle (if any) is the solver's choice: the FPE records the radius it solved.
+        open_plane = self.outer_radius is None and self.outer_boundary == "reflecting"
         return {"model": "photon-nudging", **asdict(self), "d_rot": self.d_rot,
-                "outer_radius_used": self.effective_outer_radius}
+                "outer_radius_used": None if open_plane else self.effective_outer_radius}
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -324,6 +324,8 @@ def photon_nudging_generator(params: PhotonNudgingParameters, *, coords: str = "
     # the error is the upwind numerical diffusion everywhere (docs/models.md).
     # The staircase disk needs cells clustered at the target.
     ratio = 1.0 if region_boundary == "crossing" else max(1.0, min(20.0, r_out / (4 * r_c)))
+    if is_open_plane(params):
+        model = _with_outer_radius(model, r_out, domain="bounded circle 2L + 10 R_c (x, y, phi)")
     grid = Grid((_clustered_axis("x", L - r_out, L + r_out, L, res.n_xy, ratio),
                  _clustered_axis("y", -r_out, r_out, 0.0, res.n_xy, ratio),
                  uniform_axis("phi", 0.0, 2 * np.pi, res.n_angle, periodic=True)))
@@ -364,9 +366,9 @@ def photon_nudging_generator(params: PhotonNudgingParameters, *, coords: str = "
     return assemble(model, plane_transport)
 
 
-def _with_outer_radius(model: DriftDiffusionModel, r_out: float) -> DriftDiffusionModel:
-    """``model`` whose provenance parameters record the open-plane outer radius actually used."""
-    described = {**model.parameters, "outer_radius_used": float(r_out), "domain": "open plane"}
+def _with_outer_radius(model: DriftDiffusionModel, r_out: float, domain: str = "open plane") -> DriftDiffusionModel:
+    """``model`` whose provenance parameters record the outer radius actually used for a default domain."""
+    described = {**model.parameters, "outer_radius_used": float(r_out), "domain": domain}
     return DriftDiffusionModel(model.coordinates, model.drift, model.diffusion, name=model.name,
                                parameters=described)
 
