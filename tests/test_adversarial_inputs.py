@@ -45,6 +45,9 @@ CONFIGS = {
     "sweep_bad_kind.toml": "[sweep]\nkind = ['mfpt', 'nope']\nL = 20\n",
     "sweep_ok.toml": "[sweep]\nkind = 'mfpt'\nL = 20\nresolution = 'coarse'\nbeta = [10]\n",
     "sweep_bad_value.toml": "[sweep]\nkind = 'mfpt'\nL = 20\nresolution = 'coarse'\nbeta = [10, -1]\n",
+    "sweep_two_models.toml": "[sweep]\nmodel = ['optical-trap', 'photon-nudging']\nbeta = 10\nL = 20\n",
+    "sweep_mfpt_n.toml": "[sweep]\nkind = 'mfpt'\nL = 20\nn = 100\nresolution = 'coarse'\n",
+    "twice.toml": "L = 20\n[mfpt]\nL = 30\n",
 }
 
 
@@ -157,6 +160,26 @@ ROWS = [
     (["sweep", "--config", "sweep_ok.toml", "--out", "sw_tcp", "--scheduler", "tcp://127.0.0.1:1"], 2,
      ["--scheduler", "tcp://127.0.0.1:1"]),
     (["sweep", "--config", "sweep_ok.toml", "--out", ""], 2, ["--out"]),
+    # --- defaults and silent answers (issue items of the other command-line fixes)
+    (["mfpt", *FAST, "--json"], 0, ['"closure": "self-consistent"', '"validity"']),
+    (["mfpt", "--tau-r", "1e-6", *FAST], 2, ["--tau-r"]),
+    (["mfpt", "--x-min=-1e6", *FAST], 2, ["L/10"]),
+    (["mfpt", "--x-min", "-1e6", *FAST], 2, ["L/10"]),
+    (["mfpt", "--phi0", "-1e-3", *FAST], 0, ["mean arrival time", "validity"]),
+    (["arrival", *FAST, "--t-max", "1"], 3, ["survival", "t_max"]),
+    (["arrival", *FAST, "--t-max", "1e-9"], 3, ["survival", "t_max"]),
+    (["mc", "--L", "20", "--n", "200", "--t-max", "3", "--dt", "0.05", "--backend", "numpy", "--workers", "1"], 3,
+     ["no MFPT", "restricted mean"]),
+    (["mfpt", "--beta", "0", *FAST, "--json"], 0, ['"paper_formula": null']),
+    (["mc", "--dynamics", "coarse-grained", "--phi0", "1", *MC_FAST], 2, ["phi0"]),
+    (["steady", "--L", "5"], 2, ["--L"]),
+    (["mfpt", "--config", "adir.toml"], 2, ["directory"]),
+    (["mfpt", "--config", "binary.toml"], 2, ["UTF-8"]),
+    (["mfpt", "--config", "twice.toml"], 2, ["set once"]),
+    (["sweep", "--config", "sweep_huge.toml", "--out", "sw"], 2, ["at most"]),
+    (["sweep", "--config", "sweep_dt.toml", "--out", "sw"], 2, ["dt", "integer"]),
+    (["sweep", "--config", "sweep_two_models.toml", "--out", "sw"], 2, ["beta"]),
+    (["sweep", "--config", "sweep_mfpt_n.toml", "--out", "sw"], 2, ["n=100", "kind mfpt"]),
     # --- results that must be real (exit 0 names the numbers)
     (["mfpt", *FAST, "--json"], 0, ['"mfpt"', '"grid_error_estimate"']),
     (["mfpt", *FAST, "--out", "fresh"], 0, ["mean arrival time", "results written to fresh"]),

@@ -1,7 +1,8 @@
 """The ``fpe`` command: a thin layer over the public Python API.
 
 Exit codes: 0 success, 2 bad input (one line naming the parameter, its value
-and the allowed range), 3 numerical failure (named reason).
+and the allowed range), 3 numerical failure (named reason), 130 Ctrl-C, 143
+SIGTERM (one line each; worker pools are stopped).
 """
 
 from __future__ import annotations
