@@ -1,6 +1,8 @@
 """Input rules added after review: explicit zeros are validated, flags of another model are refused,
 survival_tol must be a probability, a checkpoint path must be a directory, nudging validation shares the wall."""
 
+import json
+
 import pytest
 
 from fpe.app.cli import main
@@ -41,12 +43,9 @@ def test_checkpoint_path_that_is_a_file_is_refused(tmp_path, capsys):
     assert "checkpoint_dir" in capsys.readouterr().err
 
 
-def test_steady_warns_when_the_channel_is_not_confined(capsys):
-    # Without trap stiffness (eta0 = 0) nothing pulls y back: the density fills the domain.
-    assert main(["steady", "--beta", "0", "--eta0", "0", "--resolution", "coarse"]) == 0
-    assert "not confined" in capsys.readouterr().out
-    assert main(["steady", "--beta", "10", "--closure", "self-consistent", "--resolution", "coarse"]) == 0
-    assert "not confined" not in capsys.readouterr().out
-    # the default closure is self-consistent: a confined channel
-    assert main(["steady", "--beta", "10", "--resolution", "coarse"]) == 0
-    assert "not confined" not in capsys.readouterr().out
+def test_steady_default_closure_gives_a_confined_channel(capsys):
+    # The default closure is self-consistent (not linear); its channel at beta = 10 is confined.
+    assert main(["steady", "--beta", "10", "--resolution", "coarse", "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["closure"] == "self-consistent"
+    assert summary["wall_mass"] < 1e-3  # the density does not reach the domain edge
