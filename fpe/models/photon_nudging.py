@@ -140,8 +140,8 @@ OPEN_PLANE_GROWTH = 1.5
 OPEN_PLANE_MAX_STEPS = 16
 #: Far cells (beyond R_near) grow from the last near cell's width by e^(FAR_GROWTH/n_rho) per cell up to
 #: FAR_WIDTH_CAP times that width: wider far cells make the upwind numerical diffusion compete with the
-#: physical spreading (measured at L = 20, default preset: far cells growing to 11 sigma at R_out = 260 gave
-#: T = 2036 against 2001 with cells of <= 1 sigma).
+#: physical spreading (measured at L = 20, R_out = 260, finest grid of the default preset: far cells growing
+#: geometrically to 11 sigma gave T = 2036, these (<= 0.81 sigma) 2017; the presets' Richardson limit is ~2001).
 FAR_GROWTH = 2.0
 FAR_WIDTH_CAP = 2.0
 
@@ -208,9 +208,10 @@ class OpenPlaneDomain:
         R_out (sigma) of the reflecting circle used for the open plane.
     domain_error_estimate : float
         |T(R_out) - T(R_prev)| (delta) of the last step of R_out - L, on the
-        coarsest grid of the refinement: an upper estimate of the open-plane error of
-        T(R_out) (the influence of a reflecting circle decays exponentially in R_out
-        when there is a net drift towards the target).
+        coarsest grid of the refinement, or, where the changes shrank by less than
+        half over the last step, their geometric continuation: an estimate of the
+        open-plane error of T(R_out) (the influence of a reflecting circle decays
+        exponentially in R_out when there is a net drift towards the target).
     radii, values : tuple of float
         The sequence R_out and T (coarsest grid) that was measured.
     """
