@@ -75,11 +75,12 @@ def test_files_of_the_previous_layout_still_load(gen, tmp_path):
     summary = {f.name: getattr(res, f.name) for f in fields(res)
                if f.name not in ("field", "moment_fields", "splitting_fields")}
     summary["provenance"] = res.provenance.to_dict()
+    summary["value"] = summary.pop("mfpt")  # the field's name in that layout
     (tmp_path / "old.json").write_text(json.dumps({"kind": "MFPTResult", **to_jsonable(summary)}))
     np.savez(tmp_path / "old.npz", field=res.field, moment_fields=res.moment_fields,
              **{f"splitting_fields/{k}": v for k, v in res.splitting_fields.items()})
     back = load_result(tmp_path / "old")
-    assert isinstance(back, MFPTResult) and back.value == res.value and back.moments == res.moments
+    assert isinstance(back, MFPTResult) and back.mfpt == res.mfpt == res.value and back.moments == res.moments
     np.testing.assert_array_equal(back.splitting_fields["target"], res.splitting_fields["target"])
 
 

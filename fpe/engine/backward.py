@@ -231,7 +231,7 @@ def mean_first_passage_time(
         status, message = 1, f"splitting probabilities sum to {total_split:.8f}, not 1"
     provenance = make_provenance(generator, {"backward": solver.kind, "rtol": rtol, "moments": moments})
     return MFPTResult(
-        value=mean,
+        mfpt=mean,
         field=generator.expand(fields_[0]),
         moments=values,
         moment_fields=np.stack([generator.expand(f) for f in fields_]),

@@ -384,8 +384,8 @@ class MFPTResult(ResultBase):
 
     Attributes
     ----------
-    value : float
-        Mean arrival time from the start distribution, P0 . T1 (also :attr:`mfpt`).
+    mfpt : float
+        Mean arrival time from the start distribution, P0 . T1 (``value`` is its former name).
     field : ndarray, grid shape
         T1 on every cell (NaN inside absorbing regions).
     moments : tuple of float
@@ -414,7 +414,7 @@ class MFPTResult(ResultBase):
         Parameters, grid, scheme, versions.
     """
 
-    value: float
+    mfpt: float
     field: FloatArray
     moments: tuple[float, ...]
     moment_fields: FloatArray
@@ -430,9 +430,9 @@ class MFPTResult(ResultBase):
     provenance: Provenance
 
     @property
-    def mfpt(self) -> float:
-        """Mean first-passage time ``value`` (the name every result uses)."""
-        return float(self.value)
+    def value(self) -> float:
+        """Former name of :attr:`mfpt`."""
+        return self.mfpt
 
     @property
     def wall_s(self) -> float:
@@ -478,6 +478,8 @@ def _legacy_result(cls: type, summary: dict[str, Any], arrays: dict[str, Any]) -
             kwargs[f.name] = {float(k): v for k, v in (summary.get(f.name) or {}).items()}
         elif f.name == "moments":
             kwargs[f.name] = tuple(summary.get(f.name) or ())
+        elif f.name == "mfpt" and "mfpt" not in summary:
+            kwargs[f.name] = summary.get("value")  # the field's name in files of the previous layout
         else:
             kwargs[f.name] = summary.get(f.name)
     return cls(**kwargs)
