@@ -264,6 +264,18 @@ def test_force_replaces_the_results_of_another_command(workdir):
     assert sorted(os.listdir(workdir / "mix")) == ["arrival_times.npz", "provenance.json"]
 
 
+def test_sweep_force_replaces_other_results(workdir):
+    assert run_inprocess(["mfpt", *FAST, "--out", "mix"])[0] == 0
+    code, text, _ = run_inprocess(["sweep", "--config", "sweep_ok.toml", "--out", "mix", "--scheduler", "serial"])
+    assert code == 2 and "--force" in text
+    (workdir / "mix" / "notes.txt").write_text("mine\n", encoding="utf-8")
+    code, text, _ = run_inprocess(["sweep", "--config", "sweep_ok.toml", "--out", "mix", "--scheduler", "serial",
+                                   "--force"])
+    assert code == 0, text
+    assert sorted(os.listdir(workdir / "mix")) == ["notes.txt", "points", "provenance.json", "sweep.csv",
+                                                   "sweep.json"]
+
+
 def test_force_never_deletes_foreign_files(workdir):
     code, text, _ = run_inprocess(["mfpt", *FAST, "--out", "foreign", "--force"])
     assert code == 0, text

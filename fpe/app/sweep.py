@@ -43,7 +43,7 @@ from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from fpe.app.output import check_output_dir
+from fpe.app.output import check_output_dir, open_output_dir
 from fpe.app.sweep_grid import (
     BLAS_ENV,
     KINDS,
@@ -61,8 +61,6 @@ from fpe.engine.processes import ignore_sigint, terminate_pool, workers_ignore_s
 # The grid half (SweepSpec, load_sweep_config, point_seed, parse_scheduler, ...) lives in
 # fpe.app.sweep_grid and is imported above; it is documented there.
 __all__ = ["assemble_table", "format_summary", "run_point", "run_sweep"]
-
-
 
 #: Seconds to wait for a dask scheduler given as tcp://HOST:PORT.
 DASK_CONNECT_TIMEOUT_S = 3.0
@@ -308,10 +306,9 @@ def _prepare(directory: Path, fingerprint: str, force: bool) -> bool:
         if not force:
             raise ParameterError("--out", str(directory), "an empty or new directory, or one holding this same "
                                  "sweep (which is then resumed)", "pass --force to overwrite")
-        for stale in (directory / POINT_DIR).glob("*.json") if (directory / POINT_DIR).is_dir() else ():
-            stale.unlink()
-        for name in (TABLE, MANIFEST):
-            (directory / name).unlink(missing_ok=True)
+    # --force: the points, table and records of earlier fpe commands go (other files stay), so the
+    # new table never sits beside another run's results.
+    open_output_dir(directory, force=force)
     (directory / POINT_DIR).mkdir(parents=True, exist_ok=True)
     return False
 
