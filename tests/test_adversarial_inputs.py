@@ -276,6 +276,14 @@ def test_sweep_force_replaces_other_results(workdir):
                                                    "sweep.json"]
 
 
+def test_force_removes_nothing_from_a_folder_no_fpe_command_wrote(workdir):
+    (workdir / "mine").mkdir()
+    (workdir / "mine" / "summary.json").write_text("{}", encoding="utf-8")  # an fpe name, but the user's file
+    code, text, _ = run_inprocess(["mfpt", *FAST, "--out", "mine", "--force"])
+    assert code == 0, text
+    assert (workdir / "mine" / "summary.json").read_text() == "{}"
+
+
 def test_force_never_deletes_foreign_files(workdir):
     code, text, _ = run_inprocess(["mfpt", *FAST, "--out", "foreign", "--force"])
     assert code == 0, text

@@ -28,8 +28,8 @@ from fpe.engine.errors import ParameterError
 
 __all__ = ["FPE_OUTPUTS", "check_output_dir", "listing", "open_output_dir"]
 
-#: Names (globs) of what the fpe commands write into ``--out``; ``--force`` removes these and only
-#: these (plus whatever the folder's ``provenance.json`` lists under ``files``).
+#: Names (globs) of what the fpe commands write into ``--out``: what ``--force`` removes from a folder
+#: of an fpe command whose ``provenance.json`` lists no ``files`` (older records, demo, figures, sweeps).
 FPE_OUTPUTS = ("provenance.json", "mfpt.json", "mfpt.npz", "arrival.csv", "arrival.json", "arrival.npz",
                "channel.csv", "arrival_times.npz", "validate.csv", "validate.json", "summary.csv", "summary.json",
                "arrival_*.csv", "delayed_mc.json", "delayed_mc_times.npz", "fig_*.pdf", "fig_*.png", "fig_*.md",
@@ -60,20 +60,35 @@ def _kept_names(directory: Path, keep: Iterable[str | Path]) -> tuple[set[str], 
     return names, patterns
 
 
+def _written_by_fpe(directory: Path) -> tuple[set[str], tuple[str, ...]]:
+    """Names and globs of the entries an earlier fpe command wrote into ``directory``.
+
+    The ``files`` list of its ``provenance.json`` when there is one; else, in a folder an fpe
+    command wrote (``provenance.json``, ``figures.json`` or ``sweep.json`` present), the names
+    of :data:`FPE_OUTPUTS`; else nothing (a folder of the user's own files).
+    """
+    try:
+        record = json.loads((directory / "provenance.json").read_text(encoding="utf-8"))
+        files = record.get("files") if isinstance(record, dict) else None
+        if isinstance(files, list):
+            return {str(name) for name in files if "/" not in str(name)} | {"provenance.json"}, ()
+    except (OSError, ValueError):
+        pass
+    markers = ("provenance.json", "figures.json", "sweep.json")
+    if any((directory / name).is_file() for name in markers):
+        return set(), FPE_OUTPUTS
+    return set(), ()
+
+
 def _foreign_and_stale(directory: Path, keep: Iterable[str | Path]) -> tuple[list[str], list[str]]:
     """(entries no fpe command wrote, entries an fpe command wrote) of an existing folder."""
     kept, patterns = _kept_names(directory, keep)
-    recorded: set[str] = set()
-    try:
-        record = json.loads((directory / "provenance.json").read_text(encoding="utf-8"))
-        recorded = {str(name) for name in record.get("files", ()) if "/" not in str(name)}
-    except (OSError, ValueError, AttributeError, TypeError):
-        pass
+    recorded, globs = _written_by_fpe(directory)
     foreign, stale = [], []
     for entry in sorted(os.listdir(directory)):
         if entry in kept or any(fnmatch.fnmatch(entry, p) for p in patterns):
             continue
-        if entry in recorded or any(fnmatch.fnmatch(entry, p) for p in FPE_OUTPUTS):
+        if entry in recorded or any(fnmatch.fnmatch(entry, p) for p in globs):
             stale.append(entry)
         else:
             foreign.append(entry)
