@@ -123,8 +123,19 @@ def test_channel_width_lines_and_mc(tmp_path):
     half, centre = _errorbar_halfwidths(a["mc"])
     np.testing.assert_allclose(half, result.data["mc"]["sem"])
     np.testing.assert_allclose(centre, result.data["mc"]["mean_y2"])
-    # the linear closure's channel is unstable for beta > 0: its density reaches the domain edge
-    assert result.data["linear_truncated"].tolist() == [False, True]
+    # the linear closure is solved with its intensity clipped at 0 (as the MC): a confined channel, no mass at
+    # the y-walls (the unclipped eq. fl left 38 % there at beta = 10)
+    lin = result.data["fpe"]["linear"]
+    assert max(lin["wall_mass"]) < 1e-12
+    # beta = 0: intensity 1 for every heading, the two closures are the same model
+    assert lin["mean_y2"][0] == pytest.approx(result.data["fpe"]["self-consistent"]["mean_y2"][0], rel=1e-9)
+    # beta = 10: the width is the channel's, not the domain's: a 1.5x wider y-domain (a domain-set <y^2> would
+    # grow 2.25x) changes it by less than the two solves' Richardson error estimates
+    base = optical_trap_channel(OpticalTrapParameters(beta=10.0), closure="linear", resolution="coarse")
+    assert a["linear"].get_ydata()[1] == pytest.approx(base.mean_y2, rel=1e-12)
+    wide = optical_trap_channel(OpticalTrapParameters(beta=10.0), closure="linear", resolution="coarse",
+                                y_half_width=1.5 * base.grid["axes"][0]["upper"])
+    assert abs(wide.mean_y2 - base.mean_y2) < base.grid_error_estimate + wide.grid_error_estimate
 
 
 def test_run_figures_writes_pdf_png_caption_and_resumes(tmp_path):

@@ -271,16 +271,14 @@ def make_channel_width(ctx: Context) -> FigureResult:
                                   color=CLOSURE_COLORS["self-consistent"], marker="s", markersize=3,
                                   label="FPE self-consistent")
     lin = np.array(fpe["linear"]["mean_y2"])
-    truncated = np.array(fpe["linear"]["wall_mass"]) > 1e-3
     (artists["linear"],) = plot_curve(ax, betas, lin, method="linear", color=CLOSURE_COLORS["linear"], marker="^",
-                                      markersize=3, markerfacecolor="white",
-                                      label="FPE linear (unstable for β > 0)")
+                                      markersize=3, label="FPE linear (intensity clipped at 0)")
     artists["mc"] = plot_mc_points(ax, betas, mc_mean, mc_sem, color="0.1", marker="o",
                                    label=r"delayed MC, time-averaged $y^2$")
     (artists["exact"],) = ax.plot([0.0], [exact0], marker="*", color="#CC79A7", markersize=7, linestyle="none",
                                   zorder=5, label=r"exact, $\beta=0$")
     ax.set_yscale("log")
-    ax.set_ylim(20, 3000)
+    ax.set_ylim(20, 1000)
     ax.set_xlim(min(betas) - 0.8, max(betas) + 0.8)
     ax.set_xlabel(r"feedback strength $\beta\sigma$")
     ax.set_ylabel(r"stationary $\langle y^2\rangle$ ($\sigma^2$)")
@@ -288,18 +286,19 @@ def make_channel_width(ctx: Context) -> FigureResult:
                                   columnspacing=1.0, handlelength=2.0)
     fig.tight_layout()
     data = {"betas": betas, "fpe": fpe, "mc": {"mean_y2": mc_mean, "sem": mc_sem}, "paper_y2": paper,
-            "corrected_ou_y2": ou, "exact_beta0": exact0, "linear_truncated": truncated}
+            "corrected_ou_y2": ou, "exact_beta0": exact0}
     j = betas.index(10.0) if 10.0 in betas else -1
     caption = (f"Channel width: stationary ⟨y²⟩ against βσ at the paper's parameters (v0 = 1, η0 = 0.1, τ_R = 65, "
                f"δ = 1, D_T = 0).  Squares: FPE of the self-consistent closure on (y, φ) ({s['resolution']} grid); "
-               f"triangles: FPE of the linear closure (paper eq. fl) -- for β > 0 its intensity 1 + βδv0 cos φ is "
-               f"negative for part of the orientations, the trap then repels, and the stationary density piles up "
-               f"at the domain edge (mass {100 * max(fpe['linear']['wall_mass']):.0f} % in the outermost cells), so "
-               f"these values measure the domain, not the channel.  Circles: delayed Monte Carlo of eq. bl, "
+               f"triangles: FPE of the linear closure (paper eq. fl) with its intensity 1 + βδv0 cos φ clipped at 0, "
+               f"as in the delayed equations and the Monte Carlo (unclipped, the trap would repel where the intensity "
+               f"is negative and no channel would exist for β > 0); largest stationary mass in the outermost y-cells "
+               f"{max(fpe['linear']['wall_mass'] + fpe['self-consistent']['wall_mass']):.0e}.  Circles: delayed "
+               f"Monte Carlo of eq. bl, "
                f"the TIME-AVERAGED y² over t in [{s['t_burn']:g}, {s['t_max']:g}]δ of {s['k']} long trajectories "
                f"(target out of reach), dt = {s['dt']:g}δ, error bars one standard error over particles.  Star: "
                f"exact β = 0 value v0²τ_R/(2η0(1 + η0τ_R)) = {exact0:.2f}σ².  Lines: the paper's eq. y2 limit "
                f"D'/η0 = {paper:.0f}σ² and the corrected OU value D'/(2η0) = {ou:.0f}σ² (both β-independent).  At "
                f"βσ = {betas[j]:g}: MC {mc_mean[j]:.1f} ± {mc_sem[j]:.1f}, self-consistent "
-               f"{fpe['self-consistent']['mean_y2'][j]:.1f}, linear {lin[j]:.0f} σ².")
+               f"{fpe['self-consistent']['mean_y2'][j]:.1f}, linear {lin[j]:.1f} σ².")
     return FigureResult("channel_width", fig, artists, data, caption, s)
