@@ -335,11 +335,9 @@ def _cmd_steady(args: argparse.Namespace) -> int:
         lines = ["y,density"] + [f"{y:.10g},{d:.10g}" for y, d in zip(stats.y, stats.density_y, strict=True)]
         atomic_write_text(directory / "channel.csv", "\n".join(lines) + "\n")
 
-    table = f"stationary <y^2> = {stats.mean_y2:.6g} sigma^2 (error estimate {stats.grid_error_estimate:.2g})"
-    if stats.wall_mass > 1e-3:
-        table += (f"\nwarning: {stats.wall_mass:.1%} of the probability sits in the outermost y-cells: the channel is "
-                  "not confined (the linear closure's intensity 1 + beta delta v0 cos(phi) is negative for some "
-                  "headings) and <y^2> is set by the domain size")
+    # An unconfined channel (mass piled up at the y-walls) never gets here: optical_trap_channel refuses it.
+    table = (f"stationary <y^2> = {stats.mean_y2:.6g} sigma^2 (error estimate {stats.grid_error_estimate:.2g}, "
+             f"mass in the outermost y-cells {stats.wall_mass:.1e})")
     return _finish(args, settings, summary, start, write, table)
 
 
