@@ -163,6 +163,7 @@ ROWS = [
     # --- defaults and silent answers (issue items of the other command-line fixes)
     (["mfpt", *FAST, "--json"], 0, ['"closure": "self-consistent"', '"validity"']),
     (["mfpt", "--tau-r", "1e-6", *FAST], 2, ["--tau-r"]),
+    (["steady"], 0, ["stationary <y^2>", "error estimate 0."]),  # the default channel is confined
     (["mfpt", "--x-min=-1e6", *FAST], 2, ["L/10"]),
     (["mfpt", "--x-min", "-1e6", *FAST], 2, ["L/10"]),
     (["mfpt", "--phi0", "-1e-3", *FAST], 0, ["mean arrival time", "validity"]),
@@ -250,6 +251,18 @@ def test_demo_progress_goes_to_stderr(workdir):
     assert code == 2
     assert out.getvalue() == ""
     assert "fpe demo: optical trap" in err.getvalue()
+
+
+@pytest.mark.slow
+def test_demo_json_is_the_only_stdout(tmp_path):
+    """``fpe demo --json | python -m json.tool`` works: stdout holds the JSON alone (minutes)."""
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
+    proc = subprocess.run([sys.executable, "-m", "fpe", "demo", "--L", "20", "--n", "100", "--json", "--out", "d"],
+                          cwd=tmp_path, capture_output=True, text=True, timeout=600, env=env)
+    assert proc.returncode == 0, proc.stderr
+    summary = json.loads(proc.stdout)
+    assert {m["method"] for m in summary["methods"]} >= {"delayed", "self-consistent"}
+    assert "fpe demo: optical trap" in proc.stderr and "Traceback" not in proc.stderr
 
 
 def test_force_replaces_the_results_of_another_command(workdir):
