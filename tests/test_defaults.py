@@ -66,15 +66,21 @@ def test_explicit_outer_radius_keeps_its_bounded_grid() -> None:
 
 
 def test_open_plane_far_cells_continue_the_near_cells_and_stay_bounded() -> None:
-    near = nudging_rho_axis(NUDGING_L5.replace(outer_radius=near_radius(NUDGING_L5)), 128)
-    axis = nudging_rho_axis(NUDGING_L5, 128, outer_radius=300.0)
-    widths = np.diff(axis.edges)
-    assert np.all(widths > 0) and axis.edges[-1] == 300.0
-    np.testing.assert_array_equal(axis.edges[:129], near.edges)
-    last_near = near.widths[-1]
-    # The map's first far cell matches the continuous slope of the near map (discrete last cell within 2 %).
-    assert widths[128] == pytest.approx(last_near, rel=0.02)
-    assert widths.max() <= FAR_WIDTH_CAP * last_near * 1.02
+    for params, outer in ((PhotonNudgingParameters(L=20.0), 360.0), (NUDGING_L5, 300.0)):
+        near = nudging_rho_axis(params.replace(outer_radius=near_radius(params)), 128)
+        axis = nudging_rho_axis(params, 128, outer_radius=outer)
+        widths = np.diff(axis.edges)
+        assert np.all(widths > 0) and axis.edges[-1] == outer
+        np.testing.assert_array_equal(axis.edges[:129], near.edges)
+        last_near = near.widths[-1]
+        # The map's first far cell matches the continuous slope of the near map (discrete last cell within 2 %).
+        assert widths[128] == pytest.approx(last_near, rel=0.02)
+        # Widest far cell: FAR_WIDTH_CAP x the last near cell, or 4 l_p / n_rho where that is wider
+        # (l_p = v0 (1 + f0) tau_r = 52 sigma; at L = 20 both are ~0.81 sigma x 2 at n_rho = 128).
+        persistence = params.v0 * (1.0 + params.f0) * params.tau_r
+        widest = max(FAR_WIDTH_CAP * last_near, FAR_WIDTH_CAP * 2.0 * persistence / 128)
+        assert widths.max() <= widest * 1.02
+        assert widths.max() >= 0.98 * widest
 
 
 def test_open_plane_refuses_no_drift() -> None:

@@ -156,15 +156,15 @@ def is_open_plane(params: PhotonNudgingParameters) -> bool:
     return params.outer_radius is None and params.outer_boundary == "reflecting"
 
 
-def _far_edges(r_near: float, r_out: float, slope: float, n_rho: int) -> np.ndarray:
+def _far_edges(r_near: float, r_out: float, slope: float, n_rho: int, cap: float = FAR_WIDTH_CAP) -> np.ndarray:
     """Edges on [r_near, r_out] that continue the near map r(s), s in [0, 1] over n_rho cells, beyond s = 1.
 
-    dr/ds = slope * min(e^(FAR_GROWTH (s - 1)), FAR_WIDTH_CAP) for s > 1, sampled with
-    about n_rho cells per unit of s: the map does not depend on the cell count, so a
+    dr/ds = slope * min(e^(FAR_GROWTH (s - 1)), cap) for s > 1, sampled with about
+    n_rho cells per unit of s: the map does not depend on the cell count, so a
     coarsened grid samples the same map (the Richardson extrapolation in the rho
     spacing stays consistent), and the first far cell is as wide as the last near one.
     """
-    lam, cap, span = FAR_GROWTH, FAR_WIDTH_CAP, (r_out - r_near) / slope
+    lam, span = FAR_GROWTH, (r_out - r_near) / slope
     u_cap = np.log(cap) / lam  # s - 1 where the widths reach the cap
     grown = (cap - 1.0) / lam  # (r - r_near)/slope covered while growing
     total = np.log1p(lam * span) / lam if span <= grown else u_cap + (span - grown) / cap
@@ -194,7 +194,13 @@ def nudging_rho_axis(params: PhotonNudgingParameters, n_rho: int, outer_radius: 
     # dr/ds at s = 1 of stretched_axis's map r_c + (r_near - r_c) (1 + tanh(k (s - 1))/tanh(k)).
     k = float(np.arccosh(np.sqrt(RHO_STRETCH)))
     slope = (r_near - r_c) * k / np.tanh(k)
-    far = _far_edges(r_near, float(outer_radius), slope, n_rho)
+    # The far field's length scale is the persistence length with boost, l_p = v0 (1 + f0) tau_r, not the
+    # near grid's: the widest far cell is FAR_WIDTH_CAP * max(slope, 2 l_p) / n_rho, i.e. 4 l_p / n_rho or
+    # more (measured at the paper's L = 20, where slope = 2 l_p = 104 sigma; smaller L would otherwise get
+    # needlessly fine far cells: L = 5 has slope 40 sigma).
+    persistence = params.v0 * (1.0 + params.f0) * params.tau_r
+    cap = FAR_WIDTH_CAP * max(1.0, 2.0 * persistence / slope)
+    far = _far_edges(r_near, float(outer_radius), slope, n_rho, cap)
     return Axis("rho", np.concatenate([near.edges, far[1:]]), measure="radial")
 
 
