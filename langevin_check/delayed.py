@@ -34,7 +34,6 @@ from fpe.models.parameters import OpticalTrapParameters
 from .config import steps_per_delay
 from .line_target import LineTargetModel
 from .orientation import make_orientation
-from .physics import delayed_trap_move, trap_intensity
 
 __all__ = ["DelayedTrap"]
 
@@ -73,28 +72,66 @@ class DelayedTrap(LineTargetModel):
         self.noise_rows = self.rotation_rows + (2 if self.noisy else 0)
         self.variance = self.noise_amplitude**2
         self.history = np.zeros((self.m, width))
+        self._allocate(width)
 
     def _fresh_extra(self, rows: np.ndarray) -> None:
         self.history[:, rows] = 0.0
 
+    def _allocate(self, width: int) -> None:
+        """Scratch arrays of the in-place step (the working set is narrow in the tail, where
+        numpy's per-call and allocation overhead, not arithmetic, sets the cost of a step)."""
+        self._lag, self._intensity = np.empty(width), np.empty(width)
+        self._drift, self._product = np.empty((2, width)), np.empty((2, width))
+        self._y_spare = np.empty(width)
+
+    def prepare(self, block: np.ndarray, step: int) -> None:
+        """Precompute what the block of normals (steps ``step`` ..) alone determines (disk rotation)."""
+        if self.rotation_rows == 1:
+            self.orientation.prepare(block[:, 0], step)
+
     def step(self, z: np.ndarray, step: int, table) -> None:
-        """One Euler--Maruyama step of eq. ``bl`` / ``bio1`` for the whole working set."""
-        x = self.x
-        self.x_old = x
+        """One Euler--Maruyama step of eq. ``bl`` / ``bio1`` for the whole working set.
+
+        In place on preallocated arrays, with the operations of
+        :func:`~langevin_check.physics.trap_intensity` and
+        :func:`~langevin_check.physics.delayed_trap_move` in their order (so the
+        compiled kernel agrees bit for bit); x and y are double-buffered.
+        """
+        if self._lag.shape != self.x.shape:
+            self._allocate(self.x.size)
+        x, y = self.x, self.y
+        lag, intensity = self._lag, self._intensity
         delayed = self.history[step % self.m]
-        lag = x - delayed
-        delayed[:] = x
-        intensity = self.clip_intensity(trap_intensity(lag, self.beta), table)
+        np.subtract(x, delayed, out=lag)
+        np.copyto(delayed, x)
+        np.multiply(lag, self.beta, out=intensity)
+        intensity += 1.0
+        if np.minimum.reduce(intensity) < 0.0:
+            self.clip_intensity(intensity, table, out=intensity)
         r = self.rotation_rows
-        zx, zy = (z[r], z[r + 1]) if self.noisy else (0.0, 0.0)
         ori = self.orientation
-        self.x, self.y = delayed_trap_move(x, self.y, lag, intensity, ori.ex, ori.ey, zx, zy,
-                                           self.v0_dt, self.eta0_dt, self.noise_amplitude)
+        x_new, y_new = self.x_old, self._y_spare
+        # (x', y') = (x, y) + I (v0 dt e - eta0 dt (lag, y)) [+ sqrt(2 D_T dt) (z_x, z_y)], both rows at once
+        drift, product = self._drift, self._product
+        np.multiply(ori.e[:2], self.v0_dt, out=drift)
+        np.multiply(lag, self.eta0_dt, out=product[0])
+        np.multiply(y, self.eta0_dt, out=product[1])
+        drift -= product
+        drift *= intensity
+        np.add(x, drift[0], out=x_new)
+        np.add(y, drift[1], out=y_new)
+        if self.noisy:
+            np.multiply(z[r:r + 2], self.noise_amplitude, out=product)
+            x_new += product[0]
+            y_new += product[1]
+        self.x_old, self.x = x, x_new
+        self._y_spare, self.y = y, y_new
         ori.advance(z[:r], step)
         self.apply_wall(noisy=self.noisy)
 
     def _compact_extra(self, keep: np.ndarray) -> None:
         self.history = np.ascontiguousarray(self.history[:, keep])
+        self._allocate(keep.size)
 
     def numba_kernel(self):
         """The compiled step loop bound to this working set (see :mod:`langevin_check.kernels`)."""

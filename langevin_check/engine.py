@@ -220,14 +220,15 @@ def _check_bounds(model, active: np.ndarray, time: float) -> None:
             if bad.any():
                 raise BlowUpError(
                     f"{name} of {int(bad.sum())} particle(s) left |{name}| <= {BLOW_UP_BOUND:g} "
-                    f"or became non-finite by t = {time:g}; reduce dt or beta"
+                    f"or became non-finite by t = {time:g}; reduce dt or beta, or use "
+                    "clip='zero' for the intensity"
                 )
 
 
 def _raise_for_status(status: int, model, step: int) -> None:
     if status == STATUS_BLOW_UP:
         raise BlowUpError(f"a particle left |x|, |y| <= {BLOW_UP_BOUND:g} or became non-finite by "
-                          f"t = {step * model.dt:g}; reduce dt or beta")
+                          f"t = {step * model.dt:g}; reduce dt or beta, or use clip='zero' for the intensity")
     if status == STATUS_NEGATIVE:
         raise NegativeIntensityError(
             f"intensity factor 1 + beta*(x(t) - x(t - delta)) < 0 at t = {step * model.dt:g} "
@@ -243,7 +244,7 @@ def _numpy_step(model, table: SlotTable, z: np.ndarray, step: int, max_steps: in
     if snapshot is not None:
         # Recorded before the slots are freed: arrived particles show NaN, censored ones their last position.
         snapshot(rows)
-    if max_steps is not None:
+    if max_steps is not None and table.birth.min() <= step + 1 - max_steps:
         old = np.flatnonzero(table.active & (table.birth <= step + 1 - max_steps))
         old = np.setdiff1d(old, rows, assume_unique=True)
         rows = np.concatenate([rows, old])
@@ -252,6 +253,8 @@ def _numpy_step(model, table: SlotTable, z: np.ndarray, step: int, max_steps: in
         refilled, particles = table.release(rows, step)
         if refilled.size:
             model.fresh(refilled, particles)
+        if refilled.size < rows.size and hasattr(model, "park"):
+            model.park(rows[~table.active[rows]])
 
 
 def run_group(model, specs: list[ChunkSpec], *, t_max: float | None, backend: str = "numpy",
@@ -302,6 +305,8 @@ def run_group(model, specs: list[ChunkSpec], *, t_max: float | None, backend: st
         samples.append((time, *frame))
 
     kernel = model.kernel if backend == "numba" else None
+    # Models may precompute per block what the normals alone determine (numpy steps only).
+    prepare = getattr(model, "prepare", None) if kernel is None or record else None
     emitted = np.zeros(len(specs), dtype=bool)
     # The recorded chunk's trajectory is complete only at the end, so it is reported last.
     if record:
@@ -325,6 +330,8 @@ def run_group(model, specs: list[ChunkSpec], *, t_max: float | None, backend: st
             if keep is not None:
                 model.compact(keep)
             block = noise.draw(table.widths)
+            if prepare is not None:
+                prepare(block, step)
             if progress is not None and reported != table.remaining and time.monotonic() > next_report:
                 progress(reported - table.remaining)
                 reported, next_report = table.remaining, time.monotonic() + _REPORT_EVERY_S

@@ -13,9 +13,12 @@ import numpy as np
 
 from fpe.engine.errors import NegativeIntensityError
 
-from .physics import BRIDGE_REACH, bridge_probability, bridge_uniform, line_fraction, wall_mirror, wall_stop
+from .physics import BRIDGE_REACH, bridge_probability, bridge_uniform, line_fraction, wall_mirror
 
 __all__ = ["LineTargetModel"]
+
+_NO_ROWS = np.zeros(0, dtype=np.intp)
+_NO_FRACTION = np.zeros(0)
 
 
 class LineTargetModel:
@@ -70,7 +73,7 @@ class LineTargetModel:
             self.orientation.fresh(rows, self.initial[:, particles])
         self._fresh_extra(rows)
 
-    def clip_intensity(self, intensity: np.ndarray, table) -> np.ndarray:
+    def clip_intensity(self, intensity: np.ndarray, table, out: np.ndarray | None = None) -> np.ndarray:
         """Apply the clip policy to the intensity factor, counting clipped active rows per chunk."""
         negative = intensity < 0.0
         if negative.any():
@@ -82,24 +85,48 @@ class LineTargetModel:
                     "(clip='raise'); use clip='zero' or a smaller beta"
                 )
             table.counts[:, 1] += np.bincount(table.chunk[negative], minlength=table.counts.shape[0])
-        return np.maximum(intensity, 0.0)
+        return np.maximum(intensity, 0.0, out=out)
+
+    def prepare(self, block: np.ndarray, step: int) -> None:
+        """Hook: precompute from the block of normals of steps ``step`` .. (numpy backend)."""
+
+    def park(self, rows: np.ndarray) -> None:
+        """Put idle rows (no particle left to start) back at the origin.
+
+        An idle row is never read (every test is masked by ``active``), but it keeps
+        being stepped until compaction; parked at x = 0 it stays clear of the target,
+        so the cheap ``x.max()`` test of :meth:`hits` keeps ruling out arrivals.
+        """
+        self.x[rows] = 0.0
+        self.y[rows] = 0.0
+        self._fresh_extra(rows)
 
     def apply_wall(self, *, noisy: bool) -> None:
-        """Reflect at x_min if a wall is configured."""
-        if self.x_min is not None:
-            self.x = wall_mirror(self.x, self.x_min) if noisy else wall_stop(self.x, self.x_min)
+        """Reflect at x_min if a wall is configured (the mirror only when some x < x_min)."""
+        if self.x_min is None:
+            return
+        if not noisy:  # wall_stop, in place (one call; cheaper than testing whether it is needed)
+            np.maximum(self.x, self.x_min, out=self.x)
+        elif np.minimum.reduce(self.x) < self.x_min:
+            self.x = wall_mirror(self.x, self.x_min)
 
     def hits(self, step: int, table) -> tuple[np.ndarray, np.ndarray]:
         """Active rows that reached x = L during step ``step`` and the in-step fraction."""
         x, x_old, target = self.x, self.x_old, self.target
+        variance = self.variance
+        if isinstance(variance, np.ndarray):
+            largest = float(variance.max()) if variance.size else 0.0
+        else:
+            largest = float(variance)
+        reach = target - BRIDGE_REACH * np.sqrt(largest) if largest > 0.0 else target
+        if not np.fmax.reduce(x) >= reach:  # nobody near the line (fmax skips NaN rows)
+            return _NO_ROWS, _NO_FRACTION
         rows = np.flatnonzero(x >= target)
         rows = rows[table.active[rows]]
         fraction = line_fraction(x_old[rows], x[rows], target)
-        variance = np.asarray(self.variance)
-        largest = float(variance.max()) if variance.size else 0.0
         if largest > 0.0:
             near = np.flatnonzero(x > target - BRIDGE_REACH * np.sqrt(largest))
-            var = np.broadcast_to(variance, x.shape)[near]
+            var = np.broadcast_to(np.asarray(variance), x.shape)[near]
             reach = target - BRIDGE_REACH * np.sqrt(var)
             near_ok = table.active[near] & (x[near] < target) & (var > 0.0) & (x[near] > reach) & (x_old[near] > reach)
             near, var = near[near_ok], var[near_ok]

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .physics import rotate_disk, rotate_sphere
+from .physics import rotate_disk, rotate_sphere, small_angle_cos_sin
 
 __all__ = ["DiskOrientation", "SphereOrientation", "initial_orientations", "make_orientation"]
 
@@ -60,24 +60,71 @@ class DiskOrientation:
         self.kick = float(np.sqrt(2.0 * d_rot * dt))
         self.fast = self.kick <= FAST_KICK_LIMIT
         self.phi = np.zeros(width)
-        self.ex = np.ones(width)
-        self.ey = np.zeros(width)
+        # e = (e_x, e_y) stacked, so that a step's products are one numpy call for both rows;
+        # a step writes the new e into the spare array and swaps (old references keep old values).
+        self.e = np.zeros((2, width))
+        self.e[0] = 1.0
+        self._allocate(width)
+        self._block: tuple[int, np.ndarray, np.ndarray | None, np.ndarray | None] | None = None
+
+    def _allocate(self, width: int) -> None:
+        self._spare, self._product = np.empty((2, width)), np.empty((2, width))
+
+    @property
+    def ex(self) -> np.ndarray:
+        """x-component of e (a view)."""
+        return self.e[0]
+
+    @property
+    def ey(self) -> np.ndarray:
+        """y-component of e (a view)."""
+        return self.e[1]
+
+    def prepare(self, normals: np.ndarray, step: int) -> None:
+        """Precompute the increments a (and the rotation's cos/sin factors) of steps ``step`` ..
+
+        ``normals`` has shape (steps, n): one row per step.  The per-step work of
+        :meth:`advance` then shrinks to a few in-place products (numpy's per-call
+        overhead dominates a narrow working set); the numbers are those of
+        :func:`~langevin_check.physics.rotate_disk`, evaluated in the same order.
+        """
+        a = normals * self.kick
+        if self.fast:
+            self._block = (step, a, *small_angle_cos_sin(a))
+        else:
+            self._block = (step, a, None, None)
 
     def fresh(self, rows: np.ndarray, initial: np.ndarray) -> None:
         """Start rows ``rows`` from the initial angles ``initial`` (shape (1, k))."""
         self.phi[rows] = initial[0]
-        self.ex[rows] = np.cos(initial[0])
-        self.ey[rows] = np.sin(initial[0])
+        self.e[0, rows] = np.cos(initial[0])
+        self.e[1, rows] = np.sin(initial[0])
 
     def advance(self, normals: np.ndarray, step: int) -> None:
         """Advance step ``step`` (0-based) with ``normals`` of shape (1, n)."""
-        a = normals[0] * self.kick
-        self.phi += a
-        if not self.fast or (step + 1) % RESYNC_EVERY == 0:
-            self.ex = np.cos(self.phi)
-            self.ey = np.sin(self.phi)
+        block = self._block
+        new = self._spare
+        if block is not None and 0 <= step - block[0] < block[1].shape[0]:
+            i = step - block[0]
+            self.phi += block[1][i]
+            if not self.fast or (step + 1) % RESYNC_EVERY == 0:
+                np.cos(self.phi, out=new[0])
+                np.sin(self.phi, out=new[1])
+            else:
+                # rotate_disk with the block's factors: e' = (e_x c - e_y s, e_y c + e_x s).
+                product = self._product
+                np.multiply(self.e, block[2][i], out=new)
+                np.multiply(self.e[::-1], block[3][i], out=product)
+                new[0] -= product[0]
+                new[1] += product[1]
         else:
-            self.ex, self.ey = rotate_disk(self.ex, self.ey, a)
+            a = normals[0] * self.kick
+            self.phi += a
+            if not self.fast or (step + 1) % RESYNC_EVERY == 0:
+                new[0], new[1] = np.cos(self.phi), np.sin(self.phi)
+            else:
+                new[0], new[1] = rotate_disk(self.e[0], self.e[1], a)
+        self._spare, self.e = self.e, new
 
     def angle(self, rows: np.ndarray) -> np.ndarray:
         """In-plane orientation angle (rad, unwrapped) of the given rows."""
@@ -85,7 +132,9 @@ class DiskOrientation:
 
     def compact(self, keep: np.ndarray) -> None:
         """Keep only the rows ``keep`` (working-set compaction)."""
-        self.phi, self.ex, self.ey = self.phi[keep], self.ex[keep], self.ey[keep]
+        self.phi, self.e = self.phi[keep], np.ascontiguousarray(self.e[:, keep])
+        self._allocate(keep.size)
+        self._block = None
 
 
 class SphereOrientation:

@@ -45,6 +45,7 @@ __all__ = [
     "outer_wall_radius",
     "rotate_disk",
     "rotate_sphere",
+    "small_angle_cos_sin",
     "trap_intensity",
     "wall_mirror",
     "wall_stop",
@@ -97,6 +98,17 @@ def rotate_disk(ex, ey, a):
     c = 1.0 + a2 * (a2 * (1.0 / 24.0) - 0.5)
     s = a * (1.0 - a2 * (1.0 / 6.0))
     return ex * c - ey * s, ey * c + ex * s
+
+
+def small_angle_cos_sin(a):
+    """The factors (cos a ~ 1 - a^2/2 + a^4/24, sin a ~ a - a^3/6) of :func:`rotate_disk`, same operations.
+
+    The numpy backend evaluates them for a whole block of steps at once and then
+    rotates with e' = (e_x c - e_y s, e_y c + e_x s), bit for bit what
+    :func:`rotate_disk` gives.
+    """
+    a2 = a * a
+    return 1.0 + a2 * (a2 * (1.0 / 24.0) - 0.5), a * (1.0 - a2 * (1.0 / 6.0))
 
 
 def rotate_sphere(ex, ey, ez, wx, wy, wz):
