@@ -195,6 +195,8 @@ def _check_out(settings: dict[str, Any]) -> None:
     from fpe.app.output import check_output_dir
 
     check_output_dir(settings.get("out"), force=bool(settings.get("force")), keep=(settings.get("checkpoint"),))
+    # The checkpoint folder is written from the first finished chunk on: the same place checks.
+    check_output_dir(settings.get("checkpoint"), allow_existing=True, name="--checkpoint")
 
 
 def _finish(args: argparse.Namespace, settings: dict[str, Any], summary: dict[str, Any], start: float,

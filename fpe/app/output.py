@@ -36,8 +36,8 @@ FPE_OUTPUTS = ("provenance.json", "mfpt.json", "mfpt.npz", "arrival.csv", "arriv
                "fig_*.json", "figures.json", "sweep.csv", "sweep.json", "points", "checkpoints", "*.tmp-*")
 
 
-def _refuse(out: str | Path, allowed: str, hint: str) -> ParameterError:
-    return ParameterError("--out", str(out), allowed, hint)
+def _refuse(out: str | Path, allowed: str, hint: str, name: str = "--out") -> ParameterError:
+    return ParameterError(name, str(out), allowed, hint)
 
 
 def _kept_names(directory: Path, keep: Iterable[str | Path]) -> tuple[set[str], tuple[str, ...]]:
@@ -95,18 +95,18 @@ def _foreign_and_stale(directory: Path, keep: Iterable[str | Path]) -> tuple[lis
     return foreign, stale
 
 
-def _probe_writable(out: str | Path, where: Path) -> None:
+def _probe_writable(out: str | Path, where: Path, name: str) -> None:
     """Create and remove a temporary folder in ``where`` (the only sure test, also for root)."""
     try:
         probe = tempfile.mkdtemp(prefix=".fpe-probe-", dir=where)
     except OSError as exc:
         raise _refuse(out, "a folder this process can write",
-                      f"cannot write in {where} ({exc.strerror or exc})") from None
+                      f"cannot write in {where} ({exc.strerror or exc})", name) from None
     os.rmdir(probe)
 
 
 def check_output_dir(out: str | Path | None, *, force: bool = False, allow_existing: bool = False,
-                     keep: Sequence[str | Path] = ()) -> Path | None:
+                     keep: Sequence[str | Path] = (), name: str = "--out") -> Path | None:
     """Refuse an ``--out`` the command could not use, before any work; creates nothing.
 
     Parameters
@@ -121,33 +121,35 @@ def check_output_dir(out: str | Path | None, *, force: bool = False, allow_exist
         names and resume from their checkpoints).
     keep : sequence of path
         Folders of this run that may already exist inside ``out`` (``--checkpoint``).
+    name : str
+        The option named in the error (``--checkpoint`` for a checkpoint folder).
 
     Raises
     ------
     ParameterError
-        Naming ``--out``: an empty string, a file, a path below a file, a folder this process
+        Naming ``name``: an empty string, a file, a path below a file, a folder this process
         cannot write, or a non-empty folder without ``force``.
     """
     if out is None:
         return None
     if not str(out).strip():
-        raise _refuse(out, "a folder path", "an empty --out writes nothing; omit --out to print only")
+        raise _refuse(out, "a folder path", f"an empty {name} writes nothing; omit {name} instead", name)
     path = Path(out)
     if path.exists() and not path.is_dir():
-        raise _refuse(out, "a folder path", "it exists and is a file")
+        raise _refuse(out, "a folder path", "it exists and is a file", name)
     ancestor = path
     while not ancestor.exists():
         if ancestor.parent == ancestor:
             break
         ancestor = ancestor.parent
     if not ancestor.is_dir():
-        raise _refuse(out, "a folder path", f"{ancestor} is a file, so no folder can be made below it")
-    _probe_writable(out, ancestor)
+        raise _refuse(out, "a folder path", f"{ancestor} is a file, so no folder can be made below it", name)
+    _probe_writable(out, ancestor, name)
     if path.is_dir() and not allow_existing and not force:
         foreign, stale = _foreign_and_stale(path, keep)
         if foreign or stale:
             raise _refuse(out, "an empty or new folder", "pass --force to replace the fpe results in it "
-                          "(files no fpe command wrote are kept)")
+                          "(files no fpe command wrote are kept)", name)
     return path
 
 
