@@ -9,8 +9,8 @@ feedback (:math:`\\beta = 0`) the exact stationary width is
 :math:`v_0^2\\tau_r / (2\\eta_0(1 + \\eta_0\\tau_r)) + D_T/\\eta_0`, which is 7.5 times
 smaller than the coarse-grained OU value :math:`D_\\mathrm{eff}/\\eta_0` and 15 times
 smaller than the paper's eq. ``y2`` (see :doc:`../formulas`).  With feedback
-(:math:`\\beta > 0`) the small-delay closure loses the channel; the self-consistent
-one keeps it.
+(:math:`\\beta > 0`) both Markov closures keep a confined channel; the linear one
+(eq. ``fl``, its intensity clipped at 0 as in the Monte Carlo) is the wider.
 
 Run it from a clone with ``python docs/examples/04_channel_width.py``
 (a few seconds; no files written).  The ``coarse`` preset is used for speed;
@@ -43,10 +43,12 @@ print(f"          exact {exact:.3f}; coarse-grained OU {ou:.1f}; paper eq. y2 {p
 # %%
 # With feedback: the two closures
 # -------------------------------
-# The small-delay closure's intensity :math:`1 + \beta\delta v_0\cos\phi` is negative
-# for part of the orientations, where the y-trap becomes repulsive: its "width" is
-# set by the truncated domain (large wall mass).  The self-consistent closure keeps
-# the intensity positive.
+# The linear closure's intensity :math:`1 + \beta\delta v_0\cos\phi` is negative
+# for part of the orientations.  Unclipped, the y-trap would repel there and no
+# stationary channel would exist; the model clips it at 0 (as the paper's delayed
+# equations and the Monte Carlo do), so the trap is merely off for those headings
+# and the channel is confined (tiny wall mass), wider than the self-consistent one,
+# whose intensity is positive for every heading.
 
 betas = (5.0, 10.0)
 widths = {}

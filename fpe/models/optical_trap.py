@@ -176,7 +176,7 @@ def optical_trap_grid(params: OpticalTrapParameters, *, coords: str, resolution:
 def optical_trap_generator(
     params: OpticalTrapParameters,
     *,
-    closure: str = "linear",
+    closure: str = "self-consistent",
     coords: str | None = None,
     resolution: str | Resolution = "default",
     scheme: str = "sg",
@@ -190,8 +190,8 @@ def optical_trap_generator(
     ----------
     params : OpticalTrapParameters
         Physical parameters (units sigma, delta).
-    closure : {"linear", "self-consistent", "coarse-grained", "delayed"}
-        Markov closure of the delayed model.
+    closure : {"self-consistent", "linear", "coarse-grained", "delayed"}
+        Markov closure of the delayed model (default ``"self-consistent"``).
     coords : str, optional
         Reduction; default the fastest exact one for arrival times.
     resolution : {"coarse", "default", "fine"} or Resolution

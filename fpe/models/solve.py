@@ -189,7 +189,7 @@ def _start_spec(params: OpticalTrapParameters, coords: str, phi0: float | None) 
 def optical_trap_mfpt(
     params: OpticalTrapParameters,
     *,
-    closure: str = "linear",
+    closure: str = "self-consistent",
     coords: str | None = None,
     resolution: str | Resolution = "default",
     extrapolate: bool = True,
@@ -211,9 +211,9 @@ def optical_trap_mfpt(
     ----------
     params : OpticalTrapParameters
         Model parameters.
-    closure : {"linear", "self-consistent", "coarse-grained", "delayed"}
-        Markov closure; ``"delayed"`` is the memory closure of :mod:`fpe.models.delayed_closure`
-        (D_T = 0), whose result carries ``closure_error_estimate``.
+    closure : {"self-consistent", "linear", "coarse-grained", "delayed"}
+        Markov closure (default ``"self-consistent"``, as ``fpe --closure``); ``"delayed"`` is the memory
+        closure of :mod:`fpe.models.delayed_closure` (D_T = 0), whose result carries ``closure_error_estimate``.
     coords : str, optional
         Coordinates (default: the fast exact reduction x,phi / x,u / x).
     resolution : {"coarse", "default", "fine"} or Resolution
@@ -414,14 +414,14 @@ def refined_mfpt(
 def optical_trap_arrival(
     params: OpticalTrapParameters,
     *,
-    closure: str = "linear",
+    closure: str = "self-consistent",
     coords: str | None = None,
     resolution: str | Resolution = "default",
     phi0: float | None = None,
     forward: str = "generator",
     **options: Any,
 ) -> ArrivalTimeDistribution:
-    """Arrival-time distribution at x = L on the preset grid.
+    """Arrival-time distribution at x = L on the preset grid (default closure ``"self-consistent"``).
 
     ``forward="generator"`` (default) integrates dP/dt = Q P with the adaptive
     stepper; ``options`` go to :func:`fpe.arrival_time_distribution`
@@ -524,7 +524,8 @@ class ChannelStatistics(ResultBase):
 
 #: Largest stationary probability in the two outermost y-cells of a channel solve; above it the walls of the
 #: y-domain, not the trap, set <y^2>.  A confined channel leaves ~1e-19 there (beta = 10, 30, 100, both closures,
-#: eta0 = 0.1), the unconfined linear channel with a negative intensity 0.38 (beta = 10).
+#: eta0 = 0.1, default y-domain); a y-domain of +-3 sigma at the paper's parameters leaves far more.  (Eq. fl without
+#: the intensity's clip at 0 left 0.38 at beta = 10: a trap that repels where the intensity is negative.)
 CHANNEL_WALL_MASS_LIMIT = 1e-3
 
 
@@ -532,27 +533,27 @@ def _refuse_unconfined(params: OpticalTrapParameters, closure: str, wall_mass: f
     """ParameterError if the stationary state piles up at the y-walls (the trap does not confine y)."""
     if wall_mass > CHANNEL_WALL_MASS_LIMIT:
         raise ParameterError(
-            "beta", params.beta, f"a confined channel (stationary mass in the outermost y-cells <= "
+            "y_half_width", half_width, f"a confined channel (stationary mass in the outermost y-cells <= "
             f"{CHANNEL_WALL_MASS_LIMIT:g})",
             f"with closure={closure!r}, eta0={params.eta0:g} {wall_mass:.1%} of the probability sits at the walls "
-            f"y = +-{half_width:.4g}, so <y^2> would be the domain's size, not the channel's; the trap does not "
-            "confine y here (an intensity that turns negative for some headings repels from the trap): use "
-            "--closure self-consistent, a smaller beta, a stiffer trap (--eta0) or, in the Python API, a wider "
-            "y_half_width")
+            f"y = +-{half_width:.4g}, so <y^2> would be the domain's size, not the channel's: use a wider "
+            "y_half_width (the default, None, fits the channel) or a stiffer trap (--eta0)")
 
 
 def optical_trap_channel(
     params: OpticalTrapParameters,
     *,
-    closure: str = "linear",
+    closure: str = "self-consistent",
     resolution: str | Resolution = "default",
     y_half_width: float | None = None,
     extrapolate: bool = True,
 ) -> ChannelStatistics:
     """Stationary <y^2> and p(y) of the channel from the (y, phi) reduction (2d rotation).
 
-    With ``extrapolate`` the stationary state is solved on n_y/4, n_y/2 and n_y
-    cells (the y-transport is upwinded when D_T = 0) and Richardson-extrapolated.
+    ``closure`` is ``"self-consistent"`` (default) or ``"linear"`` (eq. fl with the
+    intensity clipped at 0, as in the Monte Carlo).  With ``extrapolate`` the
+    stationary state is solved on n_y/4, n_y/2 and n_y cells (the y-transport is
+    upwinded when D_T = 0) and Richardson-extrapolated.
     """
     start = time.perf_counter()
     if closure == "coarse-grained":
@@ -572,7 +573,7 @@ def optical_trap_channel(
         p = stationary_distribution(gen)
         y_axis = gen.grid.axis("y")
         marginal = p.sum(axis=1)
-        _refuse_unconfined(params, closure, float(marginal[0] + marginal[-1]), y_axis.edges[-1])
+        _refuse_unconfined(params, closure, float(marginal[0] + marginal[-1]), float(y_axis.edges[-1]))
         refinement.append({"n_y": y_axis.n, "mean_y2": float(marginal @ y_axis.centers**2)})
     best, order, extrapolated, error = richardson([r["mean_y2"] for r in refinement])
     return ChannelStatistics(
