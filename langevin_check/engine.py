@@ -194,6 +194,7 @@ class _GroupNoise:
         self.rngs = [s.rng for s in specs]
         self.rows = rows
         self.buffer = np.empty((0, 0, 0))
+        self.scratch: dict[int, np.ndarray] = {}
 
     def draw(self, widths: np.ndarray) -> np.ndarray:
         total = int(widths.sum())
@@ -205,10 +206,15 @@ class _GroupNoise:
             self.rngs[0].standard_normal(out=self.buffer)
             return self.buffer
         start = 0
-        for rng, width in zip(self.rngs, widths.tolist(), strict=True):
+        for c, (rng, width) in enumerate(zip(self.rngs, widths.tolist(), strict=True)):
             if width:
-                # Each chunk's block has its own (block, rows, width) layout, whatever its neighbours.
-                self.buffer[:, :, start:start + width] = rng.standard_normal((BLOCK, self.rows, width))
+                # Each chunk's block has its own (block, rows, width) layout, whatever its neighbours;
+                # drawn into a reused contiguous scratch array (no allocation per block).
+                scratch = self.scratch.get(c)
+                if scratch is None or scratch.shape[2] != width:
+                    scratch = self.scratch[c] = np.empty((BLOCK, self.rows, width))
+                rng.standard_normal(out=scratch)
+                self.buffer[:, :, start:start + width] = scratch
             start += width
         return self.buffer
 

@@ -159,6 +159,8 @@ def delayed_trap_kernel(x, y, history, o0, o1, o2, initial, sphere, fast, kick, 
     width = x.shape[0]
     rot = 3 if sphere else 1
     variance = amplitude * amplitude
+    # Below this x no arrival (nor bridge crossing) is possible this step (see _line_arrival).
+    reach = target - _REACH * np.sqrt(variance)
     finished = 0
     for k in range(k0, k1):
         if _count_steps(counts, active_count) == 0:
@@ -202,6 +204,8 @@ def delayed_trap_kernel(x, y, history, o0, o1, o2, initial, sphere, fast, kick, 
             y[j] = yn
             if not (abs(xn) <= _BOUND and abs(yn) <= _BOUND):
                 return k, _BLOW_UP, finished
+            if xn < target and xn <= reach and max_steps <= 0:
+                continue  # far from the line, no censoring: skip the slot bookkeeping's loads
             age = k - birth[j]
             fraction = _line_arrival(xo, xn, target, variance, keys[c], pid[j] - offset[c], age)
             if fraction >= 0.0:
