@@ -226,15 +226,14 @@ def _check_bounds(model, active: np.ndarray, time: float) -> None:
             if bad.any():
                 raise BlowUpError(
                     f"{name} of {int(bad.sum())} particle(s) left |{name}| <= {BLOW_UP_BOUND:g} "
-                    f"or became non-finite by t = {time:g}; reduce dt or beta, or use "
-                    "clip='zero' for the intensity"
+                    f"or became non-finite by t = {time:g}; reduce dt or beta"
                 )
 
 
 def _raise_for_status(status: int, model, step: int) -> None:
     if status == STATUS_BLOW_UP:
         raise BlowUpError(f"a particle left |x|, |y| <= {BLOW_UP_BOUND:g} or became non-finite by "
-                          f"t = {step * model.dt:g}; reduce dt or beta, or use clip='zero' for the intensity")
+                          f"t = {step * model.dt:g}; reduce dt or beta")
     if status == STATUS_NEGATIVE:
         raise NegativeIntensityError(
             f"intensity factor 1 + beta*(x(t) - x(t - delta)) < 0 at t = {step * model.dt:g} "

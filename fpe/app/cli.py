@@ -504,7 +504,11 @@ def _cmd_figures(args: argparse.Namespace) -> int:
         for name, text in describe().items():
             print(f"{name:18s} {text}")
         return EXIT_OK
-    only = [n.strip() for n in args.only.split(",") if n.strip()] if args.only else None
+    only = [n.strip() for n in args.only.split(",") if n.strip()] if args.only is not None else None
+    if only == []:
+        from fpe.engine.errors import ParameterError
+
+        raise ParameterError("--only", args.only, "comma-separated figure names", "fpe figures --list names them")
     command = "fpe " + " ".join(sys.argv[1:]) if sys.argv[1:2] == ["figures"] else None
     from langevin_check.progress import progress_bars
     from langevin_check.runner import default_workers

@@ -194,12 +194,12 @@ def _iter_dask(tasks: list[dict[str, Any]], kind: str, argument: Any) -> Iterato
         try:
             # An address where no scheduler answers fails in seconds, not after dask's 30 s default.
             client = Client(argument, timeout=DASK_CONNECT_TIMEOUT_S)
-        except (OSError, TimeoutError) as exc:
+        except (OSError, TimeoutError, ValueError) as exc:  # ValueError: no host or port (tcp://)
             from fpe.engine.errors import ParameterError
 
-            raise ParameterError("--scheduler", argument, "the address of a running dask scheduler",
-                                 f"none answered within {DASK_CONNECT_TIMEOUT_S:g} s "
-                                 f"({type(exc).__name__})") from None
+            raise ParameterError("--scheduler", argument, "the address of a running dask scheduler, tcp://HOST:PORT",
+                                 f"none answered within {DASK_CONNECT_TIMEOUT_S:g} s ({type(exc).__name__}: "
+                                 f"{str(exc).splitlines()[0] if str(exc) else 'no answer'})") from None
     try:
         client.run(_init_worker)
         futures = client.map(run_point, tasks, pure=False)

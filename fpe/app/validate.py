@@ -31,6 +31,8 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
+from fpe.engine.errors import ParameterError
+
 __all__ = ["ALARM_Z", "CLOSURE_DYNAMICS", "ValidationRow", "format_table", "run_validation", "write_tables"]
 
 #: |z| above which an FPE solve and the Monte Carlo of its own Markov model disagree.
@@ -119,7 +121,6 @@ def _fpe_settings(settings: Mapping[str, Any], closure: str | None) -> dict[str,
 
 def _compare(mc: Any, dist: Any) -> tuple[float, float, float]:
     """KS distance, its p-value and the z-score of the mean of ``mc`` against ``dist`` (NaN if impossible)."""
-    from fpe.engine.errors import ParameterError
     from langevin_check import compare_with_distribution
 
     if mc.arrived == 0:
@@ -179,6 +180,10 @@ def run_validation(settings: Mapping[str, Any], *,
                      "'true', delayed MC orientation 'estimated'")
     elif model == "optical-trap":
         closures = (settings["closure"],) if settings.get("closure") else CLOSURE_ORDER
+        if closures[0] not in CLOSURE_DYNAMICS:
+            raise ParameterError("--closure", closures[0], f"one of {', '.join(CLOSURE_ORDER)} for fpe validate",
+                                 "the delayed closure has no Markov model of its own to simulate; compare "
+                                 "fpe mfpt --closure delayed with fpe mc")
         jobs = [(c, c, {"dynamics": CLOSURE_DYNAMICS[c], "x_min": params.x_min}) for c in closures]
         wall = params.x_min
         user_wall = settings.get("x_min")
@@ -186,8 +191,6 @@ def run_validation(settings: Mapping[str, Any], *,
         notes.append(f"reflecting wall x_min = {wall:g} sigma in every FPE domain and own-model MC; delayed MC: "
                      + ("the same wall (default)" if user_wall is None else f"--x-min = {user_wall:g}"))
     else:
-        from fpe.engine.errors import ParameterError
-
         raise ParameterError("model", model, "'optical-trap' or 'photon-nudging' for fpe validate",
                              "the free ABP has no target")
 
