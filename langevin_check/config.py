@@ -62,6 +62,8 @@ DEFAULT_CHUNK_SIZE = 512
 # Relative tolerance on delay/dt being an integer: generous enough for decimal
 # step sizes such as 0.01 (1/0.01 = 100.00000000000001), far below one step.
 _INTEGRAL_TOLERANCE = 1e-9
+#: Largest delay/dt: the history buffer holds this many positions for every particle slot.
+MAX_STEPS_PER_DELAY = 100_000
 
 
 def steps_per_delay(delay: float, dt: float) -> int:
@@ -88,6 +90,9 @@ def steps_per_delay(delay: float, dt: float) -> int:
     """
     dt = require_positive("dt", dt, hint="the time step, in delta")
     ratio = delay / dt
+    if not ratio <= MAX_STEPS_PER_DELAY:  # also catches inf (dt = 1e-300)
+        raise ParameterError("dt", dt, f">= delay/{MAX_STEPS_PER_DELAY:.0e} = {delay / MAX_STEPS_PER_DELAY:.3g}",
+                             "the exact history buffer holds delay/dt positions per particle")
     m = round(ratio)
     if m < 1 or abs(ratio - m) > _INTEGRAL_TOLERANCE * max(1.0, ratio):
         raise ParameterError(

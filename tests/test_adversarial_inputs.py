@@ -119,6 +119,7 @@ ROWS = [
     (["mfpt", "--model", "photon-nudging", "--capture-radius", "0"], 2, ["capture_radius"]),
     (["mc", "--dt", "0.03", *MC_FAST[:4]], 2, ["dt"]),
     (["mc", "--dt", "0", "--L", "20"], 2, ["dt"]),
+    (["mc", "--dt", "1e-300", "--L", "20", "--n", "10"], 2, ["dt", "history"]),
     (["mc", "--n", "0", "--L", "20"], 2, ["n"]),
     (["mc", "--n", "-5", "--L", "20"], 2, ["n"]),
     (["mc", "--workers", "0", *MC_FAST[:6]], 2, ["workers"]),
