@@ -10,7 +10,9 @@ Run::
 Every row is a whole ``simulate_first_passage`` call on a first-passage
 problem (the working set empties as particles arrive, so the long tail
 counts), timed end to end including process start-up for 2 workers.  The
-rate is active particle-steps per second of wall time.
+rate is active particle-steps per second of wall time; for one worker the
+rate per CPU second of this process is printed too (less sensitive to a
+shared machine's load).
 
 The *normal limit* is the physical floor of this Monte Carlo: the time numpy
 needs to draw the standard normals alone (SFC64, blocks of (32, rows, 4096),
@@ -81,18 +83,23 @@ def normal_limit_rate(rows: int, seconds: float = 1.0) -> float:
     return count * 32 * 4096 / (time.perf_counter() - start)
 
 
-def run_case(case: Case, backend: str, workers: int) -> tuple[float, int, str]:
-    """(wall seconds, particle-steps, result summary) of one whole run."""
-    start = time.perf_counter()
+def run_case(case: Case, backend: str, workers: int) -> tuple[float, float, int, str]:
+    """(wall seconds, CPU seconds of this process, particle-steps, result summary) of one whole run.
+
+    The CPU time counts this process only, so it is the run's cost for one worker (which
+    runs in-process) and meaningless for more; on a shared machine the rate per CPU
+    second is the less load-dependent figure.
+    """
+    start, cpu = time.perf_counter(), time.process_time()
     if case.dynamics == "free-abp":
         moments = simulate_free_abp(case.params, seed=1, backend=backend, stride=1000, **case.options)
-        wall = time.perf_counter() - start
+        wall, cpu = time.perf_counter() - start, time.process_time() - cpu
         steps = case.options["n"] * round(case.options["t_max"] / case.options["dt"])
-        return wall, steps, f"<x(T)> = {moments.mean_x[-1]:.4g}"
+        return wall, cpu, steps, f"<x(T)> = {moments.mean_x[-1]:.4g}"
     result = simulate_first_passage(case.params, dynamics=case.dynamics, seed=1, backend=backend, workers=workers,
                                     **case.options)
-    wall = time.perf_counter() - start
-    return wall, result.particle_steps, f"MFPT {result.mfpt:.5g} +- {result.sem:.2g}"
+    wall, cpu = time.perf_counter() - start, time.process_time() - cpu
+    return wall, cpu, result.particle_steps, f"MFPT {result.mfpt:.5g} +- {result.sem:.2g}"
 
 
 def main() -> None:
@@ -113,7 +120,7 @@ def main() -> None:
         # Load numba and the cached kernels once, outside the timings of the in-process runs.
         run_case(Case("warm-up", "delayed", OpticalTrapParameters(L=1.0), {"dt": 0.05, "n": 8}, 1), "numba", 1)
     header = (f"{'case':24s} {'backend':7s} {'workers':>7s} {'wall s':>8s} {'particle-steps/s':>17s} "
-              f"{'normal limit /s':>16s} {'ratio':>6s}  result")
+              f"{'per CPU s':>10s} {'normal limit /s':>16s} {'ratio':>6s}  result")
     print(header)
     print("-" * len(header))
     for case in cases:
@@ -124,11 +131,12 @@ def main() -> None:
             for workers in workers_list:
                 if case.dynamics == "free-abp" and workers > 1:
                     continue
-                wall, steps, summary = run_case(case, backend, workers)
+                wall, cpu, steps, summary = run_case(case, backend, workers)
                 rate = steps / wall
+                per_cpu = f"{steps / cpu:10.4g}" if workers == 1 else f"{'-':>10s}"
                 # The limit of w workers is w times the one-core limit on a machine with >= w free cores.
                 limit = normal_limit_rate(case.normals) * workers
-                print(f"{case.name:24s} {backend:7s} {workers:7d} {wall:8.2f} {rate:17.4g} {limit:16.4g} "
+                print(f"{case.name:24s} {backend:7s} {workers:7d} {wall:8.2f} {rate:17.4g} {per_cpu} {limit:16.4g} "
                       f"{rate / limit:6.2f}  {summary}", flush=True)
 
 
