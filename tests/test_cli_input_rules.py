@@ -40,7 +40,8 @@ def test_checkpoint_path_that_is_a_file_is_refused(tmp_path, capsys):
     path = tmp_path / "not-a-dir"
     path.write_text("x")
     assert main(["mc", "--n", "10", "--L", "5", "--checkpoint", str(path)]) == 2
-    assert "checkpoint_dir" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "--checkpoint" in err and "is a file" in err  # refused before any work, naming the flag
 
 
 def test_steady_default_closure_gives_a_confined_channel(capsys):
