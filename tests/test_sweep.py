@@ -34,7 +34,7 @@ L = [100, 250]
 MC_CONFIG = """\
 [sweep]
 kind = "mc"
-dynamics = "small-delay"
+dynamics = "linear"
 L = 20
 n = 150
 dt = 0.05
@@ -234,7 +234,7 @@ def test_out_directory_policy(tmp_path, capsys):
 
 def test_killed_subprocess_resumes(tmp_path):
     """SIGKILL a real sweep after its first point file appears; the rerun completes it exactly once."""
-    text = MC_CONFIG.replace("dynamics = \"small-delay\"", "dynamics = \"delayed\"").replace("n = 150", "n = 60")
+    text = MC_CONFIG.replace("dynamics = \"linear\"", "dynamics = \"delayed\"").replace("n = 150", "n = 60")
     cfg = write(tmp_path / "k.toml", text.replace("x_min = [-50, -100]", "x_min = [-50, -60, -100]"))
     out = tmp_path / "o"
     argv = [sys.executable, "-m", "fpe", "sweep", "--config", str(cfg), "--out", str(out), "--scheduler", "serial",

@@ -47,7 +47,7 @@ def test_fast_case_table_and_strict_pass(tmp_path, capsys):
         assert r["rel_dev_low"] <= r["rel_dev"] <= r["rel_dev_high"]
         # the closure's own Markov model matches its FPE much better than the delayed dynamics does
         assert r["ks_own"] < r["ks_delayed"] or method == "self-consistent"
-    assert by_method["linear"]["own_dynamics"] == "small-delay"
+    assert by_method["linear"]["own_dynamics"] == "linear"
     # the Markov MCs ran with the FPE's wall
     assert report["mc"]["linear"]["x_min"] == -100.0 and report["mc"]["delayed"]["x_min"] == -100.0
     provenance = json.loads((out / "provenance.json").read_text())

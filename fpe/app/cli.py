@@ -3,6 +3,10 @@
 Exit codes: 0 success, 2 bad input (one line naming the parameter, its value
 and the allowed range), 3 numerical failure (named reason), 130 Ctrl-C, 143
 SIGTERM (one line each; worker pools are stopped).
+
+This module imports only the standard library at top level: each command's
+modules are imported when that command runs, so that ``fpe --help``, ``fpe info``
+and a bad-input refusal answer in a fraction of a second.
 """
 
 from __future__ import annotations

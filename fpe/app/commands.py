@@ -7,6 +7,7 @@ API; the CLI and sweeps both go through it.
 
 from __future__ import annotations
 
+import time
 from collections.abc import Mapping
 from typing import Any
 
@@ -16,6 +17,11 @@ from fpe.app.config import build_parameters
 from fpe.app.settings import KINDS, MODELS, check_models, default
 from fpe.engine.checks import require_choice
 from fpe.engine.errors import ParameterError
+from fpe.models.analytic import abp_mean_position
+from fpe.models.photon_nudging import photon_nudging_arrival, photon_nudging_mfpt
+from fpe.models.solve import optical_trap_arrival, optical_trap_channel, optical_trap_mfpt
+from langevin_check import simulate_first_passage, simulate_free_abp
+from langevin_check.config import make_config
 
 __all__ = ["check_point", "run_monte_carlo", "solve_arrival", "solve_mfpt", "solve_steady"]
 
@@ -47,13 +53,11 @@ def _mfpt_call(settings: Mapping[str, Any]) -> tuple[Any, Any, dict[str, Any]]:
     params = build_parameters(settings)
     options = {**_fpe_options(settings, model), "extrapolate": settings.get("extrapolate", True) is not False}
     if model == "photon-nudging":
-        from fpe.models.photon_nudging import photon_nudging_mfpt
 
         return photon_nudging_mfpt, params, {**options, "plane_transport": settings.get("plane_transport") or "faces"}
     if settings.get("plane_transport") not in (None, "faces"):
         raise ParameterError("plane_transport", settings["plane_transport"], "'faces' for the optical trap",
                              "the lattice jumps are for photon nudging on coords x,y,phi")
-    from fpe.models.solve import optical_trap_mfpt
 
     return optical_trap_mfpt, params, options
 
@@ -73,13 +77,11 @@ def _arrival_call(settings: Mapping[str, Any]) -> tuple[Any, Any, dict[str, Any]
         if settings.get(key) is not None:
             options[key] = settings[key]
     if model == "photon-nudging":
-        from fpe.models.photon_nudging import photon_nudging_arrival
 
         if settings.get("forward") not in (None, "generator"):
             raise ParameterError("forward", settings["forward"], "'generator' for photon nudging",
                                  "the split solver needs an x-velocity independent of x (optical trap)")
         return photon_nudging_arrival, params, options
-    from fpe.models.solve import optical_trap_arrival
 
     return optical_trap_arrival, params, {**options, "forward": settings.get("forward") or default("forward")}
 
@@ -97,7 +99,6 @@ def solve_steady(settings: Mapping[str, Any]) -> Any:
     coords = settings.get("coords") or default("coords", "steady")
     if coords != "y,phi":
         raise ParameterError("coords", coords, "'y,phi' for fpe steady")
-    from fpe.models.solve import optical_trap_channel
 
     return optical_trap_channel(build_parameters(settings), closure=settings.get("closure") or default("closure"),
                                 resolution=settings.get("resolution") or default("resolution"))
@@ -133,8 +134,6 @@ def _monte_carlo_call(settings: Mapping[str, Any]) -> tuple[str, Any, dict[str, 
 
 def run_monte_carlo(settings: Mapping[str, Any]) -> Any:
     """Langevin Monte Carlo of the configured model and dynamics (``MonteCarloResult``)."""
-    from langevin_check import simulate_first_passage
-
     dynamics, params, options = _monte_carlo_call(settings)
     if dynamics == "free-abp":
         return _free_abp_monte_carlo(params, settings, options)
@@ -159,7 +158,6 @@ def check_point(kind: str, settings: Mapping[str, Any]) -> None:
     elif kind == "arrival":
         _arrival_call(settings)
     else:
-        from langevin_check.config import make_config
 
         dynamics, params, options = _monte_carlo_call(settings)
         if dynamics != "free-abp":
@@ -171,7 +169,6 @@ class FreeABPSummary:
     """Monte Carlo mean position of the free ABP against eq. ``mean`` (``fpe mc --model free-abp``)."""
 
     def __init__(self, moments: Any, params: Any, phi0: float, wall_s: float) -> None:
-        from fpe.models.analytic import abp_mean_position
 
         self.moments, self.params, self.phi0, self.wall_s = moments, params, phi0, wall_s
         self.times = np.zeros(0)
@@ -189,9 +186,7 @@ class FreeABPSummary:
 
 
 def _free_abp_monte_carlo(params: Any, settings: Mapping[str, Any], common: Mapping[str, Any]) -> FreeABPSummary:
-    import time
 
-    from langevin_check import simulate_free_abp
 
     phi0 = 0.0 if settings.get("phi0") is None else float(settings["phi0"])
     start = time.perf_counter()

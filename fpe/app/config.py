@@ -20,8 +20,10 @@ from fpe import __version__
 from fpe.app.settings import MODELS, SETTINGS, choices_for, default, keys_for
 from fpe.engine.checks import nearest_name, require_choice
 from fpe.engine.errors import ParameterError
+from fpe.engine.geometry import Disk, Geometry, Target, Wall
 from fpe.engine.io import atomic_write_json
 from fpe.engine.io import json_dumps as _strict_json_dumps
+from fpe.models.parameters import FreeABPParameters, OpticalTrapParameters, PhotonNudgingParameters
 
 __all__ = [
     "GEOMETRY_KEYS",
@@ -137,8 +139,6 @@ def build_parameters(settings: Mapping[str, Any]) -> Any:
     Every schema key with a dataclass field of that model is passed (``alpha0``
     as the field ``alpha0_deg``); the others are not model parameters.
     """
-    from fpe.models.parameters import FreeABPParameters, OpticalTrapParameters, PhotonNudgingParameters
-
     model = require_choice("model", settings.get("model") or default("model"), MODELS)
     classes = {"optical-trap": OpticalTrapParameters, "photon-nudging": PhotonNudgingParameters,
                "free-abp": FreeABPParameters}
@@ -166,8 +166,6 @@ def build_geometry(settings: Mapping[str, Any]) -> Any:
     absorbing disks labelled target2, target3, ... in order), ``wall``
     entries "X,Y,NX,NY" (the side the normal points to is solid).
     """
-    from fpe.engine.geometry import Disk, Geometry, Target, Wall
-
     given = {k: settings.get(k) or [] for k in GEOMETRY_KEYS}
     if not any(given.values()):
         return None
@@ -201,9 +199,6 @@ def _versions() -> dict[str, str]:
 def provenance_record(command: str, settings: Mapping[str, Any], summary: Mapping[str, Any],
                       *, wall_s: float) -> dict[str, Any]:
     """The JSON provenance written next to every result: inputs, outputs, versions, command line."""
-    import numpy  # noqa: F401  (so its version is recorded)
-    import scipy  # noqa: F401
-
     return {"command": command, "argv": sys.argv, "settings": dict(settings), "summary": dict(summary),
             "versions": _versions(), "wall_s": wall_s}
 

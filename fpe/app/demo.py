@@ -19,9 +19,24 @@ from typing import Any
 
 import numpy as np
 
+from fpe import __version__
+from fpe.app.config import provenance_record
 from fpe.app.output import check_output_dir, open_output_dir
-from fpe.engine.io import atomic_write_json, atomic_write_text
+from fpe.app.plotting import (
+    TWO_COLUMN,
+    new_figure,
+    paper_style,
+    plot_arrival_density,
+    plot_mc_histogram,
+    plot_mc_survival,
+    plot_survival,
+    savefig,
+)
+from fpe.engine.io import atomic_save_npz, atomic_write_json, atomic_write_text
+from fpe.models.formulas import paper_mean_arrival_time
 from fpe.models.parameters import OpticalTrapParameters
+from fpe.models.solve import optical_trap_arrival, optical_trap_mfpt
+from langevin_check import compare_with_distribution, simulate_first_passage
 
 __all__ = ["run_demo"]
 
@@ -56,11 +71,6 @@ def run_demo(*, beta: float = 10.0, L: float = 1000.0, n: int = 2000, dt: float 
         For a bad parameter or an unusable ``out`` (a file, below a file, not writable), before
         anything is computed or created.
     """
-    from fpe import __version__
-    from fpe.app.config import provenance_record
-    from fpe.models.solve import optical_trap_arrival, optical_trap_mfpt
-    from langevin_check import compare_with_distribution, simulate_first_passage
-
     start = time.perf_counter()
     say = (lambda *a, **k: print(*a, **k, file=sys.stderr)) if echo else (lambda *a, **k: None)
     check_output_dir(out, allow_existing=True)
@@ -74,7 +84,6 @@ def run_demo(*, beta: float = 10.0, L: float = 1000.0, n: int = 2000, dt: float 
     # Created only now: a parameter the Monte Carlo refuses leaves no empty folder behind.
     directory = open_output_dir(out, allow_existing=True)
     atomic_write_json(directory / "delayed_mc.json", mc.to_dict())
-    from fpe.engine.io import atomic_save_npz
 
     atomic_save_npz(directory / "delayed_mc_times.npz", {"times": mc.times})
 
@@ -95,7 +104,6 @@ def run_demo(*, beta: float = 10.0, L: float = 1000.0, n: int = 2000, dt: float 
         dist.to_csv(directory / f"arrival_{closure}.csv")
         say(f"    MFPT {mfpt.mfpt:.2f} (grid error ~{mfpt.grid_error_estimate:.2g}); "
             f"{100 * dev:+.1f} % vs delayed MC; KS distance {cmp.ks_statistic:.3f}")
-    from fpe.models.formulas import paper_mean_arrival_time
 
     paper = paper_mean_arrival_time(params)
     rows.append(["paper eq. arrive", "closed form", paper, float("nan"), 0.0, paper / mc.mfpt - 1.0,
@@ -121,23 +129,9 @@ def run_demo(*, beta: float = 10.0, L: float = 1000.0, n: int = 2000, dt: float 
 
 
 def _figure(directory: Path, mc: Any, distributions: dict[str, Any], params: OpticalTrapParameters) -> list[str]:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from fpe.app.plotting import (
-        TWO_COLUMN,
-        paper_style,
-        plot_arrival_density,
-        plot_mc_histogram,
-        plot_mc_survival,
-        plot_survival,
-        savefig,
-    )
-
     with paper_style():
-        fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(TWO_COLUMN, 2.4))
+        fig = new_figure(TWO_COLUMN, 2.4)
+        ax1, ax2 = fig.subplots(1, 2)
         t_hi = float(np.quantile(mc.times, 0.995)) if len(mc.times) else 1.0
         plot_mc_histogram(ax1, mc.times, bins=np.linspace(0, t_hi, 50), n_total=mc.n, label="delayed MC (eq. bl)")
         plot_mc_survival(ax2, mc.times, n_total=mc.n, color="0.4", label="delayed MC (eq. bl)")
@@ -160,5 +154,4 @@ def _figure(directory: Path, mc: Any, distributions: dict[str, Any], params: Opt
         ax2.set_ylabel(r"survival $S(t)$")
         fig.tight_layout()
         paths = savefig(fig, directory / "fig_demo")
-        plt.close(fig)
     return paths

@@ -10,8 +10,8 @@ and the forward arrival-time distribution (:func:`~fpe.app.commands.solve_arriva
   approximate): relative deviation of the MFPT with the 95 % confidence
   interval from the Monte Carlo standard error, and the Kolmogorov--Smirnov
   distance between the Monte Carlo arrival times and the FPE distribution;
-* the Monte Carlo of the closure's *own* Markov model (``small-delay`` for
-  ``linear``, ``self-consistent``, ``coarse-grained``), run with the FPE's
+* the Monte Carlo of the closure's *own* Markov model (the dynamics of the
+  same name: ``linear``, ``self-consistent``, ``coarse-grained``), run with the FPE's
   reflecting wall x_min: the z-score (FPE - MC) / sqrt(sem^2 + grid_error^2)
   is a self-consistency check -- FPE and MC solve the same equations, so
   |z| > 4 is an alarm (``--strict`` turns it into exit code 3).
@@ -23,6 +23,8 @@ delayed Monte Carlo the estimated heading p = r(t) - r(t - delta).
 
 from __future__ import annotations
 
+import csv
+import io
 import math
 import sys
 import time
@@ -31,14 +33,19 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
+from fpe.app import commands as api
+from fpe.app.config import build_parameters
 from fpe.engine.errors import ParameterError
+from fpe.engine.io import atomic_write_json, atomic_write_text
+from fpe.models.optical_trap import COORDINATES
+from langevin_check import compare_with_distribution
 
 __all__ = ["ALARM_Z", "CLOSURE_DYNAMICS", "ValidationRow", "format_table", "run_validation", "write_tables"]
 
 #: |z| above which an FPE solve and the Monte Carlo of its own Markov model disagree.
 ALARM_Z = 4.0
 #: Monte Carlo dynamics that integrates the Markov model behind each FPE closure.
-CLOSURE_DYNAMICS = {"linear": "small-delay", "self-consistent": "self-consistent", "coarse-grained": "coarse-grained"}
+CLOSURE_DYNAMICS = {"linear": "linear", "self-consistent": "self-consistent", "coarse-grained": "coarse-grained"}
 CLOSURE_ORDER = ("linear", "self-consistent", "coarse-grained")
 #: Monte Carlo defaults of fpe validate (four ensembles are run, so smaller than fpe mc's).
 DEFAULT_N, DEFAULT_DT = 2000, 0.02
@@ -107,7 +114,6 @@ def _mc_settings(settings: Mapping[str, Any], **extra: Any) -> dict[str, Any]:
 
 
 def _fpe_settings(settings: Mapping[str, Any], closure: str | None) -> dict[str, Any]:
-    from fpe.models.optical_trap import COORDINATES
 
     fpe = {k: v for k, v in settings.items() if k not in ("n", "dt", "seed", "t_max", "workers", "clip", "out",
                                                            "force", "json", "strict", "quiet", "config")}
@@ -121,8 +127,6 @@ def _fpe_settings(settings: Mapping[str, Any], closure: str | None) -> dict[str,
 
 def _compare(mc: Any, dist: Any) -> tuple[float, float, float]:
     """KS distance, its p-value and the z-score of the mean of ``mc`` against ``dist`` (NaN if impossible)."""
-    from langevin_check import compare_with_distribution
-
     if mc.arrived == 0:
         return math.nan, math.nan, math.nan
     try:
@@ -151,9 +155,6 @@ def run_validation(settings: Mapping[str, Any], *,
     ``alarms`` (rows with |z_own| > 4), ``notes``, ``mc`` (the Monte Carlo summaries)
     and ``fpe`` (the FPE summaries).
     """
-    from fpe.app import commands as api
-    from fpe.app.config import build_parameters
-
     def step(message: str) -> None:
         if progress is not None:
             progress(message)
@@ -310,10 +311,6 @@ def _csv_value(value: Any) -> str:
 
 def write_tables(directory: Path, report: Mapping[str, Any]) -> None:
     """Write ``validate.csv`` and ``validate.json`` atomically into ``directory``."""
-    import csv
-    import io
-
-    from fpe.engine.io import atomic_write_json, atomic_write_text
 
     buffer = io.StringIO()
     writer = csv.writer(buffer, lineterminator="\n")

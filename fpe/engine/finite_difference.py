@@ -35,6 +35,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from numpy.typing import NDArray
+from scipy.interpolate import make_interp_spline
 
 from fpe.engine.boundary import Absorbing, Reflecting, resolve_boundaries
 from fpe.engine.checks import require_positive_int
@@ -226,8 +227,6 @@ def _value_at(field: FloatArray, grid: Grid, nodes: tuple[FloatArray, ...], init
     Named axes are interpolated one at a time with an interpolating cubic spline (periodic on a
     periodic axis), which is exact at the nodes and fourth-order accurate between them.
     """
-    from scipy.interpolate import make_interp_spline
-
     unknown = set(initial) - set(grid.names)
     if unknown:
         raise ParameterError("initial", sorted(unknown)[0], "axis names " + ", ".join(grid.names))

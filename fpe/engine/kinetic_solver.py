@@ -245,7 +245,7 @@ def _compiled_kernels() -> tuple[Any, Any] | None:
     (same result, slower per application).
     """
     try:
-        import numba
+        import numba  # lazy: optional compiled sweeps, and ~1 s to import
     except ImportError:
         return None
     jit = numba.njit(cache=True, nogil=True)

@@ -19,6 +19,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from numpy.typing import NDArray
+from threadpoolctl import threadpool_limits
 
 from fpe.engine.checks import require_choice
 from fpe.engine.errors import ConvergenceError, NonFiniteError, ParameterError
@@ -38,10 +39,8 @@ def single_threaded_blas(func: _F) -> _F:
     4x slower (measured: 60 s vs 14 s for a 3e4-cell arrival-time run).
     Probabilities far from the start legitimately underflow to 0.
     """
-
     @functools.wraps(func)
     def wrapper(*args: Any, **kwargs: Any) -> Any:
-        from threadpoolctl import threadpool_limits
 
         with threadpool_limits(limits=1, user_api="blas"), np.errstate(under="ignore"):
             return func(*args, **kwargs)
@@ -212,7 +211,7 @@ class MultigridSolver:
 
     def _hierarchy(self, transpose: bool) -> Any:
         if transpose not in self._hierarchies:
-            import pyamg
+            import pyamg  # lazy: only the AMG solver needs it, and it is slow to import
 
             start = time.perf_counter()
             a = self.matrix.T.tocsr() if transpose else self.matrix

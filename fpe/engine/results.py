@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
+import scipy
 from numpy.typing import NDArray
 
 from fpe import __version__
@@ -30,7 +31,6 @@ MEAN_SURVIVAL_LIMIT = 0.01
 
 
 def _dependency_versions() -> dict[str, str]:
-    import scipy
 
     return {"python": platform.python_version(), "numpy": np.__version__, "scipy": scipy.__version__}
 

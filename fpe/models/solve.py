@@ -19,7 +19,9 @@ from fpe.engine.forward import arrival_time_distribution
 from fpe.engine.io import to_jsonable
 from fpe.engine.results import ArrivalTimeDistribution, MFPTResult, Provenance, ResultBase
 from fpe.engine.spectrum import stationary_distribution
+from fpe.engine.transport import split_arrival_time_distribution
 from fpe.models.delayed_closure import memory_velocity_law
+from fpe.models.formulas import paper_mean_arrival_time, paper_mean_arrival_time_3d
 from fpe.models.optical_trap import (
     RESOLUTIONS,
     TRAP_CLOSURES,
@@ -69,8 +71,6 @@ def richardson(values: list[float]) -> tuple[float, float, bool, float]:
 
 def paper_formula_for(params: OpticalTrapParameters) -> float:
     """The paper's closed form for the mean arrival time: 2L/(v0^2 beta delta) (2d) or 3L/(...) (3d)."""
-    from fpe.models.formulas import paper_mean_arrival_time, paper_mean_arrival_time_3d
-
     return paper_mean_arrival_time(params) if params.rotation == "2d" else paper_mean_arrival_time_3d(params)
 
 
@@ -440,7 +440,6 @@ def optical_trap_arrival(
     if forward != "split":
         refuse_slow_forward_preset(gen, resolution)
     if forward == "split":
-        from fpe.engine.transport import split_arrival_time_distribution
 
         dist = split_arrival_time_distribution(gen, _start_spec(params, coords, phi0), **options)
     else:

@@ -24,7 +24,7 @@ CASES: list[tuple[str, list[str]]] = [
     ("mc_delayed", ["mc", "--dynamics", "delayed", "--beta", "10", "--L", "20", "--x-min", "-50",
                     "--n", "200", "--dt", "0.05", "--seed", "1", "--workers", "1", "--backend", "numpy",
                     "--quiet"]),
-    ("mc_small_delay", ["mc", "--dynamics", "small-delay", "--beta", "10", "--L", "20", "--x-min", "-50",
+    ("mc_small_delay", ["mc", "--dynamics", "linear", "--beta", "10", "--L", "20", "--x-min", "-50",
                         "--n", "200", "--dt", "0.05", "--seed", "2", "--workers", "1", "--backend", "numpy",
                         "--quiet"]),
     ("mc_nudging", ["mc", "--model", "photon-nudging", "--alpha0", "30", "--L", "5", "--n", "100",

@@ -18,15 +18,17 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
+from fpe import __version__
 from fpe.app.figures.core import Context, FigureResult
 from fpe.app.output import open_output_dir
+from fpe.engine.errors import ParameterError
+from fpe.engine.io import atomic_write_json, atomic_write_text
 
 __all__ = ["FIGURES", "Context", "FigureResult", "build_figure", "run_figures"]
 
 
 def _registry() -> dict[str, tuple[Callable[[Context], FigureResult], str]]:
-    from fpe.app.figures import diagnostics, nudging, trap
-
+    from fpe.app.figures import diagnostics, nudging, trap  # lazy: they import matplotlib (see above)
     return {
         "et": (trap.make_et, "x-y trajectories of the delayed trap model (paper Fig. et)"),
         "2et": (trap.make_2et, "x(t) of the same trajectories (paper Fig. 2et)"),
@@ -55,9 +57,7 @@ def describe() -> dict[str, str]:
 
 def build_figure(name: str, ctx: Context) -> FigureResult:
     """Build one figure (in the package style) without saving it."""
-    from fpe.app.plotting import paper_style
-    from fpe.engine.errors import ParameterError
-
+    from fpe.app.plotting import paper_style  # lazy: matplotlib only when a figure is built
     registry = _registry()
     if name not in registry:
         raise ParameterError("only", name, f"one of {', '.join(FIGURES)}")
@@ -85,11 +85,7 @@ def run_figures(out: str | Path, *, only: Sequence[str] | None = None, quick: bo
     command : str, optional
         The command line recorded in the caption files.
     """
-    from fpe import __version__
-    from fpe.app.plotting import paper_style, savefig
-    from fpe.engine.errors import ParameterError
-    from fpe.engine.io import atomic_write_json, atomic_write_text
-
+    from fpe.app.plotting import paper_style, savefig  # lazy: matplotlib only when a figure is built
     names = list(FIGURES if not only else only)
     unknown = [n for n in names if n not in FIGURES]
     if unknown:

@@ -52,7 +52,6 @@ class Context:
 
         A rerun with the same output folder and settings loads the finished chunks instead of recomputing.
         """
-
         key = json.dumps({"params": params.to_dict(), **options}, sort_keys=True, default=str)
         digest = hashlib.sha1(key.encode()).hexdigest()[:12]
         checkpoint = Path(self.out) / "checkpoints" / figure / digest

@@ -43,7 +43,6 @@ DENS_QUICK = {"betas": [10.0], "L": 100.0, "n": 1000, "dt": 0.05, "resolution": 
 
 def make_arrival_densities(ctx: Context) -> FigureResult:
     """Arrival-time densities of each closure over the delayed-MC histogram, and survival curves on log axes."""
-
     s = ctx.settings("arrival_densities", DENS_QUICK, DENS_FULL)
     rows = len(s["betas"])
     fig = new_figure(TWO_COLUMN, 2.2 * rows)
@@ -104,7 +103,6 @@ MAP_QUICK = {"betas": [2.5, 5.0, 10.0, 20.0], "tau_rs": [65.0, 26.0, 6.5], "L": 
 
 def validity_data(ctx: Context, s: dict[str, Any]) -> dict[str, Any]:
     """Delayed MC and each closure's FPE MFPT on the (beta, delta/tau_R) grid, same reflecting wall for both."""
-
     nb, nt = len(s["betas"]), len(s["tau_rs"])
     mc = np.full((nt, nb), np.nan)
     sem = np.full((nt, nb), np.nan)
@@ -123,7 +121,6 @@ def validity_data(ctx: Context, s: dict[str, Any]) -> dict[str, Any]:
 
 def make_validity_map(ctx: Context) -> FigureResult:
     """Relative MFPT error of each closure against delayed MC over beta (= beta delta v0) and delta/tau_R."""
-
     s = ctx.settings("validity_map", MAP_QUICK, MAP_FULL)
     data = validity_data(ctx, s)
     fig = new_figure(TWO_COLUMN, 2.35)
@@ -174,7 +171,6 @@ GRID_QUICK = {"resolutions": ["coarse", "default"]}
 
 def make_grid_convergence(ctx: Context) -> FigureResult:
     """Grid refinement of the FPE MFPT (ModelMFPT.refinement): error against the finest extrapolated value."""
-
     s = ctx.settings("grid_convergence", GRID_QUICK, GRID_FULL)
     params = OpticalTrapParameters(beta=s["beta"], L=s["L"])
     fig = new_figure(TWO_COLUMN * 0.75, 2.3)
@@ -238,7 +234,6 @@ CHAN_QUICK = {"resolution": "coarse", "k": 16, "t_max": 1000.0, "dt": 0.05, "str
 
 def make_channel_width(ctx: Context) -> FigureResult:
     """Stationary <y^2> against beta: FPE self-consistent and linear, delayed MC, the paper's y2 and the OU value."""
-
     s = ctx.settings("channel_width", CHAN_QUICK, CHAN_FULL)
     betas = [float(b) for b in s["betas"]]
     fpe: dict[str, Any] = {c: {"mean_y2": [], "wall_mass": []} for c in ("self-consistent", "linear")}

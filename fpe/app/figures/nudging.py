@@ -52,7 +52,6 @@ def _nudging_trajectory(ctx: Context, alpha: float, s: dict[str, Any], first_see
 def make_5et(ctx: Context) -> FigureResult:
     """Paper Fig. ``5et``: nudging trajectories with the estimated orientation; inset: the full trajectories."""
 
-
     s = ctx.settings("5et", TRAJ_QUICK, TRAJ_FULL)
     traj = {float(a): _nudging_trajectory(ctx, a, s, s["seed"] + 100 * k) for k, a in enumerate(s["alphas"])}
     fig = new_figure(ONE_COLUMN, 2.0)
@@ -107,7 +106,6 @@ MFPT_QUICK = {"L_mc": [10.0, 20.0], "n": 40, "dt": 0.1, "t_max": 3000.0, "L_curv
 
 def nudging_mfpt_vs_distance(ctx: Context, s: dict[str, Any]) -> dict[str, Any]:
     """MC (estimated and true orientation) and the true-orientation FPE MFPT against L for each alpha0."""
-
     data: dict[str, Any] = {"alphas": list(s["alphas"]), "L_mc": list(s["L_mc"]), "L_curve": list(s["L_curve"]),
                             "mc": {"estimated": {}, "true": {}}, "fpe": {}, "fpe_error": {}}
     for alpha in s["alphas"]:
@@ -129,7 +127,6 @@ def nudging_mfpt_vs_distance(ctx: Context, s: dict[str, Any]) -> dict[str, Any]:
 
 def make_6et(ctx: Context) -> FigureResult:
     """Paper Fig. ``6et``: nudging MFPT vs distance, estimated (circles) vs true orientation (stars), FPE curve."""
-
 
     s = ctx.settings("6et", MFPT_QUICK, MFPT_FULL)
     data = nudging_mfpt_vs_distance(ctx, s)
@@ -202,7 +199,6 @@ def make_translational_noise(ctx: Context) -> FigureResult:
     disk), so even the Stokes--Einstein value sigma^2 D_R / 3 of a sphere of
     diameter sigma moves the MFPT by several per cent.
     """
-
     s = ctx.settings("translational_noise", NOISE_QUICK, NOISE_FULL)
     base = PhotonNudgingParameters(L=s["L"])
     # FPE and MC share a reflecting circle at 2 L + 10 R_c, given explicitly to both (the default of

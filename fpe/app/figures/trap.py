@@ -63,7 +63,6 @@ def _traj_caption_numbers(traj: dict[float, dict[str, Any]], s: dict[str, Any]) 
 
 def make_et(ctx: Context) -> FigureResult:
     """Paper Fig. ``et``: x-y trajectories of the delayed model, one per beta, shifted by Delta y = 80 sigma."""
-
     s = ctx.settings("et", TRAJ_QUICK, TRAJ_FULL)
     traj = trap_trajectories(ctx, s)
     fig = new_figure(ONE_COLUMN, 2.7)
@@ -94,7 +93,6 @@ def make_et(ctx: Context) -> FigureResult:
 
 def make_2et(ctx: Context) -> FigureResult:
     """Paper Fig. ``2et``: x(t) of the same trajectories as ``et``."""
-
     s = ctx.settings("2et", TRAJ_QUICK, TRAJ_FULL)
     traj = trap_trajectories(ctx, s)
     fig = new_figure(ONE_COLUMN, 2.5)
@@ -129,7 +127,6 @@ MFPT_QUICK_3D = {**MFPT_QUICK, "L_mc": [100.0, 250.0], "L_curve": [50.0, 100.0, 
 
 def mfpt_vs_distance(ctx: Context, name: str, s: dict[str, Any], rotation: str) -> dict[str, Any]:
     """Delayed MC (no wall, as in the paper), FPE per closure (wall at x_min_fpe) and the paper's formula vs L."""
-
     data: dict[str, Any] = {"betas": list(s["betas"]), "L_mc": list(s["L_mc"]), "L_curve": list(s["L_curve"]),
                             "mc": {}, "fpe": {c: {} for c in s["closures"]},
                             "fpe_error": {c: {} for c in s["closures"]}, "paper": {}}
@@ -153,7 +150,6 @@ def mfpt_vs_distance(ctx: Context, name: str, s: dict[str, Any], rotation: str) 
 
 def draw_mfpt_vs_distance(data: dict[str, Any], *, rotation: str) -> tuple[Any, dict[str, Any]]:
     """Draw MC symbols, FPE closure curves and the paper's formula; returns (figure, artists)."""
-
 
     fig = new_figure(ONE_COLUMN, 3.4)
     ax = fig.add_subplot()
