@@ -108,3 +108,16 @@ def test_survival_reached_on_the_last_allowed_step_is_a_success(method):
     assert exact.status == 0 and exact.diagnostics["steps"] == steps
     short = propagate(gen, {"x": 0.2}, method=method, dt=0.01, survival_tol=1e-2, max_steps=steps - 1)
     assert short.status == 1 and "max_steps" in short.message
+
+
+@pytest.mark.parametrize("method,dt", [("bdf2", None), ("implicit-euler", None), ("bdf2", 0.5),
+                                       ("explicit-euler", 0.01)])
+def test_no_step_passes_t_max(method, dt):
+    """Adaptive or fixed, the last (or even the first) step is shortened to end on t_max, never beyond."""
+    gen = fpe.assemble_generator(Grid((uniform_axis("x", 0.0, 1.0, 10),)), drift_diffusion_1d(1.0, 0.05),
+                                 {"x": (fpe.Reflecting(), fpe.Absorbing())})
+    for t_max in (1e-9, 0.37):
+        sol = propagate(gen, {"x": 0.2}, method=method, dt=dt, t_max=t_max, survival_tol=1e-12)
+        assert sol.status == 1 and "t_max" in sol.message
+        assert sol.t[-1] == pytest.approx(t_max, rel=1e-12)  # the state reported is the state at t_max
+        assert np.all(sol.t <= t_max * (1 + 1e-12))

@@ -196,15 +196,14 @@ class _StepControl:
 
     ``adaptive``: halve on a rejected step (local error above rtol * S + atol),
     double after three calm steps (error below a tenth of it), up to
-    ``max_step``.  ``clip_last``: with fixed steps, shorten the last one to
-    end on ``t_max``.
+    ``max_step``.  Fixed or adaptive, a step that would pass ``t_max`` is
+    shortened to end on it.
     """
 
     survival_tol: float
     t_max: float
     max_steps: int
     adaptive: bool = False
-    clip_last: bool = False
     rtol: float = 1e-4
     atol: float = 1e-10
     max_step: float = np.inf
@@ -228,8 +227,10 @@ def _march(stepper: Stepper, rec: _Recorder, h: float,
     while (stop := control.stop(float(stepper.history[-1].p.sum()), stepper.history[-1].t)) is None:
         if steps >= control.max_steps:
             return (1, f"max_steps = {control.max_steps} reached"), steps, rejected, h
-        trial = stepper.step(h)
         t = stepper.history[-1].t
+        if t + h > control.t_max:  # never step past t_max: the state at t_max is what is reported
+            h = control.t_max - t
+        trial = stepper.step(h)
         err = stepper.local_error(trial, h) if control.adaptive else None
         if err is not None:
             tol = control.rtol * float(stepper.history[-1].p.sum()) + control.atol
@@ -246,8 +247,6 @@ def _march(stepper: Stepper, rec: _Recorder, h: float,
         if control.adaptive and calm >= 3 and 2 * h <= control.max_step:
             h *= 2.0
             calm = 0
-        if control.clip_last and np.isfinite(control.t_max) and t + h > control.t_max and t < control.t_max:
-            h = control.t_max - t
     return stop, steps, rejected, h
 
 
@@ -387,7 +386,7 @@ def propagate(
     stepper = (BDF2 if method == "bdf2" else ImplicitEuler)(cache, rec.rates, origin)
     adaptive = dt is None
     h = min(dt if dt is not None else (first_step or 0.05 / rate_max), max_step)
-    control = replace(control, adaptive=adaptive, clip_last=not adaptive, rtol=rtol, atol=atol, max_step=max_step)
+    control = replace(control, adaptive=adaptive, rtol=rtol, atol=atol, max_step=max_step)
     stop, steps, rejected, h = _march(stepper, rec, h, control)
     return rec.solution(stepper.history[-1].p, *stop, {
         "method": method, "adaptive": adaptive, "steps": steps, "rejected": rejected,
