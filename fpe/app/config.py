@@ -32,7 +32,6 @@ __all__ = [
     "check_value",
     "load_config",
     "merge_settings",
-    "prepare_output_dir",
     "provenance_record",
     "read_toml",
     "validate_keys",
@@ -174,17 +173,6 @@ def build_geometry(settings: Mapping[str, Any]) -> Any:
     targets = [Target(*_numbers("target", v, 3, "5,6,1"), label=f"target{i}")
                for i, v in enumerate(given["target"], start=2)]
     return Geometry(tuple(obstacles), tuple(targets))
-
-
-def prepare_output_dir(out: str | Path, *, force: bool) -> Path:
-    """Create ``out``; refuse a non-empty existing directory unless ``force``."""
-    path = Path(out)
-    if path.exists() and not path.is_dir():
-        raise ParameterError("--out", str(out), "a directory path", "it exists and is a file")
-    if path.exists() and any(path.iterdir()) and not force:
-        raise ParameterError("--out", str(out), "an empty or new directory", "pass --force to overwrite")
-    path.mkdir(parents=True, exist_ok=True)
-    return path
 
 
 def _versions() -> dict[str, str]:

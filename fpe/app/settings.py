@@ -233,8 +233,10 @@ _OPTION_SETTINGS: tuple[Setting, ...] = (
     Setting("json", bool, "print the summary as one JSON object", allowed="true, false", default=False,
             sweep=None, group="output"),
     Setting("out", str, "directory for results and the JSON provenance record (required by sweep)",
-            allowed="a new or empty directory", sweep="scalar", group="output"),
-    Setting("force", bool, "overwrite a non-empty --out", allowed="true, false", default=False, sweep=None,
+            allowed="a new or empty directory (or one fpe wrote, with --force); checked before any work",
+            sweep="scalar", group="output"),
+    Setting("force", bool, "reuse a non-empty --out: remove what earlier fpe commands wrote there, keep other files",
+            allowed="true, false", default=False, sweep=None,
             group="output"),
 )
 
