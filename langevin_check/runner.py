@@ -233,6 +233,21 @@ def _summarise(config: SimulationConfig, outcomes: list[ChunkOutcome], *, comput
     )
 
 
+def _stored_chunks(config: SimulationConfig, directory: str) -> dict[int, ChunkOutcome]:
+    """The chunks of ``config`` already saved in the checkpoint folder ``directory`` (created if missing)."""
+    if Path(directory).exists() and not Path(directory).is_dir():
+        raise ParameterError("checkpoint_dir", directory, "a directory (new or existing)",
+                             "it exists and is a file")
+    Path(directory).mkdir(parents=True, exist_ok=True)
+    fingerprint = config.fingerprint()
+    outcomes = {}
+    for index in range(config.n_chunks):
+        stored = load_chunk(directory, index, fingerprint)
+        if stored is not None:
+            outcomes[index] = stored
+    return outcomes
+
+
 def simulate_first_passage(
     params: Any,
     *,
@@ -329,19 +344,8 @@ def simulate_first_passage(
     workers = require_positive_int("workers", workers)
     backend = resolve_backend(backend, dynamics_supported=dynamics in COMPILED_DYNAMICS)
     start = time.perf_counter()
-    outcomes: dict[int, ChunkOutcome] = {}
-    directory = None
-    if checkpoint_dir is not None:
-        directory = str(checkpoint_dir)
-        if Path(directory).exists() and not Path(directory).is_dir():
-            raise ParameterError("checkpoint_dir", directory, "a directory (new or existing)",
-                                 "it exists and is a file")
-        Path(directory).mkdir(parents=True, exist_ok=True)
-        fingerprint = config.fingerprint()
-        for index in range(config.n_chunks):
-            stored = load_chunk(directory, index, fingerprint)
-            if stored is not None:
-                outcomes[index] = stored
+    directory = None if checkpoint_dir is None else str(checkpoint_dir)
+    outcomes = {} if directory is None else _stored_chunks(config, directory)
     missing = [i for i in range(config.n_chunks) if i not in outcomes]
     close = None
     if progress is None:
