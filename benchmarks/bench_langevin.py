@@ -57,7 +57,7 @@ def _cases(scale: float) -> list[Case]:
         Case("delayed-2d", "delayed", trap, wall, 1),
         Case("delayed-2d-noise", "delayed", trap.replace(d_trans=0.05), wall, 3),
         Case("delayed-3d", "delayed", trap.replace(rotation="3d"), wall, 3),
-        Case("small-delay", "small-delay", trap, wall, 1, compiled=False),
+        Case("linear", "linear", trap, wall, 1, compiled=False),
         Case("self-consistent", "self-consistent", trap, wall, 1, compiled=False),
         Case("coarse-grained", "coarse-grained", trap, wall, 2),
         Case("nudging-estimated", "nudging", nudging, {"orientation": "estimated", "dt": 0.01, "n": n // 2}, 1),

@@ -32,6 +32,7 @@ import numpy as np
 from fpe.models.parameters import OpticalTrapParameters
 
 from .config import steps_per_delay
+from .kernels import compiled
 from .line_target import LineTargetModel
 from .orientation import make_orientation
 
@@ -135,7 +136,6 @@ class DelayedTrap(LineTargetModel):
 
     def numba_kernel(self):
         """The compiled step loop bound to this working set (see :mod:`langevin_check.kernels`)."""
-        from .kernels import compiled
 
         kernel = compiled()["delayed"]
         sphere = self.rotation_rows == 3

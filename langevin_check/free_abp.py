@@ -25,7 +25,7 @@ from fpe.engine.results import Provenance, ResultBase
 from fpe.models.parameters import FreeABPParameters
 
 from .engine import BLOCK
-from .kernels import resolve_backend
+from .kernels import compiled, resolve_backend
 from .obstacles import reflect_into_free_space
 from .orientation import initial_orientations, make_orientation
 from .physics import free_abp_move
@@ -106,7 +106,6 @@ def _chunk_sums(params: FreeABPParameters, size: int, dt: float, steps: int, str
     x, y = np.zeros(size), np.zeros(size)
     sums = np.zeros((steps // stride + 1, 6))  # sum x, x^2, y, y^2, r^2, r^4
     if backend == "numba":
-        from .kernels import compiled
 
         kernel = compiled()["free-abp"]
         sphere = rows == 3

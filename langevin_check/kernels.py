@@ -28,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
+from fpe.engine.errors import ParameterError
 from fpe.models import kinematics
 
 from . import physics
@@ -68,7 +69,7 @@ _OK, _BLOW_UP, _NEGATIVE = 0, 1, 2
 def numba_available() -> bool:
     """True if numba can be imported."""
     try:
-        import numba  # noqa: F401  (probe only)
+        import numba  # noqa: F401  lazy: probe whether the optional extra is installed
     except ImportError:
         return False
     return True
@@ -77,7 +78,6 @@ def numba_available() -> bool:
 @contextmanager
 def use_backend(backend: str) -> Iterator[None]:
     """Within this context, ``backend="auto"`` means ``backend`` (for applications such as ``fpe mc --backend``)."""
-    from fpe.engine.errors import ParameterError
 
     if backend not in BACKENDS:
         raise ParameterError("backend", backend, f"one of {BACKENDS}")
@@ -96,7 +96,6 @@ def resolve_backend(backend: str, *, dynamics_supported: bool = True) -> str:
     :class:`~fpe.engine.errors.ParameterError` if numba is not installed, and a
     dynamics without a kernel (the Markov closures) then runs on numpy.
     """
-    from fpe.engine.errors import ParameterError
 
     if backend not in BACKENDS:
         raise ParameterError("backend", backend, f"one of {BACKENDS}", 'use "auto", "numpy" or "numba"')
@@ -377,7 +376,7 @@ def free_abp_kernel(x, y, o0, o1, o2, sphere, fast, kick, v0_dt, amplitude, nois
 @functools.cache
 def compiled() -> dict:
     """The njit-compiled kernels by name (imports numba; compiled on first call per process)."""
-    import numba
+    import numba  # lazy: optional extra, and compiling takes seconds: only when a compiled run starts
 
     # numba's on-disk cache checks only the file of the cached function, not the
     # formulas it inlines from physics.py and fpe.models.kinematics; skip the cache while either is newer

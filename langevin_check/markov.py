@@ -36,6 +36,7 @@ from fpe.models.closures import coarse_grained_diffusion, coarse_grained_drift, 
 from fpe.models.dynamics import optical_trap_sde
 from fpe.models.parameters import OpticalTrapParameters
 
+from .kernels import compiled
 from .line_target import LineTargetModel
 from .orientation import make_orientation
 from .physics import coarse_grained_move
@@ -140,7 +141,6 @@ class CoarseGrainedTrap(LineTargetModel):
 
     def numba_kernel(self):
         """The compiled step loop bound to this working set (see :mod:`langevin_check.kernels`)."""
-        from .kernels import compiled
 
         kernel = compiled()["coarse-grained"]
 

@@ -46,6 +46,7 @@ from fpe.models.parameters import PhotonNudgingParameters
 
 from .config import steps_per_delay
 from .first_passage import disk_crossings
+from .kernels import compiled
 from .orientation import make_orientation
 from .physics import free_abp_move, heading_angle, nudging_motility, outer_wall_radius
 
@@ -154,7 +155,6 @@ class NudgedParticles:
 
     def numba_kernel(self):
         """The compiled step loop bound to this working set (see :mod:`langevin_check.kernels`)."""
-        from .kernels import compiled
 
         kernel = compiled()["nudging"]
         p = self.params

@@ -15,6 +15,8 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from contextvars import ContextVar
 
+from tqdm import tqdm
+
 __all__ = ["open_bar", "progress_bars"]
 
 _SETTINGS: ContextVar[dict | None] = ContextVar("langevin_check_progress", default=None)
@@ -35,7 +37,6 @@ def open_bar(total: int, label: str) -> tuple[Callable[[int], None] | None, Call
     settings = _SETTINGS.get()
     if settings is None or total <= 0:
         return None, lambda: None
-    from tqdm import tqdm  # imported on demand: only interactive runs need it
 
     bar = tqdm(total=total, desc=label, unit="particle", delay=settings["delay"], file=sys.stderr,
                dynamic_ncols=True, leave=False)
