@@ -169,3 +169,20 @@ def test_nudging_cli_states_the_domain(capsys: pytest.CaptureFixture[str]) -> No
     assert main(["mfpt", "--model", "photon-nudging", "--L", "5", "--resolution", "coarse", "--outer-radius", "20",
                  "--no-extrapolate"]) == 0
     assert "outer circle" not in capsys.readouterr().out  # a bounded cell was asked for
+
+
+def test_nudging_results_carry_the_estimated_orientation_note():
+    """Photon nudging's FPE (true orientation) says how far the paper's estimated-orientation model was."""
+    from fpe.models.parameters import PhotonNudgingParameters
+    from fpe.models.photon_nudging import photon_nudging_arrival, photon_nudging_mfpt
+    from fpe.models.validity import NUDGING_MC, nudging_validity_note
+
+    params = PhotonNudgingParameters(alpha0_deg=30.0, L=5.0, outer_radius=40.0)
+    est, _, true, _ = NUDGING_MC[(30.0, 5.0)]
+    note = nudging_validity_note(params)
+    assert "true-orientation" in note and f"{est / true:.2f}" in note
+    assert photon_nudging_mfpt(params, resolution="coarse").validity == note
+    dist = photon_nudging_arrival(params, resolution="coarse", survival_tol=1e-3)
+    assert dist.diagnostics["validity"] == note
+    assert "outside the mapped range" in nudging_validity_note(params.replace(alpha0_deg=120.0))
+    assert "this run has f0 = 3" in nudging_validity_note(params.replace(f0=3.0))

@@ -48,6 +48,7 @@ from fpe.engine.results import ArrivalTimeDistribution
 from fpe.models.dynamics import photon_nudging_sde
 from fpe.models.parameters import PhotonNudgingParameters
 from fpe.models.solve import ModelMFPT, refined_mfpt, refuse_slow_forward_preset
+from fpe.models.validity import nudging_validity_note
 
 __all__ = [
     "NUDGING_RESOLUTIONS",
@@ -498,6 +499,7 @@ def photon_nudging_mfpt(params: PhotonNudgingParameters, *, coords: str = "rho,c
         moments=moments, method=method, paper_formula=float("nan"), closure="true-orientation",
         coords=coords, resolution=resolution if isinstance(resolution, str) else "custom", started=start,
         build_half_angles=half_angles)
+    result = replace(result, validity=nudging_validity_note(params))
     if domain is None:
         return result
     # ``start`` went to refined_mfpt, so the wall time already includes the domain's solves.
@@ -528,4 +530,5 @@ def photon_nudging_arrival(params: PhotonNudgingParameters, *, coords: str = "rh
     """Capture-time distribution of nudging with the true orientation (``geometry``: x, y, phi only)."""
     gen = photon_nudging_generator(params, coords=coords, resolution=resolution, geometry=geometry)
     refuse_slow_forward_preset(gen, resolution)
-    return arrival_time_distribution(gen, _start(coords, params), **options)
+    dist = arrival_time_distribution(gen, _start(coords, params), **options)
+    return replace(dist, diagnostics={**dist.diagnostics, "validity": nudging_validity_note(params)})

@@ -1,4 +1,4 @@
-"""Where the optical-trap closures are valid: their measured error against the delayed model.
+"""Where the Markov models are valid: their measured error against the delayed model.
 
 The data are the validity map of docs/validation.md: the delayed Monte Carlo of eq. ``bl``
 (``langevin_check.simulate_first_passage(dynamics="delayed")``, N = 1e4 per point, dt = 0.02,
@@ -13,6 +13,12 @@ Made by (from the repository root, ``OMP_NUM_THREADS=1``)::
 
 :func:`validity_note` turns them into the sentence every optical-trap MFPT / arrival result
 carries: the closure's error at the nearest map point, or "outside the mapped range".
+
+Photon nudging's FPE solves the true-orientation Markov model, while the paper's model steers
+by the delayed *estimate* of the orientation.  :data:`NUDGING_MC` holds the two Monte Carlo
+ensembles of Fig. ``6et`` (docs/figures.md: ``fpe figures --only 6et``, 1e3 particles per point,
+dt = 0.05, open plane, the paper's v0 = 0.1, f0 = 7, D_T = 0, tau_R = 65) and :func:`nudging_validity_note`
+states their ratio at the nearest point.
 """
 
 from __future__ import annotations
@@ -20,10 +26,10 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from fpe.models.parameters import OpticalTrapParameters
+from fpe.models.parameters import OpticalTrapParameters, PhotonNudgingParameters
 
-__all__ = ["MAP_BETAS", "MAP_DELAY_RATIOS", "MAP_MC", "MAP_RELATIVE_ERROR", "nearest_map_point",
-           "validity_note"]
+__all__ = ["MAP_BETAS", "MAP_DELAY_RATIOS", "MAP_MC", "MAP_RELATIVE_ERROR", "NUDGING_MC", "nearest_map_point",
+           "nudging_validity_note", "validity_note"]
 
 #: beta sigma of the map columns (beta delta v0 with delta = v0 = 1).
 MAP_BETAS = (2.5, 5.0, 10.0, 15.0, 20.0)
@@ -143,3 +149,56 @@ def validity_note(params: OpticalTrapParameters, closure: str) -> str:
         text += ("; measured at " + ", ".join(f"{k} = {_fmt(m)}" for k, m, _ in departures) + ", this run has "
                  + ", ".join(f"{k} = {_fmt(r)}" for k, _, r in departures))
     return text
+
+
+#: Photon nudging, Fig. 6et: (alpha0 in degrees, L in sigma) -> (estimated-orientation MC mean, its SE,
+#: true-orientation MC mean, its SE), capture times in delta.
+NUDGING_MC: dict[tuple[float, float], tuple[float, float, float, float]] = {
+    (15.0, 5.0): (3608, 144, 3484, 146), (15.0, 10.0): (4155, 159, 3680, 146),
+    (15.0, 20.0): (4598, 162, 4012, 151), (15.0, 30.0): (4856, 160, 4607, 150),
+    (30.0, 5.0): (1787, 76, 1666, 70), (30.0, 10.0): (1850, 73, 1913, 79),
+    (30.0, 20.0): (2183, 83, 1908, 65), (30.0, 30.0): (2438, 84, 2259, 82),
+    (45.0, 5.0): (1577, 59, 1508, 62), (45.0, 10.0): (1707, 67, 1459, 57),
+    (45.0, 20.0): (1858, 65, 1715, 62), (45.0, 30.0): (1989, 63, 1958, 67),
+}
+#: The fixed settings of the nudging ensembles.
+NUDGING_SETTINGS = {"v0": 0.1, "f0": 7.0, "tau_r": 65.0, "d_trans": 0.0, "delay": 1.0}
+
+
+def _nearest_nudging_point(params: PhotonNudgingParameters) -> tuple[float, float] | None:
+    """The (alpha0, L) point of :data:`NUDGING_MC` nearest in log space, or None beyond NEAREST_FACTOR."""
+    def distance(point: tuple[float, float]) -> float:
+        return abs(math.log(params.alpha0_deg / point[0])) + abs(math.log(params.L / point[1]))
+
+    point = min(NUDGING_MC, key=distance)
+    near = (max(params.alpha0_deg / point[0], point[0] / params.alpha0_deg) <= NEAREST_FACTOR
+            and max(params.L / point[1], point[1] / params.L) <= NEAREST_FACTOR)
+    return point if near else None
+
+
+def nudging_validity_note(params: PhotonNudgingParameters) -> str:
+    """One sentence on the true-orientation model against the paper's estimated-orientation model.
+
+    The ratio of the two Monte Carlo means (estimated / true) at the nearest Fig. ``6et`` point,
+    with its standard error, or "outside the mapped range".
+    """
+    point = _nearest_nudging_point(params)
+    ratios = [est / true for est, _, true, _ in NUDGING_MC.values()]
+    span = f"{min(ratios):.2f}-{max(ratios):.2f} over the map, mean {sum(ratios) / len(ratios):.2f}"
+    if point is None:
+        return ("validity: outside the mapped range (alpha0 = 15-45 degrees, L = 5-30 sigma): this FPE solves "
+                "the true-orientation model; the Monte Carlo capture-time ratio of the paper's "
+                f"estimated-orientation model to it was {span}")
+    est, est_se, true, true_se = NUDGING_MC[point]
+    ratio = est / true
+    se = ratio * math.hypot(est_se / est, true_se / true)
+    text = (f"validity: this FPE solves the true-orientation model; at the nearest measured point (alpha0 = "
+            f"{point[0]:g} degrees, L = {point[1]:g}) the Monte Carlo capture-time ratio of the paper's "
+            f"estimated-orientation model to it was {ratio:.2f} +- {se:.2f} ({span})")
+    departures = [(k, m, getattr(params, k)) for k, m in NUDGING_SETTINGS.items()
+                  if not math.isclose(float(getattr(params, k)), m, rel_tol=1e-9, abs_tol=1e-12)]
+    if departures:
+        text += ("; measured at " + ", ".join(f"{k} = {_fmt(m)}" for k, m, _ in departures) + ", this run has "
+                 + ", ".join(f"{k} = {_fmt(r)}" for k, _, r in departures))
+    return text
+
