@@ -151,15 +151,15 @@ def _run_chunks(config: SimulationConfig, indices: list[int], *, workers: int,
         # Ctrl-C reaches every worker of the terminal's process group: they leave it to this driver.
         executor = ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=ignore_sigint)
     manager = queue = None
-    if progress is not None and isinstance(executor, ProcessPoolExecutor):
-        # Worker processes report through a manager queue; threads share the caller's memory
-        # (and a manager process would need a __main__ guard in the user's script).
-        with workers_ignore_sigint():
-            manager = context.Manager()
-        queue = manager.Queue()
-    elif progress is not None:
-        queue = SimpleQueue()
-    try:
+    try:  # from the manager's start on, so that a SIGTERM during start-up stops the workers too
+        if progress is not None and isinstance(executor, ProcessPoolExecutor):
+            # Worker processes report through a manager queue; threads share the caller's memory
+            # (and a manager process would need a __main__ guard in the user's script).
+            with workers_ignore_sigint():
+                manager = context.Manager()
+            queue = manager.Queue()
+        elif progress is not None:
+            queue = SimpleQueue()
         with workers_ignore_sigint():  # the workers start here; Ctrl-C is the driver's
             futures = [executor.submit(compute_group, config, group, checkpoint_dir, backend, queue)
                        for group in groups]

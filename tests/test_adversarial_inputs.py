@@ -167,7 +167,7 @@ ROWS = [
     (["sweep", "--config", "sweep_ok.toml", "--out", "sw_tcp", "--scheduler", "tcp://127.0.0.1:1"], 2,
      ["--scheduler", "tcp://127.0.0.1:1"]),
     (["sweep", "--config", "sweep_ok.toml", "--out", ""], 2, ["--out"]),
-    # --- defaults and silent answers (issue items of the other command-line fixes)
+    # --- defaults and silent answers
     (["mfpt", *FAST, "--json"], 0, ['"closure": "self-consistent"', '"validity"']),
     (["mfpt", "--tau-r", "1e-6", *FAST], 2, ["--tau-r"]),
     (["steady"], 0, ["stationary <y^2>", "error estimate 0."]),  # the default channel is confined

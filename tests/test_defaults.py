@@ -4,6 +4,8 @@ and the validity note of every optical-trap result."""
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
@@ -105,7 +107,10 @@ def test_channel_piled_up_at_the_walls_is_refused() -> None:
 
 def test_default_steady_is_a_confined_channel(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["steady", "--resolution", "coarse", "--json"]) == 0
-    assert "not confined" not in capsys.readouterr().out
+    summary = json.loads(capsys.readouterr().out)
+    # Confined: no mass at the y-walls, and <y^2> far below the domain's (a flat density on +-Y has Y^2 / 3).
+    assert summary["wall_mass"] < 1e-12
+    assert summary["mean_y2"] < 0.1 * summary["grid"]["axes"][0]["upper"] ** 2 / 3
 
 
 # ----------------------------------------------------------------------------- grids that resolve the problem

@@ -343,3 +343,42 @@ def test_cli_mc_at_beta_zero_ends(capsys):
     record = json.loads(capsys.readouterr().out)
     assert record["x_min"] == -100.0 and record["params"]["x_min"] == -100.0
     assert record["censored"] == 0 and math.isfinite(record["mfpt"])
+
+
+def test_models_equal_the_papers_equations_written_out_by_hand():
+    """An independent check of the one definition: the FPE coefficients against the equations written out here.
+
+    Linear closure (paper eq. fl, with the intensity clipped at 0 in the y-equation as in eq. bl):
+    dx = v0 e_x (1 + beta delta v0 e_x - eta0 delta) dt + ..., I = 1 + beta delta v0 e_x,
+    dy = max(I, 0) (v0 e_y - eta0 y) dt.  Photon nudging (true orientation, eq. alpa):
+    v = v0 (1 + f0 (alpha0 - alpha) / alpha0) for alpha < alpha0, else v0; dr = v e dt.
+    """
+    rng = np.random.default_rng(3)
+    x, y, phi = rng.uniform(-50, 50, 200), rng.uniform(-20, 20, 200), rng.uniform(0, 2 * np.pi, 200)
+    p = OpticalTrapParameters(beta=10.0, L=100.0)
+    model = optical_trap_model(p, closure="linear", coords="x,y,phi")
+    e_x, e_y = np.cos(phi), np.sin(phi)
+    a_x, a_y, a_phi = (np.broadcast_to(np.asarray(v, float), x.shape) for v in model.drift(x, y, phi))
+    intensity = 1.0 + p.beta * p.delay * p.v0 * e_x
+    np.testing.assert_allclose(a_x, p.v0 * e_x * (1.0 + p.beta * p.delay * p.v0 * e_x - p.eta0 * p.delay),
+                               rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(a_y, np.maximum(intensity, 0.0) * (p.v0 * e_y - p.eta0 * y), rtol=1e-12, atol=1e-12)
+    assert np.all(a_phi == 0.0)
+    assert model.diffusion(x, y, phi)[(2, 2)] == pytest.approx(1.0 / p.tau_r)
+
+    q = PhotonNudgingParameters(alpha0_deg=30.0, L=20.0)
+    nudge = photon_nudging_model(q, coords="x,y,phi")
+    b_x, b_y, _ = (np.broadcast_to(np.asarray(v, float), x.shape) for v in nudge.drift(x, y, phi))
+    to_target = np.stack([q.L - x, -y])
+    cos_alpha = (e_x * to_target[0] + e_y * to_target[1]) / np.hypot(*to_target)
+    alpha = np.arccos(np.clip(cos_alpha, -1.0, 1.0))
+    alpha0 = np.radians(q.alpha0_deg)
+    speed = np.where(alpha < alpha0, q.v0 * (1.0 + q.f0 * (alpha0 - alpha) / alpha0), q.v0)
+    np.testing.assert_allclose(b_x, speed * e_x, rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(b_y, speed * e_y, rtol=1e-10, atol=1e-12)
+
+
+def test_reduction_on_the_sphere_keeps_only_exact_axes():
+    sde = optical_trap_sde(OpticalTrapParameters(rotation="3d"), "linear")
+    with pytest.raises(ParameterError, match="coords"):
+        sde.reduced("x,y,u")

@@ -9,6 +9,7 @@ import pytest
 
 from fpe.app.figures import FIGURES, Context, build_figure, run_figures
 from fpe.models.parameters import OpticalTrapParameters, PhotonNudgingParameters
+from langevin_check import NO_WALL
 
 TINY = {
     "et": {"betas": [0.0, 20.0], "L": 100.0, "t_max": 150.0},
@@ -152,7 +153,7 @@ def test_run_figures_writes_pdf_png_caption_and_resumes(tmp_path):
     assert any((tmp_path / "checkpoints" / "trajectories").rglob("chunk_*.npz"))
     ctx = _ctx(tmp_path)
     again = ctx.monte_carlo("trajectories", OpticalTrapParameters(beta=20.0, L=100.0), dynamics="delayed", n=1,
-                            dt=0.05, seed=8, t_max=150.0, record=1, stride=20)
+                            dt=0.05, seed=8, t_max=150.0, record=1, stride=20, x_min=NO_WALL)
     assert again.chunks_loaded == again.n_chunks  # the rerun loads the checkpoint
 
 

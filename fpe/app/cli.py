@@ -272,13 +272,15 @@ def _cmd_mfpt(args: argparse.Namespace) -> int:
     if domain_error is not None and domain_error == domain_error:  # None/NaN: a bounded domain was asked for
         r_out = _num(summary["params"].get("outer_radius_used"))
         table += f"\nouter circle at R_out = {r_out}; open-plane error estimate {_num(domain_error, '.2g')}"
-        if domain_error > 1e-3 * abs(summary["mfpt"]):  # (x, y, phi) keeps its circle at 2L + 10 R_c
+        mean = summary["mfpt"]  # None (JSON null) when the solve failed: _finish then exits 3
+        if mean is not None and domain_error > 1e-3 * abs(mean):  # (x, y, phi) keeps its circle at 2L + 10 R_c
             print(f"fpe {args.command}: warning: the reflecting circle at R_out = {r_out} moves the mean by about "
                   f"{_num(domain_error, '.2g')} from the open plane (measured on rho,chi); use the default coords "
                   "rho,chi for the open plane", file=sys.stderr)
     table += _validity_line(args.command, summary.get("validity"))
     if len(splitting) > 1:
-        table += "\nsplitting (capture) probabilities: " + ", ".join(f"{k} {v:.4g}" for k, v in splitting.items())
+        shares = ", ".join(f"{k} {_num(v, '.4g')}" for k, v in splitting.items())
+        table += f"\nsplitting (capture) probabilities: {shares}"
     return _finish(args, settings, summary, start, write, table)
 
 
@@ -498,6 +500,9 @@ def _cmd_demo(args: argparse.Namespace) -> int:
             print(f"{row['method']:<18}{row['mfpt']:>12.6g}  {100 * row['rel_dev_from_delayed_mc']:>+13.1f}%  "
                   f"{'-' if ks != ks else format(ks, '.3f'):>11}")
         print(f"results written to {args.out}/")
+    if not summary["success"]:
+        print(f"fpe demo: {summary['message']}", file=sys.stderr)
+        return EXIT_NUMERICAL
     return EXIT_OK
 
 

@@ -90,11 +90,15 @@ def run_demo(*, beta: float = 10.0, L: float = 1000.0, n: int = 2000, dt: float 
     rows: list[list[Any]] = [["delayed", "Monte Carlo", mc.mfpt, float(np.std(mc.times)), mc.sem, 0.0, 0.0, 0.0,
                               float("nan")]]
     distributions = {}
+    # A failed solve or Monte Carlo still gets its row (NaN-safe), and the demo then reports it and exits 3.
+    failures = [] if mc.success else [f"delayed Monte Carlo: {mc.message}"]
     for closure in CLOSURES:
         say(f"  FPE closure {closure} ...", flush=True)
         mfpt = optical_trap_mfpt(params, closure=closure)
         dist = optical_trap_arrival(params, closure=closure)
         distributions[closure] = dist
+        failures += [f"{closure} {what}: {r.message}" for what, r in (("mfpt", mfpt), ("arrival", dist))
+                     if not r.success]
         cmp = compare_with_distribution(mc, dist)
         dev = mfpt.mfpt / mc.mfpt - 1.0
         # 95 % interval of the relative deviation from the MC standard error (delta method).
@@ -117,6 +121,8 @@ def run_demo(*, beta: float = 10.0, L: float = 1000.0, n: int = 2000, dt: float 
         "params": params.to_dict(), "n": n, "dt": dt, "seed": seed,
         "methods": [dict(zip(header.split(","), row, strict=True)) for row in rows],
         "files": sorted(str(p.name) for p in directory.iterdir()), "wall_s": wall, "version": __version__,
+        "status": 1 if failures else 0, "success": not failures,
+        "message": "; ".join(failures) if failures else "every solve and the Monte Carlo succeeded",
     }
     atomic_write_json(directory / "summary.json", summary)
     atomic_write_json(directory / "provenance.json",

@@ -157,16 +157,17 @@ def _iter_pool(tasks: list[dict[str, Any]], workers: int) -> Iterator[dict[str, 
     os.environ.update(dict.fromkeys(BLAS_ENV, "1"))  # inherited by the spawned workers before numpy loads
     pool = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
                                initializer=_init_pool_worker)
+    # One try from the first submit on: a SIGTERM while the workers start must stop them too.
     try:
-        with workers_ignore_sigint():  # the workers start here; Ctrl-C is the driver's
-            futures = [pool.submit(run_point, task) for task in tasks]
-    finally:
-        for name, value in saved.items():
-            if value is None:
-                os.environ.pop(name, None)
-            else:
-                os.environ[name] = value
-    try:
+        try:
+            with workers_ignore_sigint():  # the workers start here; Ctrl-C is the driver's
+                futures = [pool.submit(run_point, task) for task in tasks]
+        finally:
+            for name, value in saved.items():
+                if value is None:
+                    os.environ.pop(name, None)
+                else:
+                    os.environ[name] = value
         for future in as_completed(futures):
             yield future.result()
     except BaseException:

@@ -199,7 +199,8 @@ class ParticleSDE:
         lifted from the reduced one (see module docstring).
         """
         names = tuple(coords.split(","))
-        allowed = ("x", "y", "u") if self.rotation == "3d" else self.state
+        # On the sphere the y-row needs e_y, which (x, u) does not determine: only (x, u) is exact.
+        allowed = ("x", "u") if self.rotation == "3d" else self.state
         if len(set(names)) != len(names) or not set(names) <= set(allowed):
             raise ParameterError("coords", coords, f"distinct axes among {allowed} for {self.name}")
         index = [self.state.index("ex" if c == "u" else c) for c in names]

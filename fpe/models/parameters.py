@@ -212,9 +212,11 @@ class PhotonNudgingParameters:
         _common_checks(self)
         require_choice("outer_boundary", self.outer_boundary, ("reflecting", "absorbing"))
         require_nonnegative("f0", self.f0, hint="motility boost factor")
-        alpha = require_real("alpha0_deg", self.alpha0_deg)
+        # Named by its settings key (the CLI flag --alpha0, the TOML key alpha0), in degrees.
+        alpha = require_real("alpha0", self.alpha0_deg)
         if not 0.0 < alpha <= 180.0:
-            raise ParameterError("alpha0_deg", self.alpha0_deg, "in (0, 180] degrees")
+            raise ParameterError("alpha0", self.alpha0_deg, "in (0, 180] degrees",
+                                 "the cut-off angle is in degrees (the field is alpha0_deg)")
         require_positive("delay", self.delay)
         require_positive("capture_radius", self.capture_radius)
         if require_positive("L", self.L) <= self.capture_radius:

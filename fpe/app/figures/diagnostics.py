@@ -25,6 +25,7 @@ from fpe.models.formulas import coarse_grained_channel_width_y2, exact_channel_w
 from fpe.models.parameters import OpticalTrapParameters, PhotonNudgingParameters
 from fpe.models.photon_nudging import photon_nudging_mfpt
 from fpe.models.solve import optical_trap_arrival, optical_trap_channel, optical_trap_mfpt
+from langevin_check import NO_WALL
 
 __all__ = ["CLOSURE_COLORS", "make_arrival_densities", "make_channel_width", "make_grid_convergence",
            "make_validity_map"]
@@ -52,7 +53,8 @@ def make_arrival_densities(ctx: Context) -> FigureResult:
     parts = []
     for row, beta in enumerate(s["betas"]):
         params = OpticalTrapParameters(beta=beta, L=s["L"])
-        mc = ctx.monte_carlo("arrival_densities", params, dynamics="delayed", n=s["n"], dt=s["dt"], seed=s["seed"])
+        mc = ctx.monte_carlo("arrival_densities", params, dynamics="delayed", n=s["n"], dt=s["dt"], seed=s["seed"],
+                             x_min=NO_WALL)
         ax1, ax2 = axes[row]
         t_lo, t_hi = float(np.min(mc.times)) * 0.8, float(np.max(mc.times)) * 1.1
         artists["mc_hist"][beta] = plot_mc_histogram(ax1, mc.times, bins=np.geomspace(t_lo, t_hi, s["bins"]),

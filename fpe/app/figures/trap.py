@@ -18,6 +18,7 @@ from fpe.app.plotting import (
 )
 from fpe.models.parameters import OpticalTrapParameters
 from fpe.models.solve import optical_trap_mfpt, paper_formula_for
+from langevin_check import NO_WALL
 
 __all__ = ["BETA_COLORS", "make_2et", "make_3d", "make_3et", "make_et", "mfpt_vs_distance", "trap_trajectories"]
 
@@ -43,7 +44,7 @@ def trap_trajectories(ctx: Context, s: dict[str, Any]) -> dict[float, dict[str, 
     for k, beta in enumerate(s["betas"]):
         params = OpticalTrapParameters(beta=beta, L=s["L"])
         mc = ctx.monte_carlo("trajectories", params, dynamics="delayed", n=1, dt=s["dt"], seed=s["seed"] + k,
-                             t_max=s["t_max"], record=1, stride=s["stride"])
+                             t_max=s["t_max"], record=1, stride=s["stride"], x_min=NO_WALL)
         tr = mc.trajectories
         keep = np.isfinite(tr.x[:, 0])
         arrival = float(mc.times[0]) if mc.arrived else float("nan")
@@ -134,7 +135,7 @@ def mfpt_vs_distance(ctx: Context, name: str, s: dict[str, Any], rotation: str) 
         rows = []
         for L in s["L_mc"]:
             params = OpticalTrapParameters(beta=beta, L=L, rotation=rotation)
-            mc = ctx.monte_carlo(name, params, dynamics="delayed", n=s["n"], dt=s["dt"], seed=s["seed"])
+            mc = ctx.monte_carlo(name, params, dynamics="delayed", n=s["n"], dt=s["dt"], seed=s["seed"], x_min=NO_WALL)
             rows.append((mc.mfpt, mc.sem, mc.clipped_fraction))
         data["mc"][beta] = {"mfpt": [r[0] for r in rows], "sem": [r[1] for r in rows],
                             "clipped_fraction": [r[2] for r in rows]}
