@@ -71,6 +71,7 @@ def _all_results() -> dict[str, ResultBase]:
         "GeometryMonteCarlo": simulate_geometry(nudging, Geometry(obstacles=(Disk(2.0, 1.5, 0.5),)), n=40,
                                                 dt=0.1, seed=1),
         "FreeABPMoments": simulate_free_abp(FreeABPParameters(), n=20, dt=0.05, t_max=1.0, seed=1, stride=5),
+        "ForwardSolution": fpe.propagate(gen, {"x": 0.0}, snapshots=(0.5,)),
     }
 
 
@@ -104,7 +105,7 @@ def _same(a, b, where="result"):
 
 
 EXPECTED = ("MFPTResult", "ArrivalTimeDistribution", "FiniteDifferenceMFPT", "ModelMFPT", "ChannelStatistics",
-            "MonteCarloResult", "GeometryMonteCarlo", "FreeABPMoments")
+            "MonteCarloResult", "GeometryMonteCarlo", "FreeABPMoments", "ForwardSolution")
 
 
 def test_every_result_type_is_covered(results):
@@ -126,7 +127,7 @@ def test_result_protocol(results, name, tmp_path):
     # one name for the wall time, and for the mean where a result has one
     assert isinstance(result.wall_s, float)
     assert not hasattr(result, "wall_seconds")
-    if name not in ("ChannelStatistics", "FreeABPMoments"):
+    if name not in ("ChannelStatistics", "FreeABPMoments", "ForwardSolution"):
         assert isinstance(result.mfpt, float)
     summary = result.summary()
     text = json.dumps(summary, allow_nan=False)  # strict JSON: no NaN/inf

@@ -49,7 +49,7 @@ from fpe.engine.errors import (
 )
 from fpe.engine.kinetic_solver import kinetic_layout
 from fpe.engine.linalg import single_threaded_blas
-from fpe.engine.results import ArrivalTimeDistribution, make_provenance
+from fpe.engine.results import ArrivalTimeDistribution, Provenance, ResultBase, make_provenance
 from fpe.engine.steppers import (
     BDF2,
     ExplicitEuler,
@@ -73,8 +73,8 @@ _GL_W = np.array([5.0, 8.0, 5.0]) / 18.0
 
 
 @dataclass(frozen=True)
-class ForwardSolution:
-    """Raw output of :func:`propagate` on the accepted step grid.
+class ForwardSolution(ResultBase):
+    """Raw output of :func:`propagate` on the accepted step grid (a :class:`~fpe.engine.results.Result`).
 
     Attributes
     ----------
@@ -102,6 +102,8 @@ class ForwardSolution:
         Why the run stopped.
     diagnostics : dict
         Steps, rejections, factorisations, timings.
+    provenance : Provenance
+        Generator (grid, scheme, parameters) and integrator of the run.
     """
 
     t: FloatArray
@@ -116,6 +118,12 @@ class ForwardSolution:
     status: int
     message: str
     diagnostics: dict[str, Any] = field(default_factory=dict)
+    provenance: Provenance | None = None
+
+    @property
+    def wall_s(self) -> float:
+        """Wall time of the run (s)."""
+        return float(self.diagnostics.get("wall_seconds", float("nan")))
 
 
 class _Recorder:
@@ -187,6 +195,7 @@ class _Recorder:
             absorbed={k: a[:, i] for i, k in enumerate(self.labels)},
             snapshots=self.snapshots, final_state=p, mass_balance=self.mass_balance,
             min_probability=self.min_p, status=status, message=message, diagnostics=diagnostics,
+            provenance=make_provenance(self.gen, {"forward": diagnostics.get("method")}),
         )
 
 
