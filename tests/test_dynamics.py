@@ -382,3 +382,15 @@ def test_reduction_on_the_sphere_keeps_only_exact_axes():
     sde = optical_trap_sde(OpticalTrapParameters(rotation="3d"), "linear")
     with pytest.raises(ParameterError, match="coords"):
         sde.reduced("x,y,u")
+
+
+def test_cli_mc_without_the_wall(capsys):
+    """--no-wall runs the paper's set-up (no wall at all); it cannot be combined with a wall position."""
+    argv = ["mc", "--beta", "10", "--L", "10", "--n", "50", "--dt", "0.05", "--seed", "2", "--backend", "numpy",
+            "--quiet", "--json"]
+    assert main([*argv, "--no-wall"]) == 0
+    assert json.loads(capsys.readouterr().out)["x_min"] is None
+    assert main(argv) == 0
+    assert json.loads(capsys.readouterr().out)["x_min"] == -100.0
+    assert main([*argv, "--no-wall", "--x-min", "-50"]) == 2
+    assert "wall" in capsys.readouterr().err

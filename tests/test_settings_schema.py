@@ -112,7 +112,7 @@ EXAMPLES = {
     "x_min": -40.0, "f0": 5.0, "alpha0": 45.0, "capture_radius": 1.5, "outer_radius": 30.0,
     "outer_boundary": "absorbing", "extrapolate": False, "plane_transport": "faces", "survival_tol": 1e-5,
     "forward": "split", "t_max": 500.0, "dynamics": "self-consistent", "orientation": "true", "clip": "raise",
-    "n": 123, "dt": 0.05,
+    "n": 123, "dt": 0.05, "reflecting_wall": False,
 }
 #: Options of one run (not of the physics): the CLI may add them (workers), the sweep sets its own.
 RUN_KEYS = {"workers", "seed", "quiet", "json", "out", "force", "backend", "checkpoint", "config"}

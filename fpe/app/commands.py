@@ -20,7 +20,7 @@ from fpe.engine.errors import ParameterError
 from fpe.models.analytic import abp_mean_position
 from fpe.models.photon_nudging import photon_nudging_arrival, photon_nudging_mfpt
 from fpe.models.solve import optical_trap_arrival, optical_trap_channel, optical_trap_mfpt
-from langevin_check import simulate_first_passage, simulate_free_abp
+from langevin_check import NO_WALL, simulate_first_passage, simulate_free_abp
 from langevin_check.config import make_config
 
 __all__ = ["check_point", "run_monte_carlo", "solve_arrival", "solve_mfpt", "solve_steady"]
@@ -129,6 +129,11 @@ def _monte_carlo_call(settings: Mapping[str, Any]) -> tuple[str, Any, dict[str, 
     if dynamics == "coarse-grained" and settings.get("phi0") is not None:
         raise ParameterError("phi0", settings["phi0"], "not set with --dynamics coarse-grained",
                              "the coarse-grained dynamics has no orientation (x only)")
+    if settings.get("reflecting_wall") is False:
+        if settings.get("x_min") is not None:
+            raise ParameterError("reflecting_wall", False, "not together with x_min",
+                                 "--no-wall runs without the wall; --x-min moves it")
+        return dynamics, params, {**common, "x_min": NO_WALL}
     return dynamics, params, {**common, "x_min": settings.get("x_min")}
 
 

@@ -201,6 +201,9 @@ _OPTION_SETTINGS: tuple[Setting, ...] = (
     Setting("orientation", str, "nudging heading: estimated (the delayed model) or true", default="estimated",
             allowed="estimated, true", commands=("mc", "sweep"), models=("photon-nudging",),
             choices=("estimated", "true"), group="mc"),
+    Setting("reflecting_wall", bool, "run the trap's Monte Carlo without the reflecting wall at x_min (as the paper's "
+            "simulations; the FPE always has its wall)", allowed="true, false", default=True,
+            commands=("mc", "sweep"), models=("optical-trap",), group="mc", flag="--no-wall"),
     Setting("clip", str, "negative intensity: clip at 0 or raise", allowed="zero, raise", default="zero",
             commands=("mc", "validate", "sweep"), choices=("zero", "raise"), group="mc"),
     Setting("n", int, "number of particles (per ensemble)", allowed=">= 1",
