@@ -35,6 +35,7 @@ __all__ = [
     "CLIP_POLICIES",
     "DEFAULT_CHUNK_SIZE",
     "DYNAMICS",
+    "MAX_PARTICLES",
     "NO_WALL",
     "NUDGING_ORIENTATIONS",
     "SimulationConfig",
@@ -52,6 +53,9 @@ CLIP_POLICIES = ("zero", "raise")
 NUDGING_ORIENTATIONS = ("estimated", "true")
 #: Closure law of :mod:`fpe.models.closures` behind each Markov closure dynamics (the same name).
 CLOSURE_OF_DYNAMICS = {"linear": "linear", "self-consistent": "self-consistent"}
+#: Largest ensemble of one run (its arrival times, 8 bytes each, are held in memory).
+MAX_PARTICLES = 10**9
+
 #: ``x_min=NO_WALL`` runs the trap dynamics without a wall (the default is the model's ``params.x_min``).
 NO_WALL = -math.inf
 
@@ -280,6 +284,9 @@ def make_config(
                                  "set by params.rotation")
     require_choice("clip", clip, CLIP_POLICIES)
     n = require_positive_int("n", n)
+    if n > MAX_PARTICLES:
+        raise ParameterError("n", n, f"<= {MAX_PARTICLES:.0e} particles per run",
+                             "the arrival times alone take 8 bytes per particle; run several seeds and pool them")
     dt = require_positive("dt", dt, hint="the time step, in delta")
     seed = _require_seed(seed)
     if t_max is not None:

@@ -50,6 +50,8 @@ _MAX_GROUP_SLOTS = 16384
 _CHECKPOINT_GROUPS = 8
 #: Dynamics with a compiled kernel (langevin_check.kernels); the others run on numpy.
 COMPILED_DYNAMICS = ("delayed", "coarse-grained", "nudging")
+#: Refuse more worker processes than this many per usable core.
+MAX_WORKERS_PER_CORE = 4
 
 
 def default_workers() -> int:
@@ -342,6 +344,10 @@ def simulate_first_passage(
                          dt=dt, seed=seed, t_max=t_max, x_min=x_min, chunk_size=chunk_size,
                          slots=slots, phi0=phi0, record=record, stride=stride)
     workers = require_positive_int("workers", workers)
+    if workers > MAX_WORKERS_PER_CORE * default_workers():
+        raise ParameterError("workers", workers, f"<= {MAX_WORKERS_PER_CORE} x the {default_workers()} usable cores",
+                             "more processes than cores only add start-up and memory; the results do not "
+                             "depend on the worker count")
     backend = resolve_backend(backend, dynamics_supported=dynamics in COMPILED_DYNAMICS)
     start = time.perf_counter()
     directory = None if checkpoint_dir is None else str(checkpoint_dir)

@@ -96,6 +96,8 @@ ROWS = [
     (["mfpt", "--resolution", "ultra"], 2, ["invalid choice"]),
     (["mfpt", "--bogus", "1"], 2, ["unrecognized"]),
     (["mc", "--n", "1.5"], 2, ["invalid int"]),
+    (["mc", "--n", "10000000000", "--L", "20"], 2, ["n=", "particles per run"]),
+    (["mc", "--workers", "100000", "--L", "20", "--n", "10"], 2, ["workers=", "usable cores"]),
     (["sweep", "--kind", "nope"], 2, ["invalid choice"]),
     (["--version"], 0, ["fpe-arrival"]),
     (["info"], 0, ["exit codes", "130", "143", "optical-trap defaults"]),
