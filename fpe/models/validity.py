@@ -102,24 +102,32 @@ def nearest_map_point(params: OpticalTrapParameters) -> tuple[float, float] | No
     None if beta delta v0 or delta/tau_R is farther than NEAREST_FACTOR from every map point
     (or beta = 0).
     """
-    feedback, ratio = params.beta * params.delay * params.v0, params.delay / params.tau_r
-    if feedback <= 0.0 or not math.isfinite(feedback) or not math.isfinite(ratio) or ratio <= 0.0:
-        return None
-    beta = min(MAP_BETAS, key=lambda b: abs(math.log(feedback / b)))
-    row = min(MAP_DELAY_RATIOS, key=lambda r: abs(math.log(ratio / r)))
-    limit = math.log(NEAREST_FACTOR)
-    if abs(math.log(feedback / beta)) > limit or abs(math.log(ratio / row)) > limit:
+    beta = _nearest_level(params.beta * params.delay * params.v0, MAP_BETAS)
+    row = _nearest_level(params.delay / params.tau_r, MAP_DELAY_RATIOS)
+    if beta is None or row is None:
         return None
     return (round(1.0 / row, 6), beta)
+
+
+def _nearest_level(value: float, levels: tuple[float, ...]) -> float | None:
+    """The level nearest to ``value`` in log space, or None beyond NEAREST_FACTOR (or value <= 0)."""
+    if not (math.isfinite(value) and value > 0.0):
+        return None
+    level = min(levels, key=lambda v: abs(math.log(value / v)))
+    return level if abs(math.log(value / level)) <= math.log(NEAREST_FACTOR) else None
 
 
 def _fmt(value: Any) -> str:
     return f"{value:g}" if isinstance(value, (int, float)) else str(value)
 
 
-def _departures(params: OpticalTrapParameters) -> list[tuple[str, Any, Any]]:
-    """(name, map value, this run's value) of each fixed map setting that ``params`` changes."""
-    return [(k, v, getattr(params, k)) for k, v in MAP_SETTINGS.items() if getattr(params, k) != v]
+def _departure_text(params: Any, settings: dict[str, Any]) -> str:
+    """"; measured at k = map value, ..., this run has k = value, ..." for the fixed settings ``params`` changes."""
+    changed = [(k, v, getattr(params, k)) for k, v in settings.items() if getattr(params, k) != v]
+    if not changed:
+        return ""
+    return ("; measured at " + ", ".join(f"{k} = {_fmt(m)}" for k, m, _ in changed) + ", this run has "
+            + ", ".join(f"{k} = {_fmt(r)}" for k, _, r in changed))
 
 
 def validity_note(params: OpticalTrapParameters, closure: str) -> str:
@@ -144,11 +152,7 @@ def validity_note(params: OpticalTrapParameters, closure: str) -> str:
     text = (f"validity: at the nearest validity-map point (beta delta v0 = {beta:g}, delta/tau_R = 1/{tau:g}) "
             f"closure {closure!r} was {100 * errors[point]:+.1f} % off the delayed model "
             f"(MC SE {100 * sem / mean:.1f} %)")
-    departures = _departures(params)
-    if departures:
-        text += ("; measured at " + ", ".join(f"{k} = {_fmt(m)}" for k, m, _ in departures) + ", this run has "
-                 + ", ".join(f"{k} = {_fmt(r)}" for k, _, r in departures))
-    return text
+    return text + _departure_text(params, MAP_SETTINGS)
 
 
 #: Photon nudging, Fig. 6et: (alpha0 in degrees, L in sigma) -> (estimated-orientation MC mean, its SE,
@@ -165,15 +169,16 @@ NUDGING_MC: dict[tuple[float, float], tuple[float, float, float, float]] = {
 NUDGING_SETTINGS = {"v0": 0.1, "f0": 7.0, "tau_r": 65.0, "d_trans": 0.0, "delay": 1.0}
 
 
+#: The alpha0 (degrees) and L (sigma) levels of :data:`NUDGING_MC` (a full product grid).
+NUDGING_ALPHAS = (15.0, 30.0, 45.0)
+NUDGING_DISTANCES = (5.0, 10.0, 20.0, 30.0)
+
+
 def _nearest_nudging_point(params: PhotonNudgingParameters) -> tuple[float, float] | None:
     """The (alpha0, L) point of :data:`NUDGING_MC` nearest in log space, or None beyond NEAREST_FACTOR."""
-    def distance(point: tuple[float, float]) -> float:
-        return abs(math.log(params.alpha0_deg / point[0])) + abs(math.log(params.L / point[1]))
-
-    point = min(NUDGING_MC, key=distance)
-    near = (max(params.alpha0_deg / point[0], point[0] / params.alpha0_deg) <= NEAREST_FACTOR
-            and max(params.L / point[1], point[1] / params.L) <= NEAREST_FACTOR)
-    return point if near else None
+    alpha = _nearest_level(params.alpha0_deg, NUDGING_ALPHAS)
+    distance = _nearest_level(params.L, NUDGING_DISTANCES)
+    return None if alpha is None or distance is None else (alpha, distance)
 
 
 def nudging_validity_note(params: PhotonNudgingParameters) -> str:
@@ -195,10 +200,5 @@ def nudging_validity_note(params: PhotonNudgingParameters) -> str:
     text = (f"validity: this FPE solves the true-orientation model; at the nearest measured point (alpha0 = "
             f"{point[0]:g} degrees, L = {point[1]:g}) the Monte Carlo capture-time ratio of the paper's "
             f"estimated-orientation model to it was {ratio:.2f} +- {se:.2f} ({span})")
-    departures = [(k, m, getattr(params, k)) for k, m in NUDGING_SETTINGS.items()
-                  if not math.isclose(float(getattr(params, k)), m, rel_tol=1e-9, abs_tol=1e-12)]
-    if departures:
-        text += ("; measured at " + ", ".join(f"{k} = {_fmt(m)}" for k, m, _ in departures) + ", this run has "
-                 + ", ".join(f"{k} = {_fmt(r)}" for k, _, r in departures))
-    return text
+    return text + _departure_text(params, NUDGING_SETTINGS)
 
