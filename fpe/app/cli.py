@@ -242,6 +242,7 @@ def _cmd_mfpt(args: argparse.Namespace) -> int:
     _check_out(settings)
     _refuse_channel_coords(settings)
     from fpe.app.commands import solve_mfpt
+    from fpe.app.settings import default
 
     geometry = _geometry(settings)
     if geometry is not None:
@@ -249,7 +250,8 @@ def _cmd_mfpt(args: argparse.Namespace) -> int:
 
         result = photon_nudging_mfpt(_nudging_parameters(settings), coords="x,y,phi",
                                      resolution=settings.get("resolution") or "default",
-                                     plane_transport=settings.get("plane_transport") or "auto", geometry=geometry)
+                                     plane_transport=settings.get("plane_transport") or "auto", geometry=geometry,
+                                     orientation=settings.get("orientation") or default("orientation", "mfpt"))
     else:
         result = solve_mfpt(settings)
     summary = result.to_dict()
@@ -299,6 +301,7 @@ def _cmd_arrival(args: argparse.Namespace) -> int:
     _check_out(settings)
     _refuse_channel_coords(settings)
     from fpe.app.commands import solve_arrival
+    from fpe.app.settings import default
 
     geometry = _geometry(settings)
     if geometry is not None:
@@ -307,6 +310,7 @@ def _cmd_arrival(args: argparse.Namespace) -> int:
         options = {k: settings[k] for k in ("survival_tol", "t_max") if settings.get(k) is not None}
         dist = photon_nudging_arrival(_nudging_parameters(settings), coords="x,y,phi",
                                       resolution=settings.get("resolution") or "default", geometry=geometry,
+                                      orientation=settings.get("orientation") or default("orientation", "arrival"),
                                       **options)
     else:
         dist = solve_arrival(settings)

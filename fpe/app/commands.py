@@ -42,7 +42,8 @@ def _fpe_options(settings: Mapping[str, Any], model: str) -> dict[str, Any]:
     """Closure, coordinates, resolution and start orientation of an FPE solve (the defaults of the schema)."""
     if model == "photon-nudging":
         return {"coords": settings.get("coords") or default("coords", model),
-                "resolution": settings.get("resolution") or default("resolution")}
+                "resolution": settings.get("resolution") or default("resolution"),
+                "orientation": settings.get("orientation") or default("orientation", "mfpt")}
     return {"closure": settings.get("closure") or default("closure"), "coords": settings.get("coords"),
             "resolution": settings.get("resolution") or default("resolution"), "phi0": settings.get("phi0")}
 
@@ -125,7 +126,7 @@ def _monte_carlo_call(settings: Mapping[str, Any]) -> tuple[str, Any, dict[str, 
         if dynamics != "delayed":
             raise ParameterError("dynamics", dynamics, "'delayed' for photon nudging",
                                  "choose the heading with --orientation estimated|true")
-        return "nudging", params, {**common, "orientation": settings.get("orientation") or default("orientation")}
+        return "nudging", params, {**common, "orientation": settings.get("orientation") or default("orientation", "mc")}
     if dynamics == "coarse-grained" and settings.get("phi0") is not None:
         raise ParameterError("phi0", settings["phi0"], "not set with --dynamics coarse-grained",
                              "the coarse-grained dynamics has no orientation (x only)")

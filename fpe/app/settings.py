@@ -198,8 +198,10 @@ _OPTION_SETTINGS: tuple[Setting, ...] = (
             allowed="delayed, linear, self-consistent, coarse-grained, small-delay", commands=("mc", "sweep"),
             models=("optical-trap", "photon-nudging"),
             choices=("delayed", "linear", "self-consistent", "coarse-grained", "small-delay"), group="mc"),
-    Setting("orientation", str, "nudging heading: estimated (the delayed model) or true", default="estimated",
-            allowed="estimated, true", commands=("mc", "sweep"), models=("photon-nudging",),
+    Setting("orientation", str, "nudging heading read by the controller: estimated (the paper's delayed estimate "
+            "r(t) - r(t - delta); the Monte Carlo integrates it, the FPE solves its lag-averaged closure) or true",
+            default={"mfpt": "true", "arrival": "true", "mc": "estimated", "sweep": "estimated"},
+            allowed="estimated, true", commands=("mfpt", "arrival", "mc", "sweep"), models=("photon-nudging",),
             choices=("estimated", "true"), group="mc"),
     Setting("reflecting_wall", bool, "run the trap's Monte Carlo without the reflecting wall at x_min (as the paper's "
             "simulations; the FPE always has its wall)", allowed="true, false", default=True,

@@ -56,6 +56,7 @@ from fpe.engine.checks import require_choice
 from fpe.engine.drift_diffusion import DriftDiffusionModel
 from fpe.engine.errors import ParameterError
 from fpe.models.closures import closure_law, coarse_grained_diffusion, coarse_grained_drift
+from fpe.models.estimated_heading import heading_lag_variance, lag_averaged_motility
 from fpe.models.kinematics import heading_angle, nudging_motility, trap_push
 from fpe.models.parameters import FreeABPParameters, OpticalTrapParameters, PhotonNudgingParameters
 
@@ -330,20 +331,32 @@ def optical_trap_sde(params: OpticalTrapParameters, closure: str) -> ParticleSDE
                        intensity=law.intensity)
 
 
-def photon_nudging_sde(params: PhotonNudgingParameters) -> ParticleSDE:
-    """Photon nudging with the true orientation (the heading of eq. ``alpa`` is e)."""
+def photon_nudging_sde(params: PhotonNudgingParameters, orientation: str = "true") -> ParticleSDE:
+    """Photon nudging: the heading of eq. ``alpa`` is e (``"true"``), or its lag-averaged closure (``"estimated"``).
+
+    ``"estimated"`` is the Markov closure of the delayed controller (p = r(t) - r(t - delta)):
+    the motility averaged over the Gaussian heading error of the window,
+    :func:`fpe.models.estimated_heading.lag_averaged_motility`.  The Monte Carlo's
+    ``orientation="estimated"`` integrates the delayed equations themselves, not this SDE.
+    """
+    require_choice("orientation", orientation, ("true", "estimated"))
     d_t, v0, f0, alpha0, L = params.d_trans, params.v0, params.f0, params.alpha0, params.L
     amplitude = float(np.sqrt(2.0 * d_t))
+    lag = heading_lag_variance(params.d_rot, params.delay) if orientation == "estimated" else 0.0
 
     def drift(x: Any, y: Any, ex: Any, ey: Any) -> tuple[Any, Any]:
-        v = nudging_motility(heading_angle(ex, ey, x, y, L), v0, f0, alpha0)
+        alpha = heading_angle(ex, ey, x, y, L)
+        v = nudging_motility(alpha, v0, f0, alpha0) if lag == 0.0 else lag_averaged_motility(alpha, v0, f0, alpha0, lag)
         return v * ex, v * ey
 
     def noise(x: Any, y: Any, ex: Any, ey: Any) -> dict[tuple[int, int], Any]:
         return {(0, 0): amplitude, (1, 1): amplitude} if d_t > 0.0 else {}
 
-    described = {**params.to_dict(), "orientation": "true"}
-    return ParticleSDE("nudging", "2d", params.d_rot, drift, noise, described)
+    described = {**params.to_dict(), "orientation": orientation}
+    if lag:
+        described["heading_lag_variance"] = lag
+    name = "nudging" if orientation == "true" else "nudging-estimated"
+    return ParticleSDE(name, "2d", params.d_rot, drift, noise, described)
 
 
 def free_abp_sde(params: FreeABPParameters) -> ParticleSDE:

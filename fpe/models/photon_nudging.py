@@ -108,19 +108,25 @@ def _resolve(resolution: str | NudgingResolution, coords: str = "rho,chi") -> Nu
     return presets[require_choice("resolution", resolution, tuple(presets))]
 
 
-def photon_nudging_model(params: PhotonNudgingParameters, *, coords: str = "rho,chi") -> DriftDiffusionModel:
-    """Ito model of nudging with the true orientation on ``coords`` ("rho,chi" or "x,y,phi").
+def photon_nudging_model(params: PhotonNudgingParameters, *, coords: str = "rho,chi",
+                         orientation: str = "true") -> DriftDiffusionModel:
+    """Ito model of nudging on ``coords`` ("rho,chi" or "x,y,phi").
+
+    ``orientation="true"``: the controller reads the true heading e; ``"estimated"``: the
+    lag-averaged closure of the paper's delayed estimate p = r(t) - r(t - delta)
+    (:mod:`fpe.models.estimated_heading`).
 
     Derived from the one SDE of the model (:func:`fpe.models.dynamics.photon_nudging_sde`,
     which the Monte Carlo with ``orientation="true"`` integrates too): (x, y, phi) is its
     full state, (rho, chi) follows by Ito's formula (:meth:`~fpe.models.dynamics.ParticleSDE.polar`).
     """
     require_choice("coords", coords, COORDS)
-    described = {**params.to_dict(), "orientation": "true", "coords": coords}
-    sde = photon_nudging_sde(params)
+    sde = photon_nudging_sde(params, orientation)
+    described = {**sde.parameters, "coords": coords}
+    name = f"photon-nudging/{orientation}"
     if coords == "rho,chi":
-        return sde.polar(params.L, name="photon-nudging/true", described=described)
-    return sde.reduced(coords, name="photon-nudging/true", described=described)
+        return sde.polar(params.L, name=name, described=described)
+    return sde.reduced(coords, name=name, described=described)
 
 
 def _clustered_axis(name: str, lower: float, upper: float, center: float, n: int, ratio: float) -> Axis:
@@ -230,7 +236,7 @@ class OpenPlaneDomain:
 
 
 def open_plane_domain(params: PhotonNudgingParameters, *, resolution: str | NudgingResolution = "default",
-                      scheme: str = "sg", coarsening: int = 4) -> OpenPlaneDomain:
+                      scheme: str = "sg", coarsening: int = 4, orientation: str = "true") -> OpenPlaneDomain:
     """Grow the reflecting circle until the MFPT no longer depends on it (open plane, (rho, chi)).
 
     R_out - L grows OPEN_PLANE_GROWTH-fold per step from R_near - L (R_near = 2 L + 10 R_c) on the grid
@@ -254,7 +260,8 @@ def open_plane_domain(params: PhotonNudgingParameters, *, resolution: str | Nudg
     values: list[float] = []
     for step in range(OPEN_PLANE_MAX_STEPS + 1):
         r_out = L + (r_near - L) * OPEN_PLANE_GROWTH**step
-        gen = photon_nudging_generator(params, resolution=coarse, scheme=scheme, open_plane_radius=r_out)
+        gen = photon_nudging_generator(params, resolution=coarse, scheme=scheme, open_plane_radius=r_out,
+                                       orientation=orientation)
         radii.append(r_out)
         values.append(mean_first_passage_time(gen, {"rho": L}, moments=1, wall_diagnostics=False).value)
         if len(values) >= 2 and abs(values[-1] - values[-2]) <= OPEN_PLANE_TOLERANCE * abs(values[-1]):
@@ -275,8 +282,11 @@ def open_plane_domain(params: PhotonNudgingParameters, *, resolution: str | Nudg
 def photon_nudging_generator(params: PhotonNudgingParameters, *, coords: str = "rho,chi",
                              resolution: str | NudgingResolution = "default", scheme: str = "sg",
                              region_boundary: str = "crossing", plane_transport: str = "auto",
-                             geometry: Geometry | None = None, open_plane_radius: float | None = None) -> Generator:
+                             geometry: Geometry | None = None, open_plane_radius: float | None = None,
+                             orientation: str = "true") -> Generator:
     """Assemble the nudging generator on (rho, chi) or (x, y, phi).
+
+    ``orientation`` selects the controller's heading (:func:`photon_nudging_model`).
 
     In the open plane (:func:`is_open_plane`: no ``outer_radius``, reflecting) the
     (rho, chi) grid reaches ``open_plane_radius`` (default: measured by
@@ -304,7 +314,7 @@ def photon_nudging_generator(params: PhotonNudgingParameters, *, coords: str = "
     its own sink label and the exact crossing point like the capture disk.
     """
     res = _resolve(resolution, coords)
-    model = photon_nudging_model(params, coords=coords)
+    model = photon_nudging_model(params, coords=coords, orientation=orientation)
     r_c, r_out, L = params.capture_radius, params.effective_outer_radius, params.L
     require_choice("plane_transport", plane_transport, ("auto", "faces", "lattice"))
     geometry = _checked_geometry(params, coords, geometry)
@@ -319,7 +329,8 @@ def photon_nudging_generator(params: PhotonNudgingParameters, *, coords: str = "
         # at n_rho = 256 drops from 0.5 % (uniform) to 0.02 %.
         if is_open_plane(params):
             if open_plane_radius is None:
-                open_plane_radius = open_plane_domain(params, resolution=res, scheme=scheme).outer_radius
+                open_plane_radius = open_plane_domain(params, resolution=res, scheme=scheme,
+                                                      orientation=orientation).outer_radius
             model = _with_outer_radius(model, open_plane_radius)
         grid = Grid((nudging_rho_axis(params, res.n_rho, open_plane_radius),
                      uniform_axis("chi", -np.pi, np.pi, res.n_angle, periodic=True)))
@@ -470,8 +481,12 @@ def _start(coords: str, params: PhotonNudgingParameters) -> dict[str, float]:
 def photon_nudging_mfpt(params: PhotonNudgingParameters, *, coords: str = "rho,chi",
                         resolution: str | NudgingResolution = "default", extrapolate: bool = True,
                         method: str = "auto", moments: int = 2, scheme: str = "sg",
-                        plane_transport: str = "auto", geometry: Geometry | None = None) -> ModelMFPT:
-    """Mean capture time of nudging with the true orientation, start (0, 0) with uniform heading.
+                        plane_transport: str = "auto", geometry: Geometry | None = None,
+                        orientation: str = "true") -> ModelMFPT:
+    """Mean capture time of nudging, start (0, 0) with uniform heading.
+
+    ``orientation``: ``"true"`` (the controller reads e) or ``"estimated"`` (the
+    lag-averaged closure of the paper's delayed estimate, :mod:`fpe.models.estimated_heading`).
 
     On (rho, chi) three rho-spacings give a Richardson extrapolation (upwind
     in rho when D_T = 0), and one more solve with half the chi cells gives the
@@ -481,7 +496,7 @@ def photon_nudging_mfpt(params: PhotonNudgingParameters, *, coords: str = "rho,c
     """
     start = time.perf_counter()
     res = _resolve(resolution, coords)
-    domain = _domain_evidence(params, coords, resolution, scheme, geometry)
+    domain = _domain_evidence(params, coords, resolution, scheme, geometry, orientation)
     r_open = domain.outer_radius if coords == "rho,chi" and domain is not None else None
     half_angles = None
     if extrapolate and coords == "rho,chi" and res.n_angle >= 8:
@@ -489,17 +504,18 @@ def photon_nudging_mfpt(params: PhotonNudgingParameters, *, coords: str = "rho,c
 
         def half_angles() -> Generator:
             return photon_nudging_generator(params, coords=coords, resolution=half, scheme=scheme,
-                                            open_plane_radius=r_open)
+                                            open_plane_radius=r_open, orientation=orientation)
 
     result = refined_mfpt(
         lambda factor: photon_nudging_generator(params, coords=coords, resolution=res.coarsened(factor),
                                                 scheme=scheme, plane_transport=plane_transport,
-                                                geometry=geometry, open_plane_radius=r_open),
+                                                geometry=geometry, open_plane_radius=r_open,
+                                                orientation=orientation),
         _start(coords, params), factors=[4, 2, 1] if extrapolate and coords == "rho,chi" else [1],
-        moments=moments, method=method, paper_formula=float("nan"), closure="true-orientation",
+        moments=moments, method=method, paper_formula=float("nan"), closure=f"{orientation}-orientation",
         coords=coords, resolution=resolution if isinstance(resolution, str) else "custom", started=start,
         build_half_angles=half_angles)
-    result = replace(result, validity=nudging_validity_note(params))
+    result = replace(result, validity=nudging_validity_note(params, orientation))
     if domain is None:
         return result
     # ``start`` went to refined_mfpt, so the wall time already includes the domain's solves.
@@ -507,7 +523,7 @@ def photon_nudging_mfpt(params: PhotonNudgingParameters, *, coords: str = "rho,c
 
 
 def _domain_evidence(params: PhotonNudgingParameters, coords: str, resolution: str | NudgingResolution,
-                     scheme: str, geometry: Geometry | None) -> OpenPlaneDomain | None:
+                     scheme: str, geometry: Geometry | None, orientation: str = "true") -> OpenPlaneDomain | None:
     """The open-plane domain of a default-domain solve, or None (explicit outer radius, absorbing circle).
 
     On (rho, chi) this is the domain that is solved.  On (x, y, phi) the grid keeps the
@@ -518,17 +534,19 @@ def _domain_evidence(params: PhotonNudgingParameters, coords: str, resolution: s
     if not is_open_plane(params):
         return None
     if coords == "rho,chi":
-        return open_plane_domain(params, resolution=resolution, scheme=scheme)
-    domain = open_plane_domain(params, resolution="default", scheme=scheme)
+        return open_plane_domain(params, resolution=resolution, scheme=scheme, orientation=orientation)
+    domain = open_plane_domain(params, resolution="default", scheme=scheme, orientation=orientation)
     near_error = abs(domain.values[-1] - domain.values[0])
     return OpenPlaneDomain(near_radius(params), near_error, domain.radii, domain.values)
 
 
 def photon_nudging_arrival(params: PhotonNudgingParameters, *, coords: str = "rho,chi",
                            resolution: str | NudgingResolution = "default", geometry: Geometry | None = None,
-                           **options: Any) -> ArrivalTimeDistribution:
-    """Capture-time distribution of nudging with the true orientation (``geometry``: x, y, phi only)."""
-    gen = photon_nudging_generator(params, coords=coords, resolution=resolution, geometry=geometry)
+                           orientation: str = "true", **options: Any) -> ArrivalTimeDistribution:
+    """Capture-time distribution of nudging (``geometry``: x, y, phi only; ``orientation`` as in
+    :func:`photon_nudging_mfpt`)."""
+    gen = photon_nudging_generator(params, coords=coords, resolution=resolution, geometry=geometry,
+                                   orientation=orientation)
     refuse_slow_forward_preset(gen, resolution)
     dist = arrival_time_distribution(gen, _start(coords, params), **options)
-    return replace(dist, diagnostics={**dist.diagnostics, "validity": nudging_validity_note(params)})
+    return replace(dist, diagnostics={**dist.diagnostics, "validity": nudging_validity_note(params, orientation)})

@@ -181,7 +181,7 @@ def _nearest_nudging_point(params: PhotonNudgingParameters) -> tuple[float, floa
     return None if alpha is None or distance is None else (alpha, distance)
 
 
-def nudging_validity_note(params: PhotonNudgingParameters) -> str:
+def nudging_validity_note(params: PhotonNudgingParameters, orientation: str = "true") -> str:
     """One sentence on the true-orientation model against the paper's estimated-orientation model.
 
     The ratio of the two Monte Carlo means (estimated / true) at the nearest Fig. ``6et`` point,

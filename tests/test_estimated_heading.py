@@ -1,0 +1,120 @@
+"""The lag-averaged closure of photon nudging with the estimated orientation (fpe.models.estimated_heading).
+
+Checks: the closed-form Gaussian average against quadrature, its limits and bounds (hypothesis), the
+heading-lag variance 2 D_R delta / 3 against sampled rotational paths, and that the FPE solves the
+closure's model (it is slower than the true-orientation model and tends to it as D_R delta -> 0).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.integrate import quad
+
+from fpe.engine.errors import ParameterError
+from fpe.models.dynamics import photon_nudging_sde
+from fpe.models.estimated_heading import heading_lag_variance, lag_averaged_motility
+from fpe.models.kinematics import nudging_motility
+from fpe.models.parameters import PhotonNudgingParameters
+from fpe.models.photon_nudging import photon_nudging_mfpt, photon_nudging_model
+
+
+def _quadrature(alpha, v0, f0, alpha0, s):
+    """E v(|wrap(alpha + eps)|), eps ~ N(0, s^2), by adaptive quadrature over +-12 s."""
+    def integrand(eps):
+        a = abs(math.remainder(alpha + eps, 2 * math.pi))
+        return nudging_motility(a, v0, f0, alpha0) * math.exp(-0.5 * (eps / s) ** 2) / (s * math.sqrt(2 * math.pi))
+
+    kinks = [k - alpha for k in (-alpha0, 0.0, alpha0, 2 * math.pi - alpha0, -2 * math.pi + alpha0)]
+    points = sorted(p for p in kinks if -12 * s < p < 12 * s)
+    return quad(integrand, -12 * s, 12 * s, points=points or None, limit=200, epsabs=1e-13, epsrel=1e-12)[0]
+
+
+@pytest.mark.parametrize("alpha0_deg", [15.0, 30.0, 45.0, 120.0, 180.0])
+@pytest.mark.parametrize("s", [0.05, 0.1013, 0.3, 1.0])
+def test_closed_form_equals_quadrature(alpha0_deg, s):
+    """The ramp formula x Phi(x/s) + s phi(x/s) with periodic images is the exact Gaussian average.
+
+    Tolerance 1e-9 relative: quadrature accuracy (epsrel 1e-12) plus the +-12 s truncation (< 1e-30).
+    """
+    alpha0 = math.radians(alpha0_deg)
+    alphas = np.array([0.0, 0.3 * alpha0, alpha0, 1.7 * alpha0, math.pi])
+    alphas = alphas[alphas <= math.pi]
+    closed = lag_averaged_motility(alphas, 0.1, 7.0, alpha0, s * s)
+    exact = [_quadrature(a, 0.1, 7.0, alpha0, s) for a in alphas]
+    np.testing.assert_allclose(closed, exact, rtol=1e-9)
+
+
+def test_zero_lag_is_the_true_orientation_motility():
+    alphas = np.linspace(0.0, math.pi, 37)
+    np.testing.assert_array_equal(lag_averaged_motility(alphas, 0.1, 7.0, 0.5, 0.0),
+                                  nudging_motility(alphas, 0.1, 7.0, 0.5))
+    # A tiny lag differs from it only at the kinks, by O(s) there: 1e-6 rad moves nothing by more than 2e-5 v0 f0.
+    np.testing.assert_allclose(lag_averaged_motility(alphas, 0.1, 7.0, 0.5, 1e-12),
+                               nudging_motility(alphas, 0.1, 7.0, 0.5), atol=2e-5 * 0.7)
+
+
+@settings(max_examples=60, deadline=None)
+@given(alpha0=st.floats(0.05, math.pi), s=st.floats(1e-3, 1.5), f0=st.floats(0.0, 20.0))
+def test_average_lies_within_the_motility_range_and_falls_with_the_angle(alpha0, s, f0):
+    """v0 <= E v <= v0 (1 + f0), and E v is non-increasing in |alpha| on [0, pi] (a symmetric unimodal tent
+    averaged with a symmetric unimodal kernel on the circle stays symmetric unimodal)."""
+    alphas = np.linspace(0.0, math.pi, 64)
+    v = lag_averaged_motility(alphas, 1.0, f0, alpha0, s * s)
+    assert np.all(v >= 1.0 - 1e-12) and np.all(v <= 1.0 + f0 + 1e-12)
+    assert np.all(np.diff(v) <= 1e-12 * (1.0 + f0))
+
+
+def test_lag_variance_matches_sampled_windows(rng):
+    """Angle of p = int_0^delta e(phi(t - s)) ds measured from e(t): variance 2 D_R delta / 3 for small angles.
+
+    50 000 paths of 200 steps at D_R delta = 1/65.  The sample variance's relative SE is sqrt(2/n) = 0.63 %;
+    the small-angle approximation is off by O(D_R delta) = 1.5 % of it (the exact angle is slightly
+    smaller), so the tolerance is 3 %.
+    """
+    d_rot, delay, steps, n = 1.0 / 65.0, 1.0, 200, 50_000
+    ds = delay / steps
+    backward = np.cumsum(rng.standard_normal((n, steps)) * math.sqrt(2 * d_rot * ds), axis=1)
+    # Midpoint-free left sum over the window s in [0, delta): B(0) = 0 plus the increments.
+    angles = np.concatenate([np.zeros((n, 1)), backward[:, :-1]], axis=1)
+    px, py = np.cos(angles).sum(axis=1), np.sin(angles).sum(axis=1)
+    measured = np.var(np.arctan2(py, px))
+    assert measured == pytest.approx(heading_lag_variance(d_rot, delay), rel=0.03)
+
+
+def test_estimated_model_is_slower_and_tends_to_the_true_one():
+    """Averaging lowers the boost near alpha = 0 more than it raises it near alpha0: capture takes longer.
+
+    At tau_R = 65 delta the closure is 3.9-4.6 % slower in the open plane over alpha0 = 15-45 deg,
+    L = 10-20 (docs/validation.md); inside a reflecting circle at R_out = 25 the coarse grid gives
+    +2 to +8 %.  As tau_R grows the lag variance 2 D_R delta / 3 vanishes and so does the difference
+    (absorbing circle, so that slow rotation does not strand particles at the wall): measured
+    1.6e-2, 3.8e-4, 4.4e-5 at tau_R = 65, 650, 6500.
+    """
+    def ratio(params):
+        kwargs = {"resolution": "coarse", "moments": 1, "extrapolate": False}
+        true = photon_nudging_mfpt(params, **kwargs).mfpt
+        return photon_nudging_mfpt(params, orientation="estimated", **kwargs).mfpt / true
+
+    assert 1.02 < ratio(PhotonNudgingParameters(outer_radius=25.0)) < 1.08
+    gaps = [abs(ratio(PhotonNudgingParameters(outer_radius=25.0, outer_boundary="absorbing", tau_r=tau)) - 1.0)
+            for tau in (65.0, 650.0, 6500.0)]
+    assert gaps[0] > gaps[1] > gaps[2] and gaps[2] < 1e-3
+
+
+def test_model_records_the_orientation_and_the_lag():
+    p = PhotonNudgingParameters()
+    model = photon_nudging_model(p, orientation="estimated")
+    assert model.name == "photon-nudging/estimated"
+    assert model.parameters["orientation"] == "estimated"
+    assert model.parameters["heading_lag_variance"] == pytest.approx(2.0 / (3.0 * 65.0), rel=1e-15)
+    assert "heading_lag_variance" not in photon_nudging_model(p).parameters
+
+
+def test_unknown_orientation_is_refused():
+    with pytest.raises(ParameterError, match="orientation"):
+        photon_nudging_sde(PhotonNudgingParameters(), "sideways")
