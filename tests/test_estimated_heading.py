@@ -118,3 +118,50 @@ def test_model_records_the_orientation_and_the_lag():
 def test_unknown_orientation_is_refused():
     with pytest.raises(ParameterError, match="orientation"):
         photon_nudging_sde(PhotonNudgingParameters(), "sideways")
+
+
+def test_estimated_orientation_is_refused_next_to_reflecting_obstacles():
+    from fpe.engine.geometry import Disk, Geometry
+    from fpe.models.photon_nudging import photon_nudging_generator
+
+    shapes = Geometry(obstacles=(Disk(5.0, 0.0, 2.0),))
+    with pytest.raises(ParameterError, match="orientation"):
+        photon_nudging_generator(PhotonNudgingParameters(L=10.0, outer_radius=25.0), coords="x,y,phi",
+                                 resolution="coarse", geometry=shapes, orientation="estimated")
+
+
+def test_validity_notes_state_the_measured_errors_of_both_models():
+    """The notes quote NUDGING_CLOSURE_MC: closure and true model against the delayed MC at the nearest point."""
+    from fpe.models.validity import NUDGING_CLOSURE_MC, nudging_validity_note
+
+    mc, _, lagged, true = NUDGING_CLOSURE_MC[(30.0, 20.0)]
+    p = PhotonNudgingParameters(alpha0_deg=30.0, L=20.0)
+    assert f"{100 * (lagged / mc - 1):+.1f} %" in nudging_validity_note(p, "estimated")
+    assert f"{100 * (true / mc - 1):+.1f} %" in nudging_validity_note(p, "true")
+    assert "--orientation estimated" in nudging_validity_note(p, "true")
+    assert "outside the mapped range" in nudging_validity_note(p.replace(alpha0_deg=120.0), "estimated")
+    assert "this run has outer_radius = 25" in nudging_validity_note(p.replace(outer_radius=25.0), "estimated")
+
+
+def test_estimated_result_carries_its_closure_error_and_note():
+    """closure_error_estimate = |T_estimated - T_true| on the same grids; the CLI prints it."""
+    p = PhotonNudgingParameters(alpha0_deg=45.0, L=10.0, outer_radius=25.0)
+    kwargs = {"resolution": "coarse", "moments": 1, "extrapolate": False}
+    est = photon_nudging_mfpt(p, orientation="estimated", **kwargs)
+    true = photon_nudging_mfpt(p, **kwargs)
+    assert est.closure == "estimated-orientation" and est.status == 0
+    assert est.closure_error_estimate == pytest.approx(abs(est.mfpt - true.mfpt), rel=1e-12)
+    assert np.isnan(true.closure_error_estimate)
+
+
+def test_cli_solves_the_closure(capsys):
+    import json
+
+    from fpe.app.cli import main
+
+    code = main(["mfpt", "--model", "photon-nudging", "--alpha0", "45", "--L", "10", "--outer-radius", "25",
+                 "--resolution", "coarse", "--orientation", "estimated", "--no-extrapolate", "--json"])
+    assert code == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["closure"] == "estimated-orientation"
+    assert out["params"]["orientation"] == "estimated" and out["closure_error_estimate"] > 0

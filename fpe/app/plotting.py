@@ -61,6 +61,7 @@ METHOD_STYLES: dict[str, dict[str, Any]] = {
     "coarse-grained": {"linestyle": ":", "linewidth": 1.3},
     "paper": {"linestyle": "-", "linewidth": 0.6, "color": "0.55"},
     "true-orientation": {"linestyle": "-", "linewidth": 1.1},
+    "estimated-orientation": {"linestyle": "--", "linewidth": 1.0},
 }
 
 

@@ -122,4 +122,6 @@ def lag_averaged_motility(alpha: Any, v0: float, f0: float, alpha0: float, lag_v
     for k in range(-_IMAGES, _IMAGES + 1):
         c = a + 2.0 * math.pi * k
         tent = tent + _smoothed_ramp(c + alpha0, s) - 2.0 * _smoothed_ramp(c, s) + _smoothed_ramp(c - alpha0, s)
-    return v0 * (1.0 + f0 * np.clip(tent, 0.0, alpha0) / alpha0)
+    # A boost below the smallest double (far from the cone, tiny f0) rounds to 0, as it should.
+    with np.errstate(under="ignore"):
+        return v0 * (1.0 + f0 * np.clip(tent, 0.0, alpha0) / alpha0)

@@ -318,6 +318,11 @@ def photon_nudging_generator(params: PhotonNudgingParameters, *, coords: str = "
     r_c, r_out, L = params.capture_radius, params.effective_outer_radius, params.L
     require_choice("plane_transport", plane_transport, ("auto", "faces", "lattice"))
     geometry = _checked_geometry(params, coords, geometry)
+    if orientation == "estimated" and geometry is not None and geometry.obstacles:
+        raise ParameterError("orientation", orientation, "'true' with reflecting obstacles or walls",
+                             "the lag-averaged closure assumes that the displacement follows the heading, which "
+                             "fails where D_T = 0 particles slide along a wall; fpe mc simulates the estimated "
+                             "orientation with shapes")
     if plane_transport == "auto":
         plane_transport = "lattice" if geometry is not None and geometry.obstacles else "faces"
     if coords == "rho,chi" and plane_transport != "faces":
@@ -482,11 +487,13 @@ def photon_nudging_mfpt(params: PhotonNudgingParameters, *, coords: str = "rho,c
                         resolution: str | NudgingResolution = "default", extrapolate: bool = True,
                         method: str = "auto", moments: int = 2, scheme: str = "sg",
                         plane_transport: str = "auto", geometry: Geometry | None = None,
-                        orientation: str = "true") -> ModelMFPT:
+                        orientation: str = "true", closure_error: bool = True) -> ModelMFPT:
     """Mean capture time of nudging, start (0, 0) with uniform heading.
 
     ``orientation``: ``"true"`` (the controller reads e) or ``"estimated"`` (the
-    lag-averaged closure of the paper's delayed estimate, :mod:`fpe.models.estimated_heading`).
+    lag-averaged closure of the paper's delayed estimate, :mod:`fpe.models.estimated_heading`);
+    the latter also solves the true-orientation model on the same grids for
+    ``closure_error_estimate`` unless ``closure_error=False`` (then NaN).
 
     On (rho, chi) three rho-spacings give a Richardson extrapolation (upwind
     in rho when D_T = 0), and one more solve with half the chi cells gives the
@@ -516,10 +523,27 @@ def photon_nudging_mfpt(params: PhotonNudgingParameters, *, coords: str = "rho,c
         coords=coords, resolution=resolution if isinstance(resolution, str) else "custom", started=start,
         build_half_angles=half_angles)
     result = replace(result, validity=nudging_validity_note(params, orientation))
+    if orientation == "estimated" and closure_error:
+        result = _with_closure_error(result, photon_nudging_mfpt(
+            params, coords=coords, resolution=resolution, extrapolate=extrapolate, method=method, moments=1,
+            scheme=scheme, plane_transport=plane_transport, geometry=geometry, orientation="true"), start)
     if domain is None:
         return result
     # ``start`` went to refined_mfpt, so the wall time already includes the domain's solves.
     return replace(result, domain_error_estimate=domain.domain_error_estimate)
+
+
+def _with_closure_error(result: ModelMFPT, lower: ModelMFPT, start: float) -> ModelMFPT:
+    """``result`` of the lag-averaged closure with |T_estimated - T_true| as its closure error estimate.
+
+    The level below the closure is the true-orientation model (no heading lag); the spread is the
+    size of the lag correction, not a bound (measured against the delayed Monte Carlo in
+    docs/validation.md, the closure's error is 0-3 % where the spread is 4-5 %).
+    """
+    if lower.status != 0:
+        result = replace(result, status=1, message=f"{result.message}; the true-orientation solve behind the "
+                         f"closure error estimate failed: {lower.message}".removeprefix("converged; "))
+    return replace(result, closure_error_estimate=abs(result.mfpt - lower.mfpt), wall_s=time.perf_counter() - start)
 
 
 def _domain_evidence(params: PhotonNudgingParameters, coords: str, resolution: str | NudgingResolution,

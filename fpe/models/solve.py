@@ -108,8 +108,10 @@ class ModelMFPT(ResultBase):
         |T(n) - T(n/2)|/3 from one extra solve with half the angular cells on the
         finest grid (second-order angular error), or NaN where not measured.
     closure_error_estimate : float
-        Closure ``"delayed"`` only: |T_delayed - T_self-consistent| on the same grids, the spread
-        between the memory closure and the level below it (memory slaved); NaN otherwise.
+        Closure ``"delayed"``: |T_delayed - T_self-consistent| on the same grids, the spread
+        between the memory closure and the level below it (memory slaved).  Photon nudging with
+        ``orientation="estimated"``: |T_estimated - T_true|, the spread between the lag-averaged
+        closure and the model without heading lag.  NaN otherwise.
     domain_error_estimate : float
         Photon nudging with the default (open-plane) domain: the change of the mean when the
         outer radius last grew (see :func:`fpe.models.photon_nudging.open_plane_domain`;

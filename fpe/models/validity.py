@@ -28,7 +28,8 @@ from typing import Any
 
 from fpe.models.parameters import OpticalTrapParameters, PhotonNudgingParameters
 
-__all__ = ["MAP_BETAS", "MAP_DELAY_RATIOS", "MAP_MC", "MAP_RELATIVE_ERROR", "NUDGING_MC", "nearest_map_point",
+__all__ = ["MAP_BETAS", "MAP_DELAY_RATIOS", "MAP_MC", "MAP_RELATIVE_ERROR", "NUDGING_CLOSURE_MC", "NUDGING_MC",
+           "nearest_map_point",
            "nudging_validity_note", "validity_note"]
 
 #: beta sigma of the map columns (beta delta v0 with delta = v0 = 1).
@@ -181,12 +182,51 @@ def _nearest_nudging_point(params: PhotonNudgingParameters) -> tuple[float, floa
     return None if alpha is None or distance is None else (alpha, distance)
 
 
-def nudging_validity_note(params: PhotonNudgingParameters, orientation: str = "true") -> str:
-    """One sentence on the true-orientation model against the paper's estimated-orientation model.
+#: Photon nudging with the estimated orientation, the paper's delayed model, against both FPE models:
+#: (alpha0 in degrees, L in sigma) -> (delayed MC mean, its SE, FPE lag-averaged closure, FPE true
+#: orientation), capture times in delta.  MC: ``fpe mc --model photon-nudging --orientation estimated
+#: --alpha0 A --L L --n 10000 --dt 0.05 --seed 7`` (open plane, no censoring); FPE: ``fpe mfpt --model
+#: photon-nudging --alpha0 A --L L [--orientation estimated]`` (open-plane (rho, chi), default grid).
+#: docs/validation.md#photon-nudging-with-the-estimated-orientation.
+NUDGING_CLOSURE_MC: dict[tuple[float, float], tuple[float, float, float, float]] = {
+    (15.0, 10.0): (3835.6, 52.7, 3814.9, 3646.6), (15.0, 20.0): (4417.1, 55.6, 4399.2, 4218.3),
+    (30.0, 10.0): (1895.5, 24.7, 1836.3, 1763.1), (30.0, 20.0): (2113.7, 24.5, 2083.2, 2004.8),
+    (45.0, 10.0): (1643.7, 19.5, 1642.6, 1576.4), (45.0, 20.0): (1823.8, 20.7, 1807.9, 1738.9),
+}
+#: The fixed settings of :data:`NUDGING_CLOSURE_MC` (outer_radius None: the open plane).
+NUDGING_CLOSURE_SETTINGS = {**NUDGING_SETTINGS, "outer_radius": None}
+NUDGING_CLOSURE_DISTANCES = (10.0, 20.0)
 
-    The ratio of the two Monte Carlo means (estimated / true) at the nearest Fig. ``6et`` point,
-    with its standard error, or "outside the mapped range".
+
+def _closure_text(params: PhotonNudgingParameters, orientation: str) -> str | None:
+    """The measured error of the FPE model ``orientation`` against the delayed MC at the nearest point, or None."""
+    alpha = _nearest_level(params.alpha0_deg, NUDGING_ALPHAS)
+    distance = _nearest_level(params.L, NUDGING_CLOSURE_DISTANCES)
+    if alpha is None or distance is None:
+        return None
+    mc, sem, lagged, true = NUDGING_CLOSURE_MC[(alpha, distance)]
+    error = (lagged if orientation == "estimated" else true) / mc - 1.0
+    model = "the lag-averaged closure" if orientation == "estimated" else "this true-orientation FPE"
+    return (f"validity: at the nearest measured point (alpha0 = {alpha:g} degrees, L = {distance:g}, open plane) "
+            f"{model} was {100 * error:+.1f} % off the paper's delayed estimated-orientation model (Monte Carlo, "
+            f"N = 1e4, SE {100 * sem / mc:.1f} %)")
+
+
+def nudging_validity_note(params: PhotonNudgingParameters, orientation: str = "true") -> str:
+    """One sentence on the FPE's nudging model against the paper's delayed estimated-orientation model.
+
+    ``orientation="estimated"``: the lag-averaged closure's measured error at the nearest point of
+    :data:`NUDGING_CLOSURE_MC`.  ``"true"``: the true-orientation model's error there, or beyond those
+    distances the ratio of the two Monte Carlo means (estimated / true) at the nearest Fig. ``6et``
+    point; "outside the mapped range" beyond both.
     """
+    closure = _closure_text(params, orientation)
+    if closure is not None:
+        hint = "" if orientation == "estimated" else "; --orientation estimated solves the lag-averaged closure"
+        return closure + hint + _departure_text(params, NUDGING_CLOSURE_SETTINGS)
+    if orientation == "estimated":
+        return ("validity: outside the mapped range (alpha0 = 15-45 degrees, L = 10-20 sigma): the lag-averaged "
+                "closure's error against the delayed model was not measured here")
     point = _nearest_nudging_point(params)
     ratios = [est / true for est, _, true, _ in NUDGING_MC.values()]
     span = f"{min(ratios):.2f}-{max(ratios):.2f} over the map, mean {sum(ratios) / len(ratios):.2f}"

@@ -9,6 +9,7 @@ import numpy as np
 
 from fpe.app.figures.core import Context, FigureResult
 from fpe.app.plotting import (
+    METHOD_STYLES,
     ONE_COLUMN,
     draw_circle,
     legend_handle,
@@ -107,7 +108,8 @@ MFPT_QUICK = {"L_mc": [10.0, 20.0], "n": 40, "dt": 0.1, "t_max": 3000.0, "L_curv
 def nudging_mfpt_vs_distance(ctx: Context, s: dict[str, Any]) -> dict[str, Any]:
     """MC (estimated and true orientation) and the true-orientation FPE MFPT against L for each alpha0."""
     data: dict[str, Any] = {"alphas": list(s["alphas"]), "L_mc": list(s["L_mc"]), "L_curve": list(s["L_curve"]),
-                            "mc": {"estimated": {}, "true": {}}, "fpe": {}, "fpe_error": {}}
+                            "mc": {"estimated": {}, "true": {}}, "fpe": {}, "fpe_error": {}, "fpe_estimated": {},
+                            "fpe_estimated_error": {}}
     for alpha in s["alphas"]:
         for orientation in ("estimated", "true"):
             rows = []
@@ -122,6 +124,11 @@ def nudging_mfpt_vs_distance(ctx: Context, s: dict[str, Any]) -> dict[str, Any]:
         solves = [photon_nudging_mfpt(p, resolution=s["resolution"]) for p in walled]
         data["fpe"][alpha] = [r.mfpt for r in solves]
         data["fpe_error"][alpha] = [r.grid_error_estimate for r in solves]
+        # The closure's spread to the true-orientation model is the pair of curves itself.
+        lagged = [photon_nudging_mfpt(p, resolution=s["resolution"], orientation="estimated", closure_error=False)
+                  for p in walled]
+        data["fpe_estimated"][alpha] = [r.mfpt for r in lagged]
+        data["fpe_estimated_error"][alpha] = [r.grid_error_estimate for r in lagged]
     return data
 
 
@@ -132,12 +139,14 @@ def make_6et(ctx: Context) -> FigureResult:
     data = nudging_mfpt_vs_distance(ctx, s)
     fig = new_figure(ONE_COLUMN, 3.2)
     ax = fig.add_subplot()
-    artists: dict[str, Any] = {"estimated": {}, "true": {}, "fpe": {}}
+    artists: dict[str, Any] = {"estimated": {}, "true": {}, "fpe": {}, "closure": {}}
     shift = 0.012 * max(data["L_curve"])  # keep the two MC sets at the same L apart
     for alpha in data["alphas"]:
         color = alpha_color(alpha)
         (artists["fpe"][alpha],) = plot_curve(ax, data["L_curve"], data["fpe"][alpha], method="true-orientation",
                                               color=color, zorder=1)
+        (artists["closure"][alpha],) = plot_curve(ax, data["L_curve"], data["fpe_estimated"][alpha],
+                                                  method="estimated-orientation", color=color, zorder=2)
         est, true = data["mc"]["estimated"][alpha], data["mc"]["true"][alpha]
         x = np.asarray(data["L_mc"])
         artists["estimated"][alpha] = plot_mc_points(ax, x - shift, est["mfpt"], est["sem"], color=color,
@@ -152,7 +161,8 @@ def make_6et(ctx: Context) -> FigureResult:
                       label="MC, estimated orientation"),
                legend_handle(color="0.2", marker="*", linestyle="none", markersize=5.0,
                       label="MC, true orientation"),
-               legend_handle(color="0.2", label="FPE, true orientation")]
+               legend_handle(color="0.2", label="FPE, true orientation"),
+               legend_handle(color="0.2", label="FPE, lag-averaged closure", **METHOD_STYLES["estimated-orientation"])]
     handles += [legend_handle(color=alpha_color(a), linewidth=2.0, label=rf"$\alpha_0={a:g}^\circ$")
                 for a in data["alphas"]]
     artists["legend"] = ax.legend(handles=handles, loc="lower center", bbox_to_anchor=(0.5, 1.0), ncol=2,
@@ -166,7 +176,7 @@ def make_6et(ctx: Context) -> FigureResult:
         text = (f"α0 = {alpha:g}°: estimated {est['mfpt'][-1]:.0f} ± {est['sem'][-1]:.0f}, "
                 f"true {true['mfpt'][-1]:.0f} ± {true['sem'][-1]:.0f}")
         if j is not None:
-            text += f", FPE {data['fpe'][alpha][j]:.0f}"
+            text += f", FPE true {data['fpe'][alpha][j]:.0f}, closure {data['fpe_estimated'][alpha][j]:.0f}"
         parts.append(text)
     censored = max(max(v["censored_fraction"]) for o in data["mc"].values() for v in o.values())
     caption = (f"Mean capture time of photon nudging against the distance L for α0 = "
@@ -177,7 +187,9 @@ def make_6et(ctx: Context) -> FigureResult:
                f"exponential-tail extrapolation to the restricted mean), error bars one standard error.  Lines: "
                f"Fokker-Planck MFPT with the true orientation on (ρ, χ), {s['resolution']} grid, reflecting outer "
                f"circle at {s['fpe_outer_radius']:g}σ, far enough to be the open plane of the MC (moving it from "
-               f"200σ to 800σ changes the MFPT by < 0.2 %; a wall at 2L + 10σ would lower it by up to 55 %).  "
+               f"200σ to 800σ changes the MFPT by < 0.2 %; a wall at 2L + 10σ would lower it by up to 55 %); "
+               f"dashed: the lag-averaged closure of the estimated orientation (motility averaged over the "
+               f"Gaussian heading error of variance 2D_Rδ/3, docs/theory.md), same grid.  "
                f"f0 = 7, τ_R = 65δ, v0 = 0.1σ/δ, capture radius 1σ.  "
                f"At L = {L:g}σ (δ): " + "; ".join(parts) + ".")
     return FigureResult("6et", fig, artists, data, caption, s)
