@@ -97,8 +97,10 @@ def make_arrival_densities(ctx: Context) -> FigureResult:
 
 # ----------------------------------------------------------------------------- validity map
 
+#: The map's closures: the three of the other figures and the memory closure ``delayed``.
+MAP_CLOSURES = ("self-consistent", "delayed", "linear", "coarse-grained")
 MAP_FULL = {"betas": [2.5, 5.0, 10.0, 15.0, 20.0], "tau_rs": [130.0, 65.0, 26.0, 13.0, 6.5], "L": 200.0,
-            "n": 2000, "dt": 0.02, "seed": 31, "x_min": -100.0, "resolution": "default", "vmax": 1.0}
+            "n": 10_000, "dt": 0.02, "seed": 31, "x_min": -100.0, "resolution": "default", "vmax": 1.0}
 MAP_QUICK = {"betas": [2.5, 5.0, 10.0, 20.0], "tau_rs": [65.0, 26.0, 6.5], "L": 100.0, "n": 200, "dt": 0.05,
              "resolution": "coarse"}
 
@@ -108,17 +110,17 @@ def validity_data(ctx: Context, s: dict[str, Any]) -> dict[str, Any]:
     nb, nt = len(s["betas"]), len(s["tau_rs"])
     mc = np.full((nt, nb), np.nan)
     sem = np.full((nt, nb), np.nan)
-    fpe = {c: np.full((nt, nb), np.nan) for c in CLOSURES}
+    fpe = {c: np.full((nt, nb), np.nan) for c in MAP_CLOSURES}
     for i, tau in enumerate(s["tau_rs"]):
         for j, beta in enumerate(s["betas"]):
             params = OpticalTrapParameters(beta=beta, tau_r=tau, L=s["L"], x_min=s["x_min"])
             r = ctx.monte_carlo("validity_map", params, dynamics="delayed", n=s["n"], dt=s["dt"], seed=s["seed"],
                                 x_min=s["x_min"])
             mc[i, j], sem[i, j] = r.mfpt, r.sem
-            for c in CLOSURES:
+            for c in MAP_CLOSURES:
                 fpe[c][i, j] = optical_trap_mfpt(params, closure=c, resolution=s["resolution"]).mfpt
     return {"betas": list(s["betas"]), "delta_over_tau_r": [1.0 / t for t in s["tau_rs"]], "mc": mc, "sem": sem,
-            "fpe": fpe, "rel_error": {c: fpe[c] / mc - 1.0 for c in CLOSURES}}
+            "fpe": fpe, "rel_error": {c: fpe[c] / mc - 1.0 for c in MAP_CLOSURES}}
 
 
 def make_validity_map(ctx: Context) -> FigureResult:
@@ -126,11 +128,11 @@ def make_validity_map(ctx: Context) -> FigureResult:
     s = ctx.settings("validity_map", MAP_QUICK, MAP_FULL)
     data = validity_data(ctx, s)
     fig = new_figure(TWO_COLUMN, 2.35)
-    axes = fig.subplots(1, 3, sharey=True)
+    axes = fig.subplots(1, len(MAP_CLOSURES), sharey=True)
     artists: dict[str, Any] = {"image": {}, "text": {}}
     x_labels = [f"{b:g}" for b in s["betas"]]
     y_labels = [f"1/{t:g}" for t in s["tau_rs"]]
-    for ax, closure in zip(axes, CLOSURES, strict=True):
+    for ax, closure in zip(axes, MAP_CLOSURES, strict=True):
         image, texts = plot_error_map(ax, data["rel_error"][closure], x_labels=x_labels, y_labels=y_labels,
                                       vmax=s["vmax"])
         artists["image"][closure], artists["text"][closure] = image, texts
@@ -139,22 +141,23 @@ def make_validity_map(ctx: Context) -> FigureResult:
     axes[0].set_ylabel(r"$\delta/\tau_R$")
     fig.tight_layout(rect=(0, 0, 0.93, 1))
     cax = fig.add_axes((0.94, 0.22, 0.012, 0.62))
-    bar = fig.colorbar(artists["image"][CLOSURES[0]], cax=cax)
+    bar = fig.colorbar(artists["image"][MAP_CLOSURES[0]], cax=cax)
     bar.set_label(r"$\tau_{FPE}/\tau_{MC}-1$ (%)", fontsize=7)
     ticks = np.linspace(-s["vmax"], s["vmax"], 5)
     bar.set_ticks(ticks, labels=[f"{100 * t:+.0f}" for t in ticks])
     bar.ax.tick_params(labelsize=6)
     artists["colorbar"] = bar
     rel_se = float(np.nanmax(data["sem"] / data["mc"]))
-    best = {c: float(np.nanmedian(np.abs(data["rel_error"][c]))) for c in CLOSURES}
+    best = {c: float(np.nanmedian(np.abs(data["rel_error"][c]))) for c in MAP_CLOSURES}
     i65 = s["tau_rs"].index(65.0) if 65.0 in s["tau_rs"] else None
     row = ""
     if i65 is not None:
         row = "  At the paper's τ_R = 65δ: " + "; ".join(
-            f"{c} " + ", ".join(f"{100 * v:+.0f}" for v in data["rel_error"][c][i65]) + " %" for c in CLOSURES) \
+            f"{c} " + ", ".join(f"{100 * v:+.0f}" for v in data["rel_error"][c][i65]) + " %" for c in MAP_CLOSURES) \
             + f" for βσ = {', '.join(x_labels)}."
     caption = (f"Validity map: relative error τ_FPE/τ_MC - 1 (numbers in %) of the mean arrival time of each Markov "
-               f"closure (self-consistent, linear = paper eq. fl, coarse-grained = paper eq. flf/arrive) against "
+               f"closure (self-consistent; delayed, one memory state for the window displacement; linear = paper "
+               f"eq. fl; coarse-grained = paper eq. flf/arrive) against "
                f"delayed Monte Carlo of eq. bl, over the feedback number βδv0 and the delay ratio δ/τ_R "
                f"(δ = 1, v0 = 1, η0 = 0.1, D_T = 0, L = {s['L']:g}σ; MC and FPE share the reflecting wall at "
                f"x = {s['x_min']:g}σ).  MC: {s['n']} particles per cell, dt = {s['dt']:g}δ, relative standard error "
