@@ -140,7 +140,7 @@ class DelayedTrap(LineTargetModel):
         kernel = compiled()["delayed"]
         sphere = self.rotation_rows == 3
 
-        def run(table, z, k0, k1, max_steps):
+        def run(table, z, states, k0, k1, max_steps):
             ori = self.orientation
             state = (ori.e[0], ori.e[1], ori.e[2]) if sphere else (ori.phi, ori.ex, ori.ey)
             fast = True if sphere else ori.fast
@@ -148,9 +148,9 @@ class DelayedTrap(LineTargetModel):
                 self.x, self.y, self.history, *state, self.initial, sphere, fast, ori.kick, self.beta,
                 self.v0_dt, self.eta0_dt, self.noise_amplitude, self.noisy, self.target,
                 0.0 if self.x_min is None else float(self.x_min), self.x_min is not None,
-                self.clip == "raise", self.dt, table.pid, table.chunk, table.birth, table.active,
-                table.next_pid, table.end_pid, table.offset, table.active_count, table.counts, table.keys,
-                table.arrival, z, k0, k1, max_steps)
+                self.clip == "raise", self.dt, table.pid, table.birth, table.active, table.next_pid,
+                table.end_pid, table.offset, table.active_count, table.counts, table.keys, table.widths,
+                table.arrival, z, states, k0, k1, max_steps)
             table.remaining -= finished
             return k, status
 

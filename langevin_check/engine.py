@@ -31,7 +31,9 @@ Backends
     The numpy backend calls the model's ``step``/``hits`` on the whole working
     set every step; the numba backend calls the model's compiled kernel once
     per block (:mod:`langevin_check.kernels`), which runs the same per-particle
-    physics (:mod:`langevin_check.physics`) and the same slot rules.
+    physics (:mod:`langevin_check.physics`) and the same slot rules, chunk
+    after chunk, and (without recording) draws each chunk's block of normals
+    from the chunk's SFC64 state itself, bit for bit the numbers numpy draws.
 """
 
 from __future__ import annotations
@@ -44,6 +46,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from fpe.engine.errors import BlowUpError, NegativeIntensityError
+
+from .kernels import compiled
+from .streams import restore_sfc64_states, sfc64_states
 
 __all__ = ["BLOCK", "BLOW_UP_BOUND", "ChunkOutcome", "ChunkSpec", "SlotTable", "run_group"]
 
@@ -262,6 +267,22 @@ def _numpy_step(model, table: SlotTable, z: np.ndarray, step: int, max_steps: in
             model.park(rows[~table.active[rows]])
 
 
+def _kernel_streams(model, specs: list[ChunkSpec], table: SlotTable) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """The chunks' SFC64 states and a scratch block, for a compiled kernel that draws its own normals.
+
+    The kernel then draws each chunk's block itself, the numbers numpy would draw
+    (:func:`langevin_check.kernels.fill_normals`), without their pass through a
+    group-wide block in memory.  (None, None) if a stream is not SFC64 or the
+    ziggurat tables are unavailable: the engine then draws the blocks with numpy.
+    """
+    if not compiled()["in_kernel_normals"]:
+        return None, None
+    states = sfc64_states([s.rng for s in specs])
+    if states is None:
+        return None, None
+    return states, np.empty((BLOCK, model.noise_rows, int(table.widths.max(initial=0))))
+
+
 def run_group(model, specs: list[ChunkSpec], *, t_max: float | None, backend: str = "numpy",
               record: int = 0, stride: int = 1,
               progress: Callable[[int], None] | None = None,
@@ -310,6 +331,8 @@ def run_group(model, specs: list[ChunkSpec], *, t_max: float | None, backend: st
         samples.append((time, *frame))
 
     kernel = model.kernel if backend == "numba" else None
+    states, scratch = _kernel_streams(model, specs, table) if kernel is not None and not record else (None, None)
+    no_states = np.zeros((0, 4), dtype=np.uint64)
     # Models may precompute per block what the normals alone determine (numpy steps only).
     prepare = getattr(model, "prepare", None) if kernel is None or record else None
     emitted = np.zeros(len(specs), dtype=bool)
@@ -334,7 +357,8 @@ def run_group(model, specs: list[ChunkSpec], *, t_max: float | None, backend: st
             keep = table.compaction()
             if keep is not None:
                 model.compact(keep)
-            block = noise.draw(table.widths)
+            if states is None:
+                block = noise.draw(table.widths)
             if prepare is not None:
                 prepare(block, step)
             if progress is not None and reported != table.remaining and time.monotonic() > next_report:
@@ -343,12 +367,13 @@ def run_group(model, specs: list[ChunkSpec], *, t_max: float | None, backend: st
         if kernel is not None:
             # With recording, the kernel stops before each recorded step, which numpy then runs
             # (on the same arrays; the two backends agree step by step) to take the snapshot.
+            # Without, it runs whole blocks, drawing their normals itself if it has the states.
             stop = (step // BLOCK + 1) * BLOCK
             if record:
                 stop = min(stop, step + (stride - 1 - step % stride))
             if stop > step:
-                step_end, status = kernel(table, block[step % BLOCK:], step, stop,
-                                          -1 if max_steps is None else max_steps)
+                z, streams = (block[step % BLOCK:], no_states) if states is None else (scratch, states)
+                step_end, status = kernel(table, z, streams, step, stop, -1 if max_steps is None else max_steps)
                 _raise_for_status(status, model, step_end)
                 step = step_end
                 continue
@@ -360,18 +385,15 @@ def run_group(model, specs: list[ChunkSpec], *, t_max: float | None, backend: st
         if step % _CHECK_EVERY == 0:
             _check_bounds(model, table.active, step * dt)
     _check_bounds(model, table.active, step * dt)
+    if states is not None:
+        restore_sfc64_states([s.rng for s in specs], states)
     if progress is not None and reported != table.remaining:
         progress(reported - table.remaining)
     outcomes = []
     for c, spec in enumerate(specs):
         trajectory = None
         if record and c == 0:
-            trajectory = {
-                "t": np.array([s[0] for s in samples]),
-                "x": np.array([s[1] for s in samples]),
-                "y": np.array([s[2] for s in samples]),
-                "phi": np.array([s[3] for s in samples]),
-            }
+            trajectory = {name: np.array([s[i] for s in samples]) for i, name in enumerate(("t", "x", "y", "phi"))}
         outcome = _chunk_outcome(table, c, spec, trajectory)
         outcomes.append(outcome)
         if on_chunk_done is not None and not emitted[c]:

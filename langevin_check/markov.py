@@ -144,12 +144,13 @@ class CoarseGrainedTrap(LineTargetModel):
 
         kernel = compiled()["coarse-grained"]
 
-        def run(table, z, k0, k1, max_steps):
+        def run(table, z, states, k0, k1, max_steps):
             k, status, finished = kernel(
                 self.x, self.y, self.drift_dt, self.eta0_dt, self.amplitude, self.target,
                 0.0 if self.x_min is None else float(self.x_min), self.x_min is not None, self.dt,
-                table.pid, table.chunk, table.birth, table.active, table.next_pid, table.end_pid,
-                table.offset, table.active_count, table.counts, table.keys, table.arrival, z, k0, k1, max_steps)
+                table.pid, table.birth, table.active, table.next_pid, table.end_pid, table.offset,
+                table.active_count, table.counts, table.keys, table.widths, table.arrival, z, states, k0, k1,
+                max_steps)
             table.remaining -= finished
             return k, status
 

@@ -159,14 +159,14 @@ class NudgedParticles:
         kernel = compiled()["nudging"]
         p = self.params
 
-        def run(table, z, k0, k1, max_steps):
+        def run(table, z, states, k0, k1, max_steps):
             ori = self.rotation
             k, status, finished = kernel(
                 self.x, self.y, self.history_x, self.history_y, ori.phi, ori.ex, ori.ey, self.initial,
                 ori.fast, ori.kick, self.estimated, p.L, p.v0, p.f0, p.alpha0, p.capture_radius,
                 -1.0 if self.outer_radius is None else self.outer_radius, self.noise_amplitude, self.noisy,
-                self.dt, table.pid, table.chunk, table.birth, table.active, table.next_pid, table.end_pid,
-                table.active_count, table.counts, table.arrival, z, k0, k1, max_steps)
+                self.dt, table.pid, table.birth, table.active, table.next_pid, table.end_pid,
+                table.active_count, table.counts, table.widths, table.arrival, z, states, k0, k1, max_steps)
             table.remaining -= finished
             return k, status
 

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["NormalBlocks", "chunk_generator", "chunk_key"]
+__all__ = ["NormalBlocks", "chunk_generator", "chunk_key", "restore_sfc64_states", "sfc64_states"]
 
 
 def chunk_generator(seed: int, chunk_index: int) -> np.random.Generator:
@@ -40,6 +40,27 @@ def chunk_key(seed: int, chunk_index: int) -> int:
     """64-bit key of the counter-based bridge uniforms of chunk ``chunk_index``."""
     sequence = np.random.SeedSequence(entropy=seed, spawn_key=(chunk_index, 1))
     return int(sequence.generate_state(1, dtype=np.uint64)[0])
+
+
+def sfc64_states(rngs: list[np.random.Generator]) -> np.ndarray | None:
+    """The SFC64 states (a, b, c, counter) of ``rngs`` as a (G, 4) uint64 array, or None if one is not SFC64.
+
+    The compiled kernels draw a chunk's normals from this state themselves, bit for bit
+    as ``Generator.standard_normal`` would (:func:`langevin_check.kernels.fill_normals`);
+    :func:`restore_sfc64_states` hands the advanced states back to the generators.
+    """
+    if not all(isinstance(rng.bit_generator, np.random.SFC64) for rng in rngs):
+        return None
+    states = [rng.bit_generator.state["state"]["state"] for rng in rngs]
+    return np.array(states, dtype=np.uint64).reshape(len(rngs), 4)
+
+
+def restore_sfc64_states(rngs: list[np.random.Generator], states: np.ndarray) -> None:
+    """Set each generator of ``rngs`` to its row of ``states`` (see :func:`sfc64_states`)."""
+    for rng, row in zip(rngs, states, strict=True):
+        state = rng.bit_generator.state
+        state["state"]["state"] = row.copy()
+        rng.bit_generator.state = state
 
 
 class NormalBlocks:

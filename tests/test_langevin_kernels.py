@@ -12,13 +12,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from fpe.engine.errors import ParameterError
+from fpe.engine.errors import NegativeIntensityError, ParameterError
 from fpe.models.parameters import FreeABPParameters, OpticalTrapParameters, PhotonNudgingParameters
 from langevin_check import simulate_first_passage, simulate_free_abp
 from langevin_check.config import make_config
-from langevin_check.kernels import numba_available, resolve_backend
+from langevin_check.kernels import compiled, numba_available, resolve_backend
 from langevin_check.physics import bridge_uniform, disk_entry, nudging_motility, rotate_disk, rotate_sphere
 from langevin_check.runner import compute_group
+from langevin_check.streams import chunk_generator, restore_sfc64_states, sfc64_states
 
 needs_numba = pytest.mark.skipif(not numba_available(), reason="numba not installed (optional extra 'fast')")
 
@@ -165,3 +166,43 @@ def test_numba_free_abp_agrees_with_numpy(rotation):
     # Same trajectories; only the order of the ensemble sums differs.
     np.testing.assert_allclose(a.mean_x, b.mean_x, rtol=1e-12, atol=1e-14)
     np.testing.assert_allclose(a.msd, b.msd, rtol=1e-12, atol=1e-14)
+
+
+@needs_numba
+@pytest.mark.parametrize("shape", [(32, 1, 4096), (32, 3, 1000)])
+def test_in_kernel_normals_are_numpys_bit_for_bit(shape):
+    # 1.3e5 and 1e5 normals per call, 8 calls: the ziggurat's wedge (~1 % of draws) and tail
+    # (~3e-4) branches occur hundreds of times, so each path of the generator is compared.
+    kernels = compiled()
+    assert kernels["in_kernel_normals"]
+    expected_rng, rng = chunk_generator(9, 4), chunk_generator(9, 4)
+    states = sfc64_states([rng])
+    ours, theirs = np.empty(shape), np.empty(shape)
+    for _ in range(8):
+        kernels["fill_normals"](states, 0, ours, *shape)
+        expected_rng.standard_normal(out=theirs)
+        np.testing.assert_array_equal(ours.view(np.uint64), theirs.view(np.uint64))
+    restore_sfc64_states([rng], states)
+    np.testing.assert_array_equal(rng.bit_generator.state["state"]["state"],
+                                  expected_rng.bit_generator.state["state"]["state"])
+    assert rng.standard_normal() == expected_rng.standard_normal()
+
+
+def test_sfc64_states_refuses_other_bit_generators():
+    assert sfc64_states([chunk_generator(1, 0), np.random.default_rng(1)]) is None
+
+
+@needs_numba
+def test_a_failing_group_reports_its_earliest_failure():
+    # The compiled kernels run a group chunk after chunk; a failure must still report the earliest
+    # step of any chunk, as a step-by-step loop over all slots would.
+    config = make_config(OpticalTrapParameters(beta=20.0, L=20.0), dynamics="delayed", n=300, dt=0.01, seed=4,
+                         chunk_size=100, t_max=100.0, clip="raise")
+    times = {}
+    for indices in ([0], [1], [2], [0, 1, 2], [2, 1, 0]):
+        with pytest.raises(NegativeIntensityError) as info:
+            compute_group(config, list(indices), backend="numba")
+        times[tuple(indices)] = float(str(info.value).split("at t = ")[1].split()[0])
+    earliest = min(times[(0,)], times[(1,)], times[(2,)])
+    assert times[(0, 1, 2)] == times[(2, 1, 0)] == earliest
+    assert len({times[(0,)], times[(1,)], times[(2,)]}) > 1  # the chunks fail at different steps
