@@ -202,7 +202,7 @@ _OPTION_SETTINGS: tuple[Setting, ...] = (
             "r(t) - r(t - delta); the Monte Carlo integrates it, the FPE solves its lag-averaged closure) or true",
             default={"mfpt": "true", "arrival": "true", "mc": "estimated", "sweep": "estimated"},
             allowed="estimated, true", commands=("mfpt", "arrival", "mc", "sweep"), models=("photon-nudging",),
-            choices=("estimated", "true"), group="mc"),
+            choices=("estimated", "true"), group="model"),
     Setting("reflecting_wall", bool, "run the trap's Monte Carlo without the reflecting wall at x_min (as the paper's "
             "simulations; the FPE always has its wall)", allowed="true, false", default=True,
             commands=("mc", "sweep"), models=("optical-trap",), group="mc", flag="--no-wall"),
