@@ -165,3 +165,58 @@ def test_cli_solves_the_closure(capsys):
     out = json.loads(capsys.readouterr().out)
     assert out["closure"] == "estimated-orientation"
     assert out["params"]["orientation"] == "estimated" and out["closure_error_estimate"] > 0
+
+
+def _closure_monte_carlo(params, *, n, dt, seed):
+    """Euler--Maruyama of the closure's own SDE (photon_nudging_sde(params, "estimated"), D_T = 0).
+
+    The drift is the SDE object's (the FPE's model comes from the same object), so this checks the
+    generator's discretisation, not the closure.  Capture: the step segment enters the target disk
+    (exact for a straight step); exit: the step ends beyond the absorbing outer circle.  Returns the
+    exit times and whether each particle was captured.
+    """
+    sde = photon_nudging_sde(params, "estimated")
+    rng = np.random.default_rng(seed)
+    x, y = np.zeros(n), np.zeros(n)
+    phi = rng.uniform(0.0, 2.0 * np.pi, n)
+    alive = np.arange(n)
+    times, captured = np.full(n, np.nan), np.zeros(n, dtype=bool)
+    kick = math.sqrt(2.0 * params.d_rot * dt)
+    L, rc, r_out = params.L, params.capture_radius, params.outer_radius
+    step = 0
+    while alive.size:
+        step += 1
+        ax, ay, _ = sde.full_drift(x[alive], y[alive], phi[alive])
+        x0, y0 = x[alive], y[alive]
+        x1, y1 = x0 + ax * dt, y0 + ay * dt
+        # Nearest point of the segment to the target centre.
+        dx, dy = x1 - x0, y1 - y0
+        s = np.clip(((L - x0) * dx - y0 * dy) / np.maximum(dx * dx + dy * dy, 1e-300), 0.0, 1.0)
+        hit = (x0 + s * dx - L) ** 2 + (y0 + s * dy) ** 2 <= rc * rc
+        out = (x1 - L) ** 2 + y1 ** 2 >= r_out * r_out
+        done = hit | out
+        times[alive[done]] = step * dt
+        captured[alive[hit]] = True
+        x[alive], y[alive] = x1, y1
+        phi[alive] = phi[alive] + kick * rng.standard_normal(alive.size)
+        alive = alive[~done]
+    return times, captured
+
+
+@pytest.mark.slow
+def test_fpe_of_the_closure_matches_monte_carlo_of_the_same_model():
+    """FPE (rho, chi) of the closure vs Euler--Maruyama of its SDE, absorbing circle at R_out = 10.
+
+    alpha0 = 45 deg, L = 5.  The tolerance is 3 SE of the mean exit time (and of the capture fraction)
+    plus the FPE's own grid error estimate; the dt = 0.02 bias of the Euler steps with exact segment
+    capture is far below the SE here (the true-orientation model's MC at dt = 0.05 agrees with its FPE,
+    docs/figures.md).
+    """
+    p = PhotonNudgingParameters(alpha0_deg=45.0, L=5.0, outer_radius=10.0, outer_boundary="absorbing")
+    fpe = photon_nudging_mfpt(p, orientation="estimated", moments=1, closure_error=False)
+    times, captured = _closure_monte_carlo(p, n=6000, dt=0.02, seed=11)
+    mean, sem = times.mean(), times.std(ddof=1) / math.sqrt(times.size)
+    assert abs(fpe.mfpt - mean) <= 3.0 * sem + fpe.grid_error_estimate
+    share = captured.mean()
+    share_se = math.sqrt(share * (1.0 - share) / captured.size)
+    assert abs(fpe.result.splitting["target"] - share) <= 3.0 * share_se + 0.005
