@@ -203,18 +203,19 @@ def _closure_monte_carlo(params, *, n, dt, seed):
     return times, captured
 
 
-@pytest.mark.slow
-def test_fpe_of_the_closure_matches_monte_carlo_of_the_same_model():
+@pytest.mark.parametrize("n, dt, seed", [pytest.param(1500, 0.05, 3, id="fast"),
+                                          pytest.param(6000, 0.02, 11, id="full", marks=pytest.mark.slow)])
+def test_fpe_of_the_closure_matches_monte_carlo_of_the_same_model(n, dt, seed):
     """FPE (rho, chi) of the closure vs Euler--Maruyama of its SDE, absorbing circle at R_out = 10.
 
     alpha0 = 45 deg, L = 5.  The tolerance is 3 SE of the mean exit time (and of the capture fraction)
-    plus the FPE's own grid error estimate; the dt = 0.02 bias of the Euler steps with exact segment
-    capture is far below the SE here (the true-orientation model's MC at dt = 0.05 agrees with its FPE,
-    docs/figures.md).
+    plus the FPE's own grid error estimate; the Euler steps' bias with exact segment capture is below
+    the SE here (dt = 0.02 and 0.01 agree within 1 SE, docs/validation.md).  The fast case runs
+    1500 particles at dt = 0.05 (SE ~2 %), the slow one 6000 at dt = 0.02.
     """
     p = PhotonNudgingParameters(alpha0_deg=45.0, L=5.0, outer_radius=10.0, outer_boundary="absorbing")
     fpe = photon_nudging_mfpt(p, orientation="estimated", moments=1, closure_error=False)
-    times, captured = _closure_monte_carlo(p, n=6000, dt=0.02, seed=11)
+    times, captured = _closure_monte_carlo(p, n=n, dt=dt, seed=seed)
     mean, sem = times.mean(), times.std(ddof=1) / math.sqrt(times.size)
     assert abs(fpe.mfpt - mean) <= 3.0 * sem + fpe.grid_error_estimate
     share = captured.mean()
