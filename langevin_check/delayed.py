@@ -85,10 +85,15 @@ class DelayedTrap(LineTargetModel):
         self._drift, self._product = np.empty((2, width)), np.empty((2, width))
         self._y_spare = np.empty(width)
 
-    def prepare(self, block: np.ndarray, step: int) -> None:
-        """Precompute what the block of normals (steps ``step`` ..) alone determines (disk rotation)."""
-        if self.rotation_rows == 1:
-            self.orientation.prepare(block[:, 0], step)
+    def prepare(self, pieces: list[tuple[int, np.ndarray]], step: int) -> bool:
+        """Precompute what the chunks' normals (steps ``step`` ..) alone determine (disk rotation).
+
+        True when that is all a step needs (disk rotation without translational noise).
+        """
+        if self.rotation_rows != 1:
+            return False
+        self.orientation.prepare([(start, piece[:, 0]) for start, piece in pieces], step)
+        return not self.noisy
 
     def step(self, z: np.ndarray, step: int, table) -> None:
         """One Euler--Maruyama step of eq. ``bl`` / ``bio1`` for the whole working set.
@@ -131,7 +136,7 @@ class DelayedTrap(LineTargetModel):
         self.apply_wall(noisy=self.noisy)
 
     def _compact_extra(self, keep: np.ndarray) -> None:
-        self.history = np.ascontiguousarray(self.history[:, keep])
+        self.history = np.take(self.history, keep, axis=1)
         self._allocate(keep.size)
 
     def numba_kernel(self):

@@ -59,6 +59,10 @@ BLOCK = 32
 _CHECK_EVERY = 16
 # Progress callbacks (possibly a queue to the parent process) at most this often.
 _REPORT_EVERY_S = 0.5
+# The block of a step whose model prepared everything it needs (see run_group); never indexed by a row.
+_NO_BLOCK = np.empty((BLOCK, 0, 0))
+# The streams argument of a kernel that reads numpy-drawn normals.
+_NO_STATES = np.zeros((0, 4), dtype=np.uint64)
 #: Kernel status codes (see langevin_check.kernels).
 STATUS_OK, STATUS_BLOW_UP, STATUS_NEGATIVE = 0, 1, 2
 
@@ -157,12 +161,20 @@ class SlotTable:
         self.keys = np.array([s.key for s in specs], dtype=np.uint64)
         self.arrival = np.full(int(sizes.sum()), np.nan)
         self.remaining = int(sizes.sum())
+        self.pending = 0  # numpy steps whose particle-steps are not yet in counts (see flush)
+
+    def flush(self) -> None:
+        """Add the particle-steps of the ``pending`` steps run since active_count last changed to counts."""
+        if self.pending:
+            self.counts[:, 0] += self.active_count * self.pending
+            self.pending = 0
 
     def release(self, rows: np.ndarray, step: int) -> tuple[np.ndarray, np.ndarray]:
         """Free ``rows`` (ascending) after step ``step``; refill from their chunks' queues.
 
         Returns the refilled rows and their new particles; the other rows become idle.
         """
+        self.flush()
         refilled, particles = [], []
         for row in rows.tolist():
             c = int(self.chunk[row])
@@ -193,7 +205,7 @@ class SlotTable:
 
 
 class _GroupNoise:
-    """Block of normals (block, rows, W) assembled from every chunk's own stream and slot columns."""
+    """Each chunk's block of normals (block, rows, width) from its own stream; the group's (block, rows, W)."""
 
     def __init__(self, specs: list[ChunkSpec], rows: int) -> None:
         self.rngs = [s.rng for s in specs]
@@ -201,16 +213,17 @@ class _GroupNoise:
         self.buffer = np.empty((0, 0, 0))
         self.scratch: dict[int, np.ndarray] = {}
 
-    def draw(self, widths: np.ndarray) -> np.ndarray:
+    def draw(self, widths: np.ndarray) -> list[tuple[int, np.ndarray]]:
+        """(first slot, block) of every chunk with slots; a single chunk draws straight into the group block."""
         total = int(widths.sum())
         if self.buffer.shape != (BLOCK, self.rows, total):
             self.buffer = np.empty((BLOCK, self.rows, total))
         if self.rows == 0 or total == 0:
-            return self.buffer
+            return []
         if len(self.rngs) == 1:
             self.rngs[0].standard_normal(out=self.buffer)
-            return self.buffer
-        start = 0
+            return [(0, self.buffer)]
+        pieces, start = [], 0
         for c, (rng, width) in enumerate(zip(self.rngs, widths.tolist(), strict=True)):
             if width:
                 # Each chunk's block has its own (block, rows, width) layout, whatever its neighbours;
@@ -219,8 +232,15 @@ class _GroupNoise:
                 if scratch is None or scratch.shape[2] != width:
                     scratch = self.scratch[c] = np.empty((BLOCK, self.rows, width))
                 rng.standard_normal(out=scratch)
-                self.buffer[:, :, start:start + width] = scratch
+                pieces.append((start, scratch))
             start += width
+        return pieces
+
+    def assemble(self, pieces: list[tuple[int, np.ndarray]]) -> np.ndarray:
+        """The group's block of the chunks' blocks ``pieces`` (see :meth:`draw`)."""
+        for start, piece in pieces:
+            if piece is not self.buffer:
+                self.buffer[:, :, start:start + piece.shape[2]] = piece
         return self.buffer
 
 
@@ -332,8 +352,8 @@ def run_group(model, specs: list[ChunkSpec], *, t_max: float | None, backend: st
 
     kernel = model.kernel if backend == "numba" else None
     states, scratch = _kernel_streams(model, specs, table) if kernel is not None and not record else (None, None)
-    no_states = np.zeros((0, 4), dtype=np.uint64)
-    # Models may precompute per block what the normals alone determine (numpy steps only).
+    # Models may precompute per block what the normals alone determine (numpy steps only);
+    # prepare(pieces, step) says whether the steps still need the group's block.
     prepare = getattr(model, "prepare", None) if kernel is None or record else None
     emitted = np.zeros(len(specs), dtype=bool)
     # The recorded chunk's trajectory is complete only at the end, so it is reported last.
@@ -352,15 +372,17 @@ def run_group(model, specs: list[ChunkSpec], *, t_max: float | None, backend: st
     step, reported, next_report = 0, table.remaining, time.monotonic() + _REPORT_EVERY_S
     while table.remaining:
         if step % BLOCK == 0:
+            table.flush()
             if on_chunk_done is not None:
                 emit_finished()
             keep = table.compaction()
             if keep is not None:
                 model.compact(keep)
             if states is None:
-                block = noise.draw(table.widths)
-            if prepare is not None:
-                prepare(block, step)
+                pieces = noise.draw(table.widths)
+                # A model that took all its steps need from the chunks' blocks spares their copy into one.
+                prepared = prepare is not None and prepare(pieces, step)
+                block = _NO_BLOCK if prepared and kernel is None else noise.assemble(pieces)
             if progress is not None and reported != table.remaining and time.monotonic() > next_report:
                 progress(reported - table.remaining)
                 reported, next_report = table.remaining, time.monotonic() + _REPORT_EVERY_S
@@ -372,12 +394,13 @@ def run_group(model, specs: list[ChunkSpec], *, t_max: float | None, backend: st
             if record:
                 stop = min(stop, step + (stride - 1 - step % stride))
             if stop > step:
-                z, streams = (block[step % BLOCK:], no_states) if states is None else (scratch, states)
+                table.flush()
+                z, streams = (block[step % BLOCK:], _NO_STATES) if states is None else (scratch, states)
                 step_end, status = kernel(table, z, streams, step, stop, -1 if max_steps is None else max_steps)
                 _raise_for_status(status, model, step_end)
                 step = step_end
                 continue
-        table.counts[:, 0] += table.active_count
+        table.pending += 1  # this step's particle-steps, added to counts at the next flush
         due = record and (step + 1) % stride == 0
         _numpy_step(model, table, block[step % BLOCK], step, max_steps,
                     (lambda arrived, t=(step + 1) * dt: snapshot(t, arrived)) if due else None)
@@ -385,6 +408,7 @@ def run_group(model, specs: list[ChunkSpec], *, t_max: float | None, backend: st
         if step % _CHECK_EVERY == 0:
             _check_bounds(model, table.active, step * dt)
     _check_bounds(model, table.active, step * dt)
+    table.flush()
     if states is not None:
         restore_sfc64_states([s.rng for s in specs], states)
     if progress is not None and reported != table.remaining:

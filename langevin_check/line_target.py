@@ -56,6 +56,7 @@ class LineTargetModel:
         self.x_old = np.zeros(width)
         self.variance: float | np.ndarray = 0.0
         self.kernel = None
+        self._reach: tuple[float, float] | None = None  # (scalar variance, reach of the bridge test)
 
     # --- hooks for subclasses -------------------------------------------------
     def _fresh_extra(self, rows: np.ndarray) -> None:
@@ -87,8 +88,13 @@ class LineTargetModel:
             table.counts[:, 1] += np.bincount(table.chunk[negative], minlength=table.counts.shape[0])
         return np.maximum(intensity, 0.0, out=out)
 
-    def prepare(self, block: np.ndarray, step: int) -> None:
-        """Hook: precompute from the block of normals of steps ``step`` .. (numpy backend)."""
+    def prepare(self, pieces: list[tuple[int, np.ndarray]], step: int) -> bool:
+        """Hook: precompute from the normals of steps ``step`` .. (numpy backend).
+
+        ``pieces`` holds (first slot, block of shape (steps, rows, width)) of every chunk
+        with slots.  Returns True if the steps then need no block of normals.
+        """
+        return False
 
     def park(self, rows: np.ndarray) -> None:
         """Put idle rows (no particle left to start) back at the origin.
@@ -116,9 +122,12 @@ class LineTargetModel:
         variance = self.variance
         if isinstance(variance, np.ndarray):
             largest = float(variance.max()) if variance.size else 0.0
+            reach = target - BRIDGE_REACH * np.sqrt(largest) if largest > 0.0 else target
         else:
             largest = float(variance)
-        reach = target - BRIDGE_REACH * np.sqrt(largest) if largest > 0.0 else target
+            if self._reach is None or self._reach[0] != largest:  # a step's only scalar work: cached
+                self._reach = (largest, target - BRIDGE_REACH * np.sqrt(largest) if largest > 0.0 else target)
+            reach = self._reach[1]
         if not np.fmax.reduce(x) >= reach:  # nobody near the line (fmax skips NaN rows)
             return _NO_ROWS, _NO_FRACTION
         rows = np.flatnonzero(x >= target)

@@ -149,8 +149,8 @@ class NudgedParticles:
         """Keep only rows ``keep``."""
         for name in ("x", "y", "x_old", "y_old"):
             setattr(self, name, getattr(self, name)[keep])
-        self.history_x = np.ascontiguousarray(self.history_x[:, keep])
-        self.history_y = np.ascontiguousarray(self.history_y[:, keep])
+        self.history_x = np.take(self.history_x, keep, axis=1)
+        self.history_y = np.take(self.history_y, keep, axis=1)
         self.rotation.compact(keep)
 
     def numba_kernel(self):

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .physics import rotate_disk, rotate_sphere, small_angle_cos_sin
+from .physics import rotate_disk, rotate_sphere
 
 __all__ = ["DiskOrientation", "SphereOrientation", "initial_orientations", "make_orientation"]
 
@@ -66,6 +66,7 @@ class DiskOrientation:
         self.e[0] = 1.0
         self._allocate(width)
         self._block: tuple[int, np.ndarray, np.ndarray | None, np.ndarray | None] | None = None
+        self._factors = np.empty((4, 0, 0))  # a, cos and sin factors, a^2 of a block's steps (see prepare)
 
     def _allocate(self, width: int) -> None:
         self._spare, self._product = np.empty((2, width)), np.empty((2, width))
@@ -80,19 +81,35 @@ class DiskOrientation:
         """y-component of e (a view)."""
         return self.e[1]
 
-    def prepare(self, normals: np.ndarray, step: int) -> None:
+    def prepare(self, pieces: list[tuple[int, np.ndarray]], step: int) -> None:
         """Precompute the increments a (and the rotation's cos/sin factors) of steps ``step`` ..
 
-        ``normals`` has shape (steps, n): one row per step.  The per-step work of
-        :meth:`advance` then shrinks to a few in-place products (numpy's per-call
-        overhead dominates a narrow working set); the numbers are those of
-        :func:`~langevin_check.physics.rotate_disk`, evaluated in the same order.
+        ``pieces`` holds (first row, normals of shape (steps, width)) per chunk, together
+        covering every row.  The per-step work of :meth:`advance` then shrinks to a few
+        in-place products (numpy's per-call overhead dominates a narrow working set); the
+        numbers are those of :func:`~langevin_check.physics.small_angle_cos_sin` and
+        :func:`~langevin_check.physics.rotate_disk`, the same operations in the same order,
+        here in place on arrays kept from block to block.
         """
-        a = normals * self.kick
-        if self.fast:
-            self._block = (step, a, *small_angle_cos_sin(a))
-        else:
+        steps, width = pieces[0][1].shape[0], self.phi.size
+        if self._factors.shape != (4, steps, width):
+            self._factors = np.empty((4, steps, width))
+        a, c, s, a2 = self._factors
+        for start, normals in pieces:
+            np.multiply(normals, self.kick, out=a[:, start:start + normals.shape[1]])
+        if not self.fast:
             self._block = (step, a, None, None)
+            return
+        # small_angle_cos_sin: c = 1 + a2 (a2 / 24 - 1/2), s = a (1 - a2 / 6), with a2 = a a.
+        np.multiply(a, a, out=a2)
+        np.multiply(a2, 1.0 / 24.0, out=c)
+        c -= 0.5
+        c *= a2
+        c += 1.0
+        np.multiply(a2, 1.0 / 6.0, out=s)
+        np.subtract(1.0, s, out=s)
+        s *= a
+        self._block = (step, a, c, s)
 
     def fresh(self, rows: np.ndarray, initial: np.ndarray) -> None:
         """Start rows ``rows`` from the initial angles ``initial`` (shape (1, k))."""
@@ -132,7 +149,7 @@ class DiskOrientation:
 
     def compact(self, keep: np.ndarray) -> None:
         """Keep only the rows ``keep`` (working-set compaction)."""
-        self.phi, self.e = self.phi[keep], np.ascontiguousarray(self.e[:, keep])
+        self.phi, self.e = self.phi[keep], np.take(self.e, keep, axis=1)
         self._allocate(keep.size)
         self._block = None
 
@@ -183,7 +200,7 @@ class SphereOrientation:
 
     def compact(self, keep: np.ndarray) -> None:
         """Keep only the rows ``keep``."""
-        self.e = np.ascontiguousarray(self.e[:, keep])
+        self.e = np.take(self.e, keep, axis=1)
 
 
 def initial_orientations(rng: np.random.Generator, count: int, rotation: str,
