@@ -19,7 +19,6 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import stats
 
 from fpe.engine.errors import ParameterError
 
@@ -227,6 +226,8 @@ def compare_with_distribution(times, reference, *, censored: int = 0,
     """
     if hasattr(times, "times") and hasattr(times, "censored"):
         censored, t_max, times = times.censored, times.t_max, times.times
+    from scipy import stats  # lazy: a ~1 s import that every Monte Carlo worker process would pay at start-up
+
     arrived = _samples(times)
     grid = np.asarray(reference.t, dtype=float)
     cdf = np.asarray(reference.cdf, dtype=float)
