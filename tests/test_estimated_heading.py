@@ -70,40 +70,70 @@ def test_average_lies_within_the_motility_range_and_falls_with_the_angle(alpha0,
 
 
 def test_lag_variance_matches_sampled_windows(rng):
-    """Angle of p = int_0^delta e(phi(t - s)) ds measured from e(t): variance 2 D_R delta / 3 for small angles.
+    """Angle of p = sum_j e(phi(t - j ds)) ds measured from e(t) against the variance of the window mean.
 
-    50 000 paths of 200 steps at D_R delta = 1/65.  The sample variance's relative SE is sqrt(2/n) = 0.63 %;
-    the small-angle approximation is off by O(D_R delta) = 1.5 % of it (the exact angle is slightly
-    smaller), so the tolerance is 3 %.
+    50 000 paths of N = 200 left-sum steps at D_R delta = 1/65.  The discrete window's exact variance is
+    2 D_R ds (N - 1)(2N - 1) / (6N) (0.75 % below the continuum 2 D_R delta / 3 at N = 200, which it tends
+    to); the angle of the summed unit vectors differs from the mean angle by about +0.03 % here.  The
+    sample variance's relative SE is sqrt(2 / n) = 0.63 %, so the tolerance is 3 SE = 1.9 %.
     """
     d_rot, delay, steps, n = 1.0 / 65.0, 1.0, 200, 50_000
     ds = delay / steps
     backward = np.cumsum(rng.standard_normal((n, steps)) * math.sqrt(2 * d_rot * ds), axis=1)
-    # Midpoint-free left sum over the window s in [0, delta): B(0) = 0 plus the increments.
     angles = np.concatenate([np.zeros((n, 1)), backward[:, :-1]], axis=1)
     px, py = np.cos(angles).sum(axis=1), np.sin(angles).sum(axis=1)
     measured = np.var(np.arctan2(py, px))
-    assert measured == pytest.approx(heading_lag_variance(d_rot, delay), rel=0.03)
+    discrete = 2 * d_rot * ds * (steps - 1) * (2 * steps - 1) / (6 * steps)
+    assert measured == pytest.approx(discrete, rel=0.019)
+    fine = 10**6
+    limit = 2 * d_rot * (delay / fine) * (fine - 1) * (2 * fine - 1) / (6 * fine)
+    assert limit == pytest.approx(heading_lag_variance(d_rot, delay), rel=2e-6)
 
 
 def test_estimated_model_is_slower_and_tends_to_the_true_one():
     """Averaging lowers the boost near alpha = 0 more than it raises it near alpha0: capture takes longer.
 
-    At tau_R = 65 delta the closure is 3.9-4.6 % slower in the open plane over alpha0 = 15-45 deg,
-    L = 10-20 (docs/validation.md); inside a reflecting circle at R_out = 25 the coarse grid gives
-    +2 to +8 %.  As tau_R grows the lag variance 2 D_R delta / 3 vanishes and so does the difference
-    (absorbing circle, so that slow rotation does not strand particles at the wall): measured
+    Open plane, default grids, alpha0 = 30 deg, L = 20: measured 2083.2 against 2004.8 (+3.9 %); the band
+    1.025-1.055 is that value widened by the two grid error estimates (13 and 16, 0.6 % and 0.8 %).  As
+    tau_R grows the lag variance 2 D_R delta / 3 vanishes and so does the difference (absorbing circle at
+    R_out = 25, coarse grid, so that slow rotation does not strand particles at a wall): measured
     1.6e-2, 3.8e-4, 4.4e-5 at tau_R = 65, 650, 6500.
     """
-    def ratio(params):
-        kwargs = {"resolution": "coarse", "moments": 1, "extrapolate": False}
-        true = photon_nudging_mfpt(params, **kwargs).mfpt
-        return photon_nudging_mfpt(params, orientation="estimated", **kwargs).mfpt / true
+    def ratio(params, **kwargs):
+        true = photon_nudging_mfpt(params, moments=1, **kwargs).mfpt
+        return photon_nudging_mfpt(params, orientation="estimated", closure_error=False, moments=1,
+                                   **kwargs).mfpt / true
 
-    assert 1.02 < ratio(PhotonNudgingParameters(outer_radius=25.0)) < 1.08
-    gaps = [abs(ratio(PhotonNudgingParameters(outer_radius=25.0, outer_boundary="absorbing", tau_r=tau)) - 1.0)
+    assert 1.025 < ratio(PhotonNudgingParameters(alpha0_deg=30.0, L=20.0)) < 1.055
+    gaps = [abs(ratio(PhotonNudgingParameters(outer_radius=25.0, outer_boundary="absorbing", tau_r=tau),
+                      resolution="coarse", extrapolate=False) - 1.0)
             for tau in (65.0, 650.0, 6500.0)]
     assert gaps[0] > gaps[1] > gaps[2] and gaps[2] < 1e-3
+
+
+def test_orientation_reaches_the_open_plane_domain_and_the_arrival_solve():
+    """The open-plane search and the forward solve use the closure too (not the true-orientation model)."""
+    from fpe.models.photon_nudging import open_plane_domain, photon_nudging_arrival
+
+    p = PhotonNudgingParameters(alpha0_deg=45.0, L=10.0)
+    true = open_plane_domain(p, resolution="coarse")
+    lagged = open_plane_domain(p, resolution="coarse", orientation="estimated")
+    assert lagged.values[0] > true.values[0] * 1.02  # the closure is 4 % slower at this point
+    bounded = p.replace(outer_radius=25.0, outer_boundary="absorbing")
+    mfpt = photon_nudging_mfpt(bounded, resolution="coarse", orientation="estimated", extrapolate=False,
+                               moments=1, closure_error=False)
+    dist = photon_nudging_arrival(bounded, resolution="coarse", orientation="estimated", survival_tol=1e-6)
+    # The forward mean is the same generator's MFPT up to the time integration (BDF2 steps, tail) error.
+    assert dist.mean == pytest.approx(mfpt.mfpt, rel=5e-3)
+    assert dist.diagnostics["validity"] == mfpt.validity
+
+
+def test_closure_refuses_translational_noise():
+    """D_T > 0 adds a heading error sqrt(2 D_T delta) / (v delta) that the closure does not model."""
+    with pytest.raises(ParameterError, match="d_trans"):
+        photon_nudging_mfpt(PhotonNudgingParameters(d_trans=0.005), orientation="estimated")
+    with pytest.raises(ParameterError, match="d_trans"):
+        photon_nudging_sde(PhotonNudgingParameters(d_trans=0.005), "estimated")
 
 
 def test_model_records_the_orientation_and_the_lag():
@@ -141,6 +171,12 @@ def test_validity_notes_state_the_measured_errors_of_both_models():
     assert "--orientation estimated" in nudging_validity_note(p, "true")
     assert "outside the mapped range" in nudging_validity_note(p.replace(alpha0_deg=120.0), "estimated")
     assert "this run has outer_radius = 25" in nudging_validity_note(p.replace(outer_radius=25.0), "estimated")
+    # An absorbing default circle is not the open plane of the measurements.
+    assert "this run has outer_boundary = absorbing" in nudging_validity_note(
+        p.replace(outer_boundary="absorbing"), "estimated")
+    # L = 30 is a Fig. 6et point, not the closure table's L = 20.
+    assert "L = 30" in nudging_validity_note(p.replace(L=30.0), "true")
+    assert "outside the mapped range" in nudging_validity_note(p.replace(L=30.0), "estimated")
 
 
 def test_estimated_result_carries_its_closure_error_and_note():
@@ -209,9 +245,12 @@ def test_fpe_of_the_closure_matches_monte_carlo_of_the_same_model(n, dt, seed):
     """FPE (rho, chi) of the closure vs Euler--Maruyama of its SDE, absorbing circle at R_out = 10.
 
     alpha0 = 45 deg, L = 5.  The tolerance is 3 SE of the mean exit time (and of the capture fraction)
-    plus the FPE's own grid error estimate; the Euler steps' bias with exact segment capture is below
-    the SE here (dt = 0.02 and 0.01 agree within 1 SE, docs/validation.md).  The fast case runs
-    1500 particles at dt = 0.05 (SE ~2 %), the slow one 6000 at dt = 0.02.
+    plus the FPE's own grid error estimate; the capture fraction has no Richardson estimate, and the
+    0.005 beside its 3 SE is a generous allowance for its grid error (0.21726 / 0.21686 / 0.21677 on
+    the coarse / default / fine grids).  The Euler steps' bias
+    with exact segment capture is below the SE: at dt = 0.05 two 6000-particle ensembles gave 96.3 +- 0.9
+    and 100.2 +- 0.9, at dt = 0.02 97.5 and 99.7 (+- 0.9), at dt = 0.01 98.8 +- 0.9, against the FPE's
+    99.12.  The fast case (1500 particles, dt = 0.05, SE 1.8) sits at z = -2.0, the slow one at -1.8.
     """
     p = PhotonNudgingParameters(alpha0_deg=45.0, L=5.0, outer_radius=10.0, outer_boundary="absorbing")
     fpe = photon_nudging_mfpt(p, orientation="estimated", moments=1, closure_error=False)

@@ -80,7 +80,8 @@ def test_6et_fpe_curve_and_mc_symbols(tmp_path):
                                     resolution="coarse").mfpt for L in (3.0, 5.0)]
     np.testing.assert_allclose(result.artists["fpe"][45.0].get_ydata(), expected, rtol=1e-12)
     closure = [photon_nudging_mfpt(PhotonNudgingParameters(alpha0_deg=45.0, L=L, outer_radius=radius),
-                                   resolution="coarse", orientation="estimated").mfpt for L in (3.0, 5.0)]
+                                   resolution="coarse", orientation="estimated", closure_error=False).mfpt
+               for L in (3.0, 5.0)]
     np.testing.assert_allclose(result.artists["closure"][45.0].get_ydata(), closure, rtol=1e-12)
     for orientation in ("estimated", "true"):
         mc = result.data["mc"][orientation][45.0]

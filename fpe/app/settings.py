@@ -199,8 +199,10 @@ _OPTION_SETTINGS: tuple[Setting, ...] = (
             models=("optical-trap", "photon-nudging"),
             choices=("delayed", "linear", "self-consistent", "coarse-grained", "small-delay"), group="mc"),
     Setting("orientation", str, "nudging heading read by the controller: estimated (the paper's delayed estimate "
-            "r(t) - r(t - delta); the Monte Carlo integrates it, the FPE solves its lag-averaged closure) or true",
-            default={"mfpt": "true", "arrival": "true", "mc": "estimated", "sweep": "estimated"},
+            "r(t) - r(t - delta); the Monte Carlo integrates it, the FPE solves its lag-averaged closure, D_T = 0 "
+            "and no obstacles, plus one true-orientation solve for its closure error estimate) or true",
+            default={"mfpt": "true", "arrival": "true", "mc": "estimated"},
+            default_note="true (mfpt, arrival and a sweep's FPE kinds); estimated (mc and a sweep's Monte Carlo)",
             allowed="estimated, true", commands=("mfpt", "arrival", "mc", "sweep"), models=("photon-nudging",),
             choices=("estimated", "true"), group="model"),
     Setting("reflecting_wall", bool, "run the trap's Monte Carlo without the reflecting wall at x_min (as the paper's "

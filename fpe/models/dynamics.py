@@ -340,6 +340,9 @@ def photon_nudging_sde(params: PhotonNudgingParameters, orientation: str = "true
     ``orientation="estimated"`` integrates the delayed equations themselves, not this SDE.
     """
     require_choice("orientation", orientation, ("true", "estimated"))
+    if orientation == "estimated" and params.d_trans > 0.0:
+        raise ParameterError("orientation", orientation, "'true' when d_trans > 0",
+                             "the lag-averaged closure models the rotational lag of the heading estimate only")
     d_t, v0, f0, alpha0, L = params.d_trans, params.v0, params.f0, params.alpha0, params.L
     amplitude = float(np.sqrt(2.0 * d_t))
     lag = heading_lag_variance(params.d_rot, params.delay) if orientation == "estimated" else 0.0

@@ -18,8 +18,10 @@ and the angle of p measured from e(t) is, to first order in the turning,
 
 For free rotational diffusion the backward increments B(s) are a Brownian
 motion with Var B(s) = 2 D_R s, independent of the present angle phi(t)
-(phi is uniform on the circle and its increments are independent of it).  So
-epsilon is Gaussian with mean 0 and
+(phi is uniform on the circle and its increments are independent of it).  The
+closure also takes them independent of the present position (rho, chi), which
+depends on the window only through the speed history.  So epsilon is Gaussian
+with mean 0 and
 
 .. math::
 
@@ -29,8 +31,10 @@ epsilon is Gaussian with mean 0 and
 The controller sees the angle alpha_est = |chi + epsilon| (chi the true angle
 between e and the direction to the target) where the true-orientation model
 sees |chi|.  epsilon decorrelates in about one delay, fast compared with the
-rotation time tau_R and the capture time, so the closure replaces the
-motility by its average over epsilon (the averaging principle):
+rotation time tau_R and the capture time (though not with the turning of the
+target direction, v sin(chi) / rho, next to the capture disk: rho / v is about
+1.25 delta at rho = 1 with the full boost), so the closure replaces the motility
+by its average over epsilon (the averaging principle):
 
 .. math::
 
@@ -64,9 +68,10 @@ from scipy.special import ndtr
 __all__ = ["heading_lag_variance", "lag_averaged_motility"]
 
 _INV_SQRT_2PI = 1.0 / math.sqrt(2.0 * math.pi)
-#: Periodic images of the tent kept in the average: |k| <= this.  The images at |k| = 2 are at least
-#: 4 pi - 2 pi = 2 pi away from any alpha in [0, pi]; their weight exp(-(2 pi)^2 / (2 s^2)) < 1e-300
-#: for s < 0.7 rad and still < 1e-3 at s = 1.7 rad (delta / tau_R = 4.5), beyond any sensible delay.
+#: Periodic images of the tent kept in the average: |k| <= this.  The first dropped images (|k| = 3)
+#: are at least 6 pi - 2 pi = 4 pi away from any alpha in [0, pi]; their Gaussian weight
+#: exp(-(4 pi)^2 / (2 s^2)) is below 1e-12 up to s = 1.7 rad (delta / tau_R = 4.5) and below 1e-300
+#: for s < 0.5 rad.
 _IMAGES = 2
 
 

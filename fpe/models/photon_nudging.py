@@ -318,11 +318,7 @@ def photon_nudging_generator(params: PhotonNudgingParameters, *, coords: str = "
     r_c, r_out, L = params.capture_radius, params.effective_outer_radius, params.L
     require_choice("plane_transport", plane_transport, ("auto", "faces", "lattice"))
     geometry = _checked_geometry(params, coords, geometry)
-    if orientation == "estimated" and geometry is not None and geometry.obstacles:
-        raise ParameterError("orientation", orientation, "'true' with reflecting obstacles or walls",
-                             "the lag-averaged closure assumes that the displacement follows the heading, which "
-                             "fails where D_T = 0 particles slide along a wall; fpe mc simulates the estimated "
-                             "orientation with shapes")
+    check_orientation(params, orientation, geometry)
     if plane_transport == "auto":
         plane_transport = "lattice" if geometry is not None and geometry.obstacles else "faces"
     if coords == "rho,chi" and plane_transport != "faces":
@@ -388,6 +384,35 @@ def photon_nudging_generator(params: PhotonNudgingParameters, *, coords: str = "
     if plane_transport == "lattice" and solid is not None:
         return _lattice_with_walls(params, model, grid, geometry, assemble)
     return assemble(model, plane_transport)
+
+
+def check_orientation(params: PhotonNudgingParameters, orientation: str, geometry: Geometry | None = None) -> None:
+    """Refuse ``orientation="estimated"`` where the lag-averaged closure's premises fail.
+
+    The closure models only the rotational lag of p = r(t) - r(t - delta) behind e(t).  With
+    translational noise p also carries sqrt(2 D_T delta) of noise against a displacement of
+    v delta (a heading error of order 2 D_T / (v^2 delta), about 1 rad^2 at v0 = 0.1 and
+    D_T = 0.005), and next to a reflecting obstacle a D_T = 0 particle slides, so p points
+    along the wall, not along e.  Both are outside the model, so both are refused.
+
+    Raises
+    ------
+    ParameterError
+        Unknown orientation, D_T > 0 or reflecting obstacles with ``"estimated"``.
+    """
+    require_choice("orientation", orientation, ("true", "estimated"))
+    if orientation != "estimated":
+        return
+    if params.d_trans > 0.0:
+        raise ParameterError("orientation", orientation, "'true' when d_trans > 0",
+                             f"the lag-averaged closure models the rotational lag of the heading estimate only; "
+                             f"translational noise (d_trans = {params.d_trans:g}) adds a heading error it does not "
+                             "model; fpe mc simulates the estimated orientation with D_T > 0")
+    if geometry is not None and not geometry.empty and geometry.obstacles:
+        raise ParameterError("orientation", orientation, "'true' with reflecting obstacles or walls",
+                             "the lag-averaged closure assumes that the displacement follows the heading, which "
+                             "fails where D_T = 0 particles slide along a wall; fpe mc simulates the estimated "
+                             "orientation with shapes")
 
 
 def _with_outer_radius(model: DriftDiffusionModel, r_out: float, domain: str = "open plane") -> DriftDiffusionModel:
@@ -502,6 +527,7 @@ def photon_nudging_mfpt(params: PhotonNudgingParameters, *, coords: str = "rho,c
     :func:`photon_nudging_generator`).
     """
     start = time.perf_counter()
+    check_orientation(params, orientation, geometry)
     res = _resolve(resolution, coords)
     domain = _domain_evidence(params, coords, resolution, scheme, geometry, orientation)
     r_open = domain.outer_radius if coords == "rho,chi" and domain is not None else None
@@ -538,7 +564,9 @@ def _with_closure_error(result: ModelMFPT, lower: ModelMFPT, start: float) -> Mo
 
     The level below the closure is the true-orientation model (no heading lag); the spread is the
     size of the lag correction, not a bound (measured against the delayed Monte Carlo in
-    docs/validation.md, the closure's error is 0-3 % where the spread is 4-5 %).
+    docs/validation.md, the closure's error is 0-3 % where the spread is 4-5 %).  Both solves
+    are on the same grids, so on coarse grids the spread also carries the difference of their
+    grid errors (the true model's sharper motility kink converges more slowly in chi).
     """
     if lower.status != 0:
         result = replace(result, status=1, message=f"{result.message}; the true-orientation solve behind the "
@@ -569,6 +597,7 @@ def photon_nudging_arrival(params: PhotonNudgingParameters, *, coords: str = "rh
                            orientation: str = "true", **options: Any) -> ArrivalTimeDistribution:
     """Capture-time distribution of nudging (``geometry``: x, y, phi only; ``orientation`` as in
     :func:`photon_nudging_mfpt`)."""
+    check_orientation(params, orientation, geometry)
     gen = photon_nudging_generator(params, coords=coords, resolution=resolution, geometry=geometry,
                                    orientation=orientation)
     refuse_slow_forward_preset(gen, resolution)

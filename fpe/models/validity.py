@@ -194,15 +194,17 @@ NUDGING_CLOSURE_MC: dict[tuple[float, float], tuple[float, float, float, float]]
     (45.0, 10.0): (1643.7, 19.5, 1642.6, 1576.4), (45.0, 20.0): (1823.8, 20.7, 1807.9, 1738.9),
 }
 #: The fixed settings of :data:`NUDGING_CLOSURE_MC` (outer_radius None: the open plane).
-NUDGING_CLOSURE_SETTINGS = {**NUDGING_SETTINGS, "outer_radius": None}
+NUDGING_CLOSURE_SETTINGS = {**NUDGING_SETTINGS, "outer_radius": None, "outer_boundary": "reflecting"}
 NUDGING_CLOSURE_DISTANCES = (10.0, 20.0)
 
 
 def _closure_text(params: PhotonNudgingParameters, orientation: str) -> str | None:
     """The measured error of the FPE model ``orientation`` against the delayed MC at the nearest point, or None."""
     alpha = _nearest_level(params.alpha0_deg, NUDGING_ALPHAS)
-    distance = _nearest_level(params.L, NUDGING_CLOSURE_DISTANCES)
-    if alpha is None or distance is None:
+    # The nearest distance of either table: a point nearer to the Fig. 6et levels L = 5 or 30
+    # is not described by the closure table's L = 10 or 20.
+    distance = _nearest_level(params.L, NUDGING_DISTANCES)
+    if alpha is None or distance not in NUDGING_CLOSURE_DISTANCES:
         return None
     mc, sem, lagged, true = NUDGING_CLOSURE_MC[(alpha, distance)]
     error = (lagged if orientation == "estimated" else true) / mc - 1.0
