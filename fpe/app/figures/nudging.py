@@ -106,7 +106,7 @@ MFPT_QUICK = {"L_mc": [10.0, 20.0], "n": 40, "dt": 0.1, "t_max": 3000.0, "L_curv
 
 
 def nudging_mfpt_vs_distance(ctx: Context, s: dict[str, Any]) -> dict[str, Any]:
-    """MC (estimated and true orientation) and the true-orientation FPE MFPT against L for each alpha0."""
+    """MC (estimated and true orientation) and the FPE MFPT (true orientation, lag-averaged closure) against L."""
     data: dict[str, Any] = {"alphas": list(s["alphas"]), "L_mc": list(s["L_mc"]), "L_curve": list(s["L_curve"]),
                             "mc": {"estimated": {}, "true": {}}, "fpe": {}, "fpe_error": {}, "fpe_estimated": {},
                             "fpe_estimated_error": {}}
