@@ -145,3 +145,28 @@ def test_scheme_table_is_the_one_list_of_names():
     assert scheme_spec("sg-upwind3").upwind3 and scheme_spec("sg-upwind3").two_point == "sg"
     with pytest.raises(ParameterError, match="scheme"):
         scheme_spec("sg-upwind5")
+
+
+@pytest.mark.parametrize("transport", ["faces", "lattice"])
+@pytest.mark.parametrize("d_plane", [0.0, 0.05])
+def test_slab_conversion_gives_the_same_matrix_bit_for_bit(monkeypatch, transport, d_plane):
+    """TripletStore.matrix converts the rows slab by slab above slab_triplets: the same CSR arrays, bit for bit.
+
+    A slab keeps each row's triplets in their order of arrival, so every entry sums its
+    duplicates in the same order as one conversion; exact zeros are dropped in both.
+    """
+    if transport == "lattice" and d_plane:
+        pytest.skip("the lattice jumps need D = 0 in the plane")
+
+    def build():
+        return fpe.assemble_generator(_grid(), _abp(d_plane), EDGES, absorbing_regions={"disk": _disk},
+                                      inactive=_outer, region_boundary="crossing", plane_transport=transport)
+
+    whole = build()
+    monkeypatch.setattr(TripletStore, "slab_triplets", 97)  # dozens of slabs, boundaries inside rows' ranges
+    slabs = build()
+    for name in ("data", "indices", "indptr"):
+        assert np.array_equal(getattr(whole.matrix, name), getattr(slabs.matrix, name)), name
+    assert whole.sinks.keys() == slabs.sinks.keys()
+    assert all(np.array_equal(whole.sinks[k], slabs.sinks[k]) for k in whole.sinks)
+    assert not np.any(whole.matrix.data == 0.0)

@@ -63,8 +63,9 @@ class TripletStore:
     """COO triplets of Q on the full grid, and the sink rates per label (each of shape (grid.size,)).
 
     Row and column indices are kept as :attr:`index_dtype` (int32 below 2^31
-    cells: a third less memory per triplet than int64); :meth:`matrix`
-    consumes the triplets, freeing each list once it is concatenated.
+    cells: a third less memory per triplet than int64), and the two halves of
+    a transfer share their column and rate arrays (the loss is negated on
+    conversion); :meth:`matrix` consumes the triplets piece by piece.
 
     Parameters
     ----------
@@ -78,7 +79,11 @@ class TripletStore:
         self.rows: list[IntArray] = []
         self.cols: list[IntArray] = []
         self.vals: list[FloatArray] = []
+        self.negated: list[bool] = []
         self.sinks: dict[str, FloatArray] = {}
+
+    #: Triplets per slab of rows in :meth:`matrix` (a slab's COO and CSR copies are the transient).
+    slab_triplets = 1 << 24
 
     def index(self, cells: Any) -> IntArray:
         """``cells`` as an index array of :attr:`index_dtype` (no copy if it already is one)."""
@@ -89,7 +94,8 @@ class TripletStore:
         col = self.index(col)
         self.rows += [self.index(to), col if frm is col else self.index(frm)]
         self.cols += [col, col]
-        self.vals += [rate, -rate]
+        self.vals += [rate, rate]  # the same array twice: the second is negated when it is converted
+        self.negated += [False, True]
 
     def add(self, row: IntArray, col: IntArray, val: FloatArray) -> None:
         """Add raw entries Q[row, col] += val (a caller that loses mass puts it in a sink)."""
@@ -97,6 +103,7 @@ class TripletStore:
         self.rows.append(col if row is col else self.index(row))
         self.cols.append(col)
         self.vals.append(val)
+        self.negated.append(False)
 
     def sink(self, label: str) -> FloatArray:
         """The (mutable) sink-rate array of ``label``, created as zeros on first use."""
@@ -109,17 +116,54 @@ class TripletStore:
         self.sinks[label] = self.sinks.get(label, np.zeros(self.size)) + rates
 
     def matrix(self) -> sp.csr_matrix:
-        """All triplets summed into one CSR matrix of shape (size, size); the store's triplets are consumed."""
+        """All triplets summed into one CSR matrix of shape (size, size); the store's triplets are consumed.
+
+        Exact zeros (the downwind half of the plane rates of pure advection) are
+        left out, which changes no sum.  Above :attr:`slab_triplets` triplets the
+        rows are converted in slabs, each from the triplets of its rows in their
+        order of arrival (so every entry sums its duplicates in the same order as
+        one conversion of all rows would): the transient beyond the triplets
+        themselves is one slab's COO and CSR copies.
+        """
         n = self.size
-        if not self.rows:
+        pieces = list(zip(self.rows, self.cols, self.vals, self.negated, strict=True))
+        self.rows, self.cols, self.vals, self.negated = [], [], [], []
+        total = sum(piece[2].size for piece in pieces)
+        if not total:
             return sp.csr_matrix((n, n))
-        parts = []
-        for pieces in (self.rows, self.cols, self.vals):
-            parts.append(np.concatenate(pieces))
-            pieces.clear()  # free the pieces before the next concatenation and the CSR conversion
-        rows, cols, vals = parts
-        del parts
-        return sp.coo_matrix((vals, (rows, cols)), shape=(n, n)).tocsr()
+        slabs = min(-(-total // self.slab_triplets), n)
+        step = -(-n // slabs)  # rows per slab
+        pointer = np.dtype(np.int64) if total >= np.iinfo(np.int32).max else self.index_dtype
+        indptr, indices, data = [np.zeros(1, dtype=pointer)], [], []
+        for start in range(0, n, step):
+            stop = min(n, start + step)
+            parts = []
+            for rows, cols, vals, negated in pieces:
+                keep = vals != 0.0
+                if slabs > 1:
+                    keep &= (rows >= start) & (rows < stop)
+                if keep.all():  # no copies (one conversion, no zeros: the common small case)
+                    parts.append((rows, cols, -vals if negated else vals))
+                else:
+                    parts.append((rows[keep], cols[keep], -vals[keep] if negated else vals[keep]))
+                del keep
+            rows, cols, vals = (np.concatenate([part[k] for part in parts]) for k in range(3))
+            del parts
+            if start:
+                rows -= start
+            slab = sp.coo_matrix((vals, (rows, cols)), shape=(stop - start, n)).tocsr()
+            del rows, cols, vals
+            indptr.append(slab.indptr[1:].astype(pointer) + indptr[-1][-1])
+            indices.append(slab.indices)
+            data.append(slab.data)
+            del slab
+        del pieces
+        # One component at a time, each slab list freed once joined.
+        arrays = []
+        for pieces_of_slabs in (data, indices, indptr):
+            arrays.append(np.concatenate(pieces_of_slabs))
+            pieces_of_slabs.clear()
+        return sp.csr_matrix(tuple(arrays), shape=(n, n))
 
     def restrict(self, active: IntArray, masks: Mapping[str, BoolArray],
                  outside: BoolArray | None) -> tuple[sp.csr_matrix, dict[str, FloatArray]]:
@@ -144,10 +188,13 @@ class TripletStore:
             for label, mask in masks.items():
                 inflow = (transposed @ mask.ravel().astype(float))[active]
                 sinks[label] = sinks.get(label, np.zeros(active.size)) + inflow
-            matrix = full[active][:, active]
-            if outside is not None:
-                # Cancel the loss towards inactive cells: the diagonal gets back what flowed out.
-                leak = (transposed @ outside.ravel().astype(float))[active]
+            # The loss towards inactive cells, cancelled below: the diagonal gets back what flowed out.
+            leak = None if outside is None else (transposed @ outside.ravel().astype(float))[active]
+            del transposed
+            matrix = full[active]
+            del full  # one full-grid copy at a time
+            matrix = matrix[:, active]
+            if leak is not None:
                 matrix = (matrix + sp.diags(leak)).tocsr()
         else:
             matrix = full
