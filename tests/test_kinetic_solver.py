@@ -210,3 +210,27 @@ def test_named_preset_forward_run_on_three_axes_is_refused(monkeypatch):
         solve.optical_trap_arrival(OpticalTrapParameters(beta=10, L=100, x_min=-50), coords="x,y,phi",
                                    resolution="coarse")
     assert solve.FORWARD_PRESET_CELL_LIMIT_3D < 32 * 8 * 8 < solve.PRESET_CELL_LIMIT_3D
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("transpose", [False, True])
+def test_preconditioner_is_one_fixed_linear_map(backend, transpose):
+    """M (a r1 + b r2) = a M r1 + b M r2: the reused work arrays carry nothing from one application to the next."""
+    gen = _nudging(d_trans=0.005)
+    solver = KineticSolver(gen.matrix, kinetic_layout(gen), backend=backend)
+    pre = solver._preconditioner(transpose)
+    rng = np.random.default_rng(7)
+    r1, r2 = rng.standard_normal(gen.size), rng.standard_normal(gen.size)
+    out = np.empty(gen.size)
+    m1, m2 = pre(r1, out).copy(), pre(r2, out).copy()
+    combined = pre(2.0 * r1 - 3.0 * r2, out)
+    # Rounding only: the cycle has a few dozen flops per entry on values of order |M r|.
+    assert np.max(np.abs(combined - (2.0 * m1 - 3.0 * m2))) <= 1e-11 * np.max(np.abs(m1) + np.abs(m2))
+    assert np.array_equal(pre(r1, out), m1)  # the same input gives the same output, bit for bit
+
+
+def test_zero_right_hand_side_gives_zero_without_iterations():
+    gen = _nudging(n=16, n_angle=8)
+    solver = KineticSolver(gen.matrix, kinetic_layout(gen))
+    assert np.array_equal(solver.solve(np.zeros(gen.size), transpose=True), np.zeros(gen.size))
+    assert solver.iterations == [0]

@@ -28,6 +28,13 @@ photon nudging, 100^2 x 32 cells), while the first moments (P1) did
 (163 -> 32).  Everything is extracted from the assembled CSR matrix, so it
 applies to every model, to absorbing sinks, periodic angles and reflecting
 faces, to Q, Q^T and the implicit-step matrices c I - h Q alike.
+
+The Krylov method is right-preconditioned restarted GMRES (classical
+Gram--Schmidt by matrix products, reorthogonalised when needed), so its
+residual estimate is the unpreconditioned residual; the true residual is
+computed at the end of every restart cycle.  Memory: the matrix in the
+angle-major order, the sweep's lower triangle, four bands of the angular
+lines, the coarse labels and modes, and restart + 1 basis vectors.
 """
 
 from __future__ import annotations
@@ -42,6 +49,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from numpy.typing import NDArray
+from scipy.sparse import _sparsetools
 
 from fpe.engine.checks import require_choice, require_positive_int
 from fpe.engine.errors import ConvergenceError, NonFiniteError, ParameterError
@@ -126,9 +134,52 @@ def kinetic_layout(generator: Any, *, coarse_cells: int = 8000) -> KineticLayout
             break
         aggregation += 1
     phase = 2.0 * np.pi * (angle_axis.centers[angle] - angle_axis.lower) / angle_axis.length
-    return KineticLayout(angle=angle, space=space, aggregate=aggregate.astype(np.int64), phase=phase,
+    small = np.int32 if grid.size < np.iinfo(np.int32).max else np.int64  # 4 bytes a cell less per array
+    return KineticLayout(angle=angle.astype(small), space=space.astype(small), aggregate=aggregate.astype(small),
+                         phase=phase,
                          n_angle=angle_axis.n,
                          n_aggregates=int(labels.size), aggregation=aggregation, angle_axis=angle_axis.name)
+
+
+def _permuted(matrix: sp.csr_matrix, permutation: IntArray) -> sp.csr_matrix:
+    """P A P^T for the cell order ``permutation`` (new cell i is old cell permutation[i]), canonical CSR.
+
+    A row gather and a relabelling of the column indices, sorted within each row
+    (3x faster at 1e6 cells than scipy's column fancy indexing, which goes through
+    a sparse product).
+    """
+    matrix = sp.csr_matrix(matrix)
+    if not matrix.has_canonical_format:
+        matrix = matrix.copy()
+        matrix.sum_duplicates()
+    out = matrix[permutation]
+    inverse = np.empty_like(permutation)
+    inverse[permutation] = np.arange(permutation.size, dtype=permutation.dtype)
+    out.indices = inverse[out.indices].astype(out.indices.dtype, copy=False)
+    out.has_sorted_indices = False
+    out.sort_indices()
+    return out
+
+
+def _csr_rows(matrix: sp.csr_matrix) -> NDArray[np.int32]:
+    """The row of every stored entry of a CSR matrix (its COO rows), as the indices' integer type."""
+    return np.repeat(np.arange(matrix.shape[0], dtype=matrix.indices.dtype), np.diff(matrix.indptr))
+
+
+def _csr_filter(matrix: sp.csr_matrix, keep: Any, *, nonzero: bool = False) -> sp.csr_matrix:
+    """The entries of a CSR matrix where ``keep(rows, cols)`` (and, if ``nonzero``, the value is not 0).
+
+    Built row-wise from the CSR arrays, without a COO copy of the whole matrix.
+    """
+    rows = _csr_rows(matrix)
+    mask = keep(rows, matrix.indices)
+    if nonzero:
+        mask &= matrix.data != 0
+    counts = np.bincount(rows[mask], minlength=matrix.shape[0])
+    del rows
+    indptr = np.zeros(matrix.shape[0] + 1, dtype=np.int64)
+    np.cumsum(counts, out=indptr[1:])
+    return sp.csr_matrix((matrix.data[mask], matrix.indices[mask], indptr), shape=matrix.shape)
 
 
 def downwind_order(block: sp.spmatrix, groups: IntArray | None = None) -> IntArray:
@@ -154,14 +205,22 @@ def downwind_order(block: sp.spmatrix, groups: IntArray | None = None) -> IntArr
         The permutation (cells in sweep order).
     """
     n = block.shape[0]
-    coo = sp.coo_matrix(block)
-    off = (coo.row != coo.col) & (coo.data != 0)
-    row, col = coo.row[off].astype(np.int64), coo.col[off].astype(np.int64)
+    block = sp.csr_matrix(block)
+    if not block.has_canonical_format:
+        block = block.copy()
+        block.sum_duplicates()
+    weight = _csr_filter(block, lambda rows, cols: rows != cols, nonzero=True)
     # Equal mutual couplings (no drift) are ordered by index through a 1e-9 bias.
-    weight = sp.csr_matrix((np.abs(coo.data[off]) * (1.0 + 1e-9 * (row > col)), (row, col)), shape=(n, n))
-    kept = (weight > weight.T).tocoo()
-    downstream = sp.csr_matrix((np.ones(kept.nnz, dtype=np.int8), (kept.col, kept.row)), shape=(n, n))
-    pending = np.bincount(kept.row, minlength=n).astype(np.int64)
+    rows = _csr_rows(weight)
+    np.abs(weight.data, out=weight.data)
+    weight.data *= 1.0 + 1e-9 * (rows > weight.indices)
+    del rows
+    kept = (weight > weight.T).tocsr()
+    del weight
+    # downstream[c] lists the cells that depend on c: the transposed pattern.
+    downstream = sp.csr_matrix((np.ones(kept.nnz, dtype=np.int8), kept.indices, kept.indptr), shape=(n, n)).T.tocsr()
+    pending = np.diff(kept.indptr).astype(np.int64)
+    del kept
     level = np.empty(n, dtype=np.int64)
     placed = np.zeros(n, dtype=bool)
     front = np.flatnonzero(pending == 0)
@@ -188,25 +247,47 @@ def downwind_order(block: sp.spmatrix, groups: IntArray | None = None) -> IntArr
     return np.lexsort(keys).astype(np.int64)
 
 
-def _sweep_kernel(indptr: Any, indices: Any, data: Any, diagonal: Any, r: Any) -> Any:
-    """Forward substitution with a strictly lower CSR part and its diagonal, rows in sweep order."""
-    x = np.empty_like(r)
-    for i in range(r.size):
-        total = r[i]
+def _sweep_kernel(indptr: Any, indices: Any, data: Any, diagonal: Any, order: Any, r: Any, x: Any) -> None:
+    """Forward substitution in sweep order into x: row i of the strictly lower CSR part is cell ``order[i]``.
+
+    ``indices`` are cell numbers (not sweep positions), so the right-hand side
+    is read and the solution written in cell order, without permuted copies.
+    """
+    for i in range(order.size):
+        cell = order[i]
+        total = r[cell]
         for k in range(indptr[i], indptr[i + 1]):
             total -= data[k] * x[indices[k]]
-        x[i] = total / diagonal[i]
-    return x
+        x[cell] = total / diagonal[i]
 
 
-def _cyclic_thomas(lower: Any, diagonal: Any, upper: Any, rhs: Any) -> Any:
-    """Solve every periodic tridiagonal line at once; arrays of shape (m, lines), line index fastest.
+def _restrict_kernel(labels: Any, cos: Any, sin: Any, r: Any, m: int, out: Any) -> None:
+    """out = the (1, cos, sin) sums of r over each aggregate label, in three blocks of m."""
+    out[:] = 0.0
+    for i in range(r.size):
+        q = labels[i]
+        out[q] += r[i]
+        out[m + q] += cos[i] * r[i]
+        out[2 * m + q] += sin[i] * r[i]
+
+
+def _prolong_kernel(labels: Any, cos: Any, sin: Any, c: Any, m: int, x: Any) -> None:
+    """x += the cell values of the aggregate moments c (the transpose of :func:`_restrict_kernel`)."""
+    for i in range(x.size):
+        q = labels[i]
+        x[i] += c[q] + cos[i] * c[m + q] + sin[i] * c[2 * m + q]
+
+
+def _cyclic_factor(lower: FloatArray, diagonal: FloatArray,
+                   upper: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+    """The elimination factors of every periodic tridiagonal line; arrays of shape (m, lines).
 
     Row k of a line reads lower[k] x[k-1] + diagonal[k] x[k] + upper[k] x[k+1] = rhs[k]
     (indices mod m, m >= 3).  Thomas elimination on the line without its two
-    corners, corrected by Sherman--Morrison (the cyclic algorithm).  Written in
-    array operations so that numpy runs it vectorised over lines and numba
-    compiles the same code.
+    corners, corrected by Sherman--Morrison (the cyclic algorithm): returns the
+    reciprocal pivots, the eliminated upper band, the Sherman--Morrison vector z,
+    and per line the corner weight and the reciprocal of the correction's denominator,
+    so that :func:`_cyclic_solve` needs one forward and one backward pass.
     """
     m = diagonal.shape[0]
     gamma = -diagonal[0]
@@ -214,42 +295,70 @@ def _cyclic_thomas(lower: Any, diagonal: Any, upper: Any, rhs: Any) -> Any:
     b = diagonal.copy()
     b[0] = diagonal[0] - gamma
     b[m - 1] = diagonal[m - 1] - corner_low * corner_up / gamma
-    u = np.zeros_like(rhs)
-    u[0] = gamma
-    u[m - 1] = corner_up
-    cp = np.empty_like(rhs)
-    y = np.empty_like(rhs)
-    z = np.empty_like(rhs)
-    cp[0] = upper[0] / b[0]
-    y[0] = rhs[0] / b[0]
-    z[0] = u[0] / b[0]
+    pivot = np.empty_like(diagonal)
+    cp = np.empty_like(diagonal)
+    z = np.zeros_like(diagonal)
+    z[0] = gamma
+    z[m - 1] = corner_up
+    pivot[0] = 1.0 / b[0]
+    cp[0] = upper[0] * pivot[0]
+    z[0] = z[0] * pivot[0]
     for k in range(1, m):
-        denominator = b[k] - lower[k] * cp[k - 1]
-        cp[k] = upper[k] / denominator
-        y[k] = (rhs[k] - lower[k] * y[k - 1]) / denominator
-        z[k] = (u[k] - lower[k] * z[k - 1]) / denominator
+        pivot[k] = 1.0 / (b[k] - lower[k] * cp[k - 1])
+        cp[k] = upper[k] * pivot[k]
+        z[k] = (z[k] - lower[k] * z[k - 1]) * pivot[k]
     for k in range(m - 2, -1, -1):
-        y[k] = y[k] - cp[k] * y[k + 1]
         z[k] = z[k] - cp[k] * z[k + 1]
-    factor = (y[0] + corner_low * y[m - 1] / gamma) / (1.0 + z[0] + corner_low * z[m - 1] / gamma)
-    return y - factor * z
+    weight = corner_low / gamma
+    return pivot, cp, z, weight, 1.0 / (1.0 + z[0] + weight * z[m - 1])
+
+
+def _cyclic_solve(lower: Any, pivot: Any, cp: Any, z: Any, weight: Any, denominator: Any, rhs: Any) -> Any:
+    """Solve every periodic tridiagonal line with the factors of :func:`_cyclic_factor` (numpy rows)."""
+    m = pivot.shape[0]
+    y = np.empty_like(rhs)
+    y[0] = rhs[0] * pivot[0]
+    for k in range(1, m):
+        y[k] = (rhs[k] - lower[k] * y[k - 1]) * pivot[k]
+    for k in range(m - 2, -1, -1):
+        y[k] -= cp[k] * y[k + 1]
+    y -= ((y[0] + weight * y[m - 1]) * denominator) * z
+    return y
+
+
+def _cyclic_solve_kernel(lower: Any, pivot: Any, cp: Any, z: Any, weight: Any, denominator: Any, rhs: Any,
+                         y: Any) -> None:
+    """:func:`_cyclic_solve` into y as scalar loops, line index innermost (compiled by numba)."""
+    m, lines = pivot.shape
+    for s in range(lines):
+        y[0, s] = rhs[0, s] * pivot[0, s]
+    for k in range(1, m):
+        for s in range(lines):
+            y[k, s] = (rhs[k, s] - lower[k, s] * y[k - 1, s]) * pivot[k, s]
+    for k in range(m - 2, -1, -1):
+        for s in range(lines):
+            y[k, s] -= cp[k, s] * y[k + 1, s]
+    for s in range(lines):
+        f = (y[0, s] + weight[s] * y[m - 1, s]) * denominator[s]
+        for k in range(m):
+            y[k, s] -= f * z[k, s]
 
 
 @functools.cache
-def _compiled_kernels() -> tuple[Any, Any] | None:
-    """The numba-compiled sweep and line kernels, or None without numba.
+def _compiled_kernels() -> tuple[Any, ...] | None:
+    """The numba-compiled sweep, line and coarse-transfer kernels, or None without numba.
 
     numba is optional and imported here, on first use, because importing it
     costs ~0.5 s that every ``fpe`` command would otherwise pay; without it
-    the sweep falls back to a SuperLU triangular solve and the lines to numpy
-    (same result, slower per application).
+    the sweep falls back to a SuperLU triangular solve, the lines and the
+    coarse transfers to numpy (same result, slower per application).
     """
     try:
         import numba  # lazy: optional compiled sweeps, and ~1 s to import
     except ImportError:
         return None
     jit = numba.njit(cache=True, nogil=True)
-    return jit(_sweep_kernel), jit(_cyclic_thomas)
+    return jit(_sweep_kernel), jit(_cyclic_solve_kernel), jit(_restrict_kernel), jit(_prolong_kernel)
 
 
 class _Preconditioner:
@@ -259,41 +368,21 @@ class _Preconditioner:
     so one slice's sweep touches one block of memory.
     """
 
-    def __init__(self, matrix: sp.csr_matrix, layout: KineticLayout, order: IntArray, *,
-                 kernels: tuple[Any, Any] | None) -> None:
+    def __init__(self, matrix: sp.spmatrix, layout: KineticLayout, order: IntArray, *,
+                 kernels: tuple[Any, ...] | None) -> None:
         self.matrix = matrix
         self.kernels = kernels
+        self.work: tuple[FloatArray, FloatArray] | None = None
         n = matrix.shape[0]
         coo = matrix.tocoo()
-        same_angle = layout.angle[coo.row] == layout.angle[coo.col]
-        same_space = layout.space[coo.row] == layout.space[coo.col]
         self.order = order
-        self.inverse = np.empty(n, dtype=np.int64)
-        self.inverse[order] = np.arange(n)
-        rows, cols = self.inverse[coo.row[same_angle]], self.inverse[coo.col[same_angle]]
-        lower = rows >= cols
-        self.upper_fraction = float(np.abs(coo.data[same_angle][~lower]).sum()
-                                    / max(np.abs(coo.data[same_angle]).sum(), 1e-300))
-        # The slice blocks in downwind order; their lower triangle is the whole block when
-        # D_T = 0.  Stored in sweep order so the substitution streams through it (reading
-        # the rows in place, in sweep order, was 5x slower at 1e6 cells: cache misses).
-        rows, cols, vals = rows[lower], cols[lower], coo.data[same_angle][lower]
-        if kernels is None:
-            # SuperLU with the natural order and no pivoting factorises a triangular matrix
-            # without fill: a compiled triangular solve.
-            self.sweep = _factor(sp.csc_matrix((vals, (rows, cols)), shape=(n, n)), natural=True,
-                                 what="transport sweep")
-        else:
-            diagonal = np.zeros(n)
-            np.add.at(diagonal, rows[rows == cols], vals[rows == cols])
-            if np.any(diagonal == 0.0):
-                raise ConvergenceError("a cell of the transport sweep has no outflow (zero diagonal); "
-                                       "every cell must be able to reach a sink -- try method='amg'")
-            strict = rows != cols
-            self.sweep = (sp.csr_matrix((vals[strict], (rows[strict], cols[strict])), shape=(n, n)), diagonal)
-        self.line_bands = _periodic_lines(coo, same_space, layout)
+        self._build_sweep(coo, layout)
+        bands = _periodic_lines(coo, layout)
+        self.line_factors = None if bands is None else (bands[0], *_cyclic_factor(*bands))
         self.lines = None
-        if self.line_bands is None:
+        same_space = None
+        if bands is None:
+            same_space = layout.space[coo.row] == layout.space[coo.col]
             # Incomplete or non-tridiagonal lines: factorise them, each line contiguous.
             self.line_order = np.lexsort((layout.angle, layout.space))
             self.line_inverse = np.empty(n, dtype=np.int64)
@@ -301,68 +390,182 @@ class _Preconditioner:
             rows, cols = self.line_inverse[coo.row[same_space]], self.line_inverse[coo.col[same_space]]
             lines = sp.csc_matrix((coo.data[same_space], (rows, cols)), shape=(n, n))
             self.lines = _factor(lines, natural=True, what="angular lines")
-        # Coarse space: (1, cos phi, sin phi) on each spatial aggregate, Galerkin operator.
+        del coo, same_space, bands
+        # Coarse space: (1, cos phi, sin phi) on each spatial aggregate, Galerkin operator.  The
+        # transfers run by np.bincount / gathers on the aggregate labels (no stored n x 3m matrix).
         m = layout.n_aggregates
-        modes = (np.ones(n), np.cos(layout.phase), np.sin(layout.phase))
-        cells = np.arange(n)
-        self.prolongation = sp.csr_matrix(
-            (np.concatenate(modes), (np.tile(cells, 3), np.concatenate([layout.aggregate + q * m for q in range(3)]))),
-            shape=(n, 3 * m))
-        self.restriction = self.prolongation.T.tocsr()
-        coarse = (self.restriction @ matrix @ self.prolongation).tocsc()
+        self.aggregate = layout.aggregate
+        self.n_aggregates = m
+        # float32 modes (4 bytes a cell less each); P^T A P below is built from the same values, so
+        # the coarse operator stays the Galerkin operator of the transfers that are applied.
+        self.modes = (np.cos(layout.phase).astype(np.float32), np.sin(layout.phase).astype(np.float32))
+        # P^T A P block by block (mode q' of the columns, then mode q of the rows): the transient
+        # is one n x n_aggregates product, not the n x 3 n_aggregates prolongation and A P.
+        columns = [sp.csr_matrix((np.ones(n) if q == 0 else self.modes[q - 1].astype(float), layout.aggregate,
+                                  np.arange(n + 1)), shape=(n, m)) for q in range(3)]
+        rows = [column.T.tocsr() for column in columns]
+        blocks: list[list[Any]] = [[None] * 3 for _ in range(3)]
+        for q_col in range(3):
+            product = (matrix @ columns[q_col]).tocsr()
+            for q_row in range(3):
+                blocks[q_row][q_col] = rows[q_row] @ product
+            del product
+        del columns, rows
+        coarse = sp.bmat(blocks, format="csc")
+        del blocks
         self.coarse = _factor(coarse, natural=False, what="coarse angular-moment operator")
         self.coarse_size = coarse.shape[0]
 
-    def __call__(self, r: FloatArray) -> FloatArray:
-        a = self.matrix
-        x = self.transport_sweep(r)
-        x += self.angular_lines(r - a @ x)
-        x += self.transport_sweep(r - a @ x)
-        x += self.prolongation @ self.coarse.solve(self.restriction @ (r - a @ x))
+    def _build_sweep(self, coo: sp.coo_matrix, layout: KineticLayout) -> None:
+        """The slice blocks' lower triangle in sweep order (the whole block when D_T = 0), and its diagonal."""
+        n = coo.shape[0]
+        order = self.order
+        small = np.int32 if n < np.iinfo(np.int32).max else np.int64
+        inverse = np.empty(n, dtype=small)
+        inverse[order] = np.arange(n, dtype=small)
+        same_angle = layout.angle[coo.row] == layout.angle[coo.col]
+        rows, cols, vals = inverse[coo.row[same_angle]], inverse[coo.col[same_angle]], coo.data[same_angle]
+        del same_angle
+        lower = rows >= cols
+        self.upper_fraction = float(np.abs(vals[~lower]).sum() / max(np.abs(vals).sum(), 1e-300))
+        # Stored in sweep order so the substitution streams through it (reading the rows in
+        # place, in sweep order, was 5x slower at 1e6 cells: cache misses).
+        rows, cols, vals = rows[lower], cols[lower], vals[lower]
+        del lower
+        if self.kernels is None:
+            # SuperLU with the natural order and no pivoting factorises a triangular matrix
+            # without fill: a compiled triangular solve.
+            self.inverse = inverse
+            self.sweep = _factor(sp.csc_matrix((vals, (rows, cols)), shape=(n, n)), natural=True,
+                                 what="transport sweep")
+            return
+        diagonal = np.zeros(n)
+        on = rows == cols
+        np.add.at(diagonal, rows[on], vals[on])
+        if np.any(diagonal == 0.0):
+            raise ConvergenceError("a cell of the transport sweep has no outflow (zero diagonal); "
+                                   "every cell must be able to reach a sink -- try method='amg'")
+        strict = ~on
+        del on
+        # Rows by sweep position, columns by cell: the kernel reads and writes in cell order.
+        self.sweep = (sp.csr_matrix((vals[strict], (rows[strict], order[cols[strict]])), shape=(n, n)), diagonal)
+
+    def __call__(self, r: FloatArray, out: FloatArray) -> FloatArray:
+        """out = M r (``out`` must not share memory with r)."""
+        x = out
+        t, d = self._workspace()
+        self.transport_sweep(r, x)
+        self.residual(r, x, t)
+        x += self.angular_lines(t, d)
+        self.residual(r, x, t)
+        x += self.transport_sweep(t, d)
+        self.residual(r, x, t)
+        self.prolong(self.coarse.solve(self.restrict(t, d)), x, d)
         return x
 
-    def transport_sweep(self, r: FloatArray) -> FloatArray:
+    def _workspace(self) -> tuple[FloatArray, FloatArray]:
+        # Kept between applications: a fresh 8 n-byte array costs its page faults at every use
+        # (measured at 1e7 cells: 87 s of system time in one solve that allocated its temporaries).
+        if self.work is None:
+            n = self.matrix.shape[0]
+            self.work = (np.empty(n), np.empty(n))
+        return self.work
+
+    def product(self, x: FloatArray, out: FloatArray) -> FloatArray:
+        """out = A x."""
+        a = self.matrix
+        out.fill(0.0)
+        # scipy's own kernels accumulate into a given array (a @ x would allocate its result).
+        kernel = _sparsetools.csc_matvec if isinstance(a, sp.csc_matrix) else _sparsetools.csr_matvec
+        kernel(a.shape[0], a.shape[1], a.indptr, a.indices, a.data, x, out)
+        return out
+
+    def residual(self, r: FloatArray, x: FloatArray, out: FloatArray) -> FloatArray:
+        """out = r - A x."""
+        self.product(x, out)
+        np.subtract(r, out, out=out)
+        return out
+
+    def restrict(self, r: FloatArray, scratch: FloatArray) -> FloatArray:
+        """The (1, cos, sin) moments of ``r`` on every aggregate, shape (3 n_aggregates,)."""
+        m, labels = self.n_aggregates, self.aggregate
+        cos, sin = self.modes
+        if self.kernels is not None:
+            out = np.empty(3 * m)
+            self.kernels[2](labels, cos, sin, r, m, out)
+            return out
+        moments = [np.bincount(labels, r, m), np.bincount(labels, np.multiply(r, cos, out=scratch), m),
+                   np.bincount(labels, np.multiply(r, sin, out=scratch), m)]
+        return np.concatenate(moments)
+
+    def prolong(self, c: FloatArray, x: FloatArray, scratch: FloatArray) -> FloatArray:
+        """x += the cell values of the aggregate moments ``c`` (the transpose of :meth:`restrict`)."""
+        m, labels = self.n_aggregates, self.aggregate
+        cos, sin = self.modes
+        if self.kernels is not None:
+            self.kernels[3](labels, cos, sin, c, m, x)
+            return x
+        for block, mode in ((c[:m], None), (c[m:2 * m], cos), (c[2 * m:], sin)):
+            np.take(block, labels, out=scratch)
+            if mode is not None:
+                scratch *= mode
+            x += scratch
+        return x
+
+    def transport_sweep(self, r: FloatArray, out: FloatArray) -> FloatArray:
         """One sweep of every angle slice in downwind order (exact inverse of the slice blocks if acyclic)."""
         if self.kernels is None:
-            return self.sweep.solve(r[self.order])[self.inverse]
+            out[:] = self.sweep.solve(r[self.order])[self.inverse]
+            return out
         lower, diagonal = self.sweep
-        return self.kernels[0](lower.indptr, lower.indices, lower.data, diagonal, r[self.order])[self.inverse]
+        self.kernels[0](lower.indptr, lower.indices, lower.data, diagonal, self.order, r, out)
+        return out
 
-    def angular_lines(self, r: FloatArray) -> FloatArray:
+    def angular_lines(self, r: FloatArray, out: FloatArray) -> FloatArray:
         """Exact solve of the angular coupling of every spatial cell."""
         if self.lines is not None:
-            return self.lines.solve(r[self.line_order])[self.line_inverse]
-        lower, diagonal, upper = self.line_bands
-        solve = _cyclic_thomas if self.kernels is None else self.kernels[1]
-        return solve(lower, diagonal, upper, r.reshape(diagonal.shape)).reshape(-1)
+            out[:] = self.lines.solve(r[self.line_order])[self.line_inverse]
+            return out
+        assert self.line_factors is not None
+        shape = self.line_factors[0].shape
+        if self.kernels is None:
+            out[:] = _cyclic_solve(*self.line_factors, r.reshape(shape)).reshape(-1)
+        else:
+            self.kernels[1](*self.line_factors, r.reshape(shape), out.reshape(shape))
+        return out
 
 
-def _periodic_lines(coo: sp.coo_matrix, same_space: NDArray[np.bool_],
-                    layout: KineticLayout) -> tuple[FloatArray, FloatArray, FloatArray] | None:
+def _periodic_lines(coo: sp.coo_matrix, layout: KineticLayout) -> tuple[FloatArray, FloatArray, FloatArray] | None:
     """(lower, diagonal, upper) bands, shape (n_angle, lines), of complete periodic tridiagonal lines, or None.
 
-    Needs the angle-major order: cell k * lines + s is angle k of spatial cell s.
+    Needs the angle-major order: cell k * lines + s is angle k of spatial cell s,
+    so an entry of the same spatial cell lies a multiple of ``lines`` away from
+    the diagonal, and band position (k, s) is the flat row index.
     """
     m = layout.n_angle
     n = layout.angle.size
     if m < 3 or n % m:
         return None
-    shape = (m, n // m)
+    lines = n // m
+    shape = (m, lines)
     if np.any(layout.angle.reshape(shape) != np.arange(m)[:, None]) or np.any(
-            layout.space.reshape(shape) != layout.space[: n // m][None, :]):
+            layout.space.reshape(shape) != layout.space[:lines][None, :]):
         return None
-    row, col, val = coo.row[same_space], coo.col[same_space], coo.data[same_space]
-    k_row, k_col = layout.angle[row], layout.angle[col]
-    line = row % shape[1]
-    bands = []
-    matched = np.zeros(row.size, dtype=bool)
-    for shift in (-1, 0, 1):
-        hit = k_col == (k_row + shift) % m
-        matched |= hit
-        band = np.zeros(shape)
-        band[k_row[hit], line[hit]] = val[hit]  # canonical CSR: one entry per position
-        bands.append(band)
-    if not matched.all():
+    offset = coo.col - coo.row  # |offset| < n: fits the index type
+    same_space = int(np.count_nonzero(np.remainder(offset, lines, out=offset) == 0))
+    offset = coo.col - coo.row
+    bands, matched = [], 0
+    for shifts in ((-lines, (m - 1) * lines), (0,), (lines, -(m - 1) * lines)):
+        mask = offset == shifts[0]
+        for shift in shifts[1:]:
+            mask |= offset == shift
+        hit = np.flatnonzero(mask)
+        del mask
+        matched += hit.size
+        band = np.zeros(n)
+        band[coo.row[hit]] = coo.data[hit]  # canonical CSR: one entry per position
+        bands.append(band.reshape(shape))
+    if matched != same_space:
         return None
     return bands[0], bands[1], bands[2]
 
@@ -378,8 +581,63 @@ def _factor(matrix: sp.csc_matrix, *, natural: bool, what: str) -> Any:
                                "every cell must be able to reach a sink -- try method='amg'") from exc
 
 
+def _arnoldi_cycle(product: Any, precondition: Any, r: FloatArray, basis: FloatArray, target: float,
+                   scratch: FloatArray) -> tuple[FloatArray, float, int]:
+    """One restart cycle of right-preconditioned GMRES from the residual r; returns (dx, estimate, steps).
+
+    ``product(x, out)`` writes A x and ``precondition(r, out)`` writes M r into
+    out.  Arnoldi on A M with classical Gram--Schmidt by matrix--vector products
+    over the stored ``basis`` (shape (restart + 1, n)), repeated once when a
+    vector loses more than 1/sqrt(2) of its norm (the DGKS criterion), and
+    Givens rotations on the Hessenberg matrix.  The estimate is the residual
+    norm |r - A dx| in exact arithmetic; the cycle stops when it reaches
+    ``target``.  ``dx`` is returned in ``scratch``; ``r`` is overwritten.
+    """
+    restart = basis.shape[0] - 1
+    hessenberg = np.zeros((restart + 1, restart))
+    rotations = np.zeros((restart, 2))
+    beta = float(np.linalg.norm(r))
+    g = np.zeros(restart + 1)
+    g[0] = beta
+    np.divide(r, beta, out=basis[0])
+    steps, estimate = 0, beta
+    for j in range(restart):
+        w = basis[j + 1]  # A M v_j is orthogonalised in place, in the next basis row
+        product(precondition(basis[j], scratch), w)
+        h = basis[: j + 1] @ w
+        w -= np.matmul(h, basis[: j + 1], out=scratch)
+        norm = float(np.linalg.norm(w))
+        if norm < float(np.linalg.norm(h)):  # lost more than 1/sqrt(2) of its norm
+            correction = basis[: j + 1] @ w
+            w -= np.matmul(correction, basis[: j + 1], out=scratch)
+            h += correction
+            norm = float(np.linalg.norm(w))
+        column = np.append(h, norm)
+        for i in range(j):
+            c, s = rotations[i]
+            column[i], column[i + 1] = c * column[i] + s * column[i + 1], -s * column[i] + c * column[i + 1]
+        radius = float(np.hypot(column[j], column[j + 1]))
+        c, s = (1.0, 0.0) if radius == 0.0 else (column[j] / radius, column[j + 1] / radius)
+        rotations[j] = c, s
+        column[j], column[j + 1] = radius, 0.0
+        hessenberg[: j + 2, j] = column
+        g[j], g[j + 1] = c * g[j], -s * g[j]
+        steps, estimate = j + 1, abs(float(g[j + 1]))
+        if estimate <= target or norm == 0.0:
+            break
+        w /= norm
+    y = np.zeros(steps)
+    for i in range(steps - 1, -1, -1):
+        y[i] = (g[i] - hessenberg[i, i + 1: steps] @ y[i + 1:]) / hessenberg[i, i]
+    return precondition(np.matmul(y, basis[:steps], out=r), scratch), estimate, steps
+
+
 class KineticSolver:
-    """GMRES with the transport-sweep preconditioner (see module docstring); residual checked.
+    """Right-preconditioned GMRES with the transport-sweep preconditioner (see module docstring).
+
+    Every restart cycle ends with the true residual ||b - A x||, which decides
+    whether the solve goes on; the solve fails with :class:`ConvergenceError`
+    if it is still above ``rtol`` after ``maxiter`` cycles.
 
     Parameters
     ----------
@@ -390,9 +648,10 @@ class KineticSolver:
     rtol : float
         Required true relative residual ||A x - b||_2 / ||b||_2.
     restart : int
-        GMRES restart length (memory: restart + 2 vectors of n).
+        GMRES restart length: the Krylov basis holds restart + 1 vectors of n
+        (at 1e6 cells, restart 5 / 10 / 20 took 49 / 46 / 45 iterations).
     maxiter : int
-        GMRES iteration limit per attempt (in restart cycles).
+        Limit on the number of restart cycles.
     order : ndarray of int, optional
         Sweep order of the angle-major matrix (``sweep_order`` of another solver
         for a matrix of the same sparsity pattern and dominance, e.g. c I - h Q
@@ -404,7 +663,7 @@ class KineticSolver:
 
     kind = "iterative"
 
-    def __init__(self, matrix: sp.spmatrix, layout: KineticLayout, *, rtol: float = 1e-10, restart: int = 20,
+    def __init__(self, matrix: sp.spmatrix, layout: KineticLayout, *, rtol: float = 1e-10, restart: int = 5,
                  maxiter: int = 40, order: IntArray | None = None, backend: str = "auto") -> None:
         matrix = sp.csr_matrix(matrix)
         if matrix.shape[0] != layout.angle.size:
@@ -422,9 +681,9 @@ class KineticSolver:
         self.backend = "numba" if self.kernels is not None else "scipy"
         # Angle-major cell order: each slice contiguous in memory (measured at 1e6 cells: the
         # compiled sweep over the C-order cells, angle fastest, took 0.4-0.9 s against 0.05 s).
-        self.permutation = np.lexsort((layout.space, layout.angle)).astype(np.int64)
-        self.matrix = matrix[self.permutation][:, self.permutation].tocsr()
-        self.matrix.sum_duplicates()
+        small = np.int32 if layout.angle.size < np.iinfo(np.int32).max else np.int64
+        self.permutation = np.lexsort((layout.space, layout.angle)).astype(small)
+        self.matrix = _permuted(matrix, self.permutation)
         p = self.permutation
         self.layout = KineticLayout(angle=layout.angle[p], space=layout.space[p], aggregate=layout.aggregate[p],
                                     phase=layout.phase[p], n_angle=layout.n_angle, n_aggregates=layout.n_aggregates,
@@ -443,10 +702,9 @@ class KineticSolver:
             # Only the couplings inside an angle slice decide the order: the angular ones are
             # handled by the lines, and an asymmetric angular coupling (an angular drift) would
             # otherwise create cross-slice cycles that the cycle breaker resolves inside a slice.
-            coo = self.matrix.tocoo()
-            same = self.layout.angle[coo.row] == self.layout.angle[coo.col]
-            block = sp.csr_matrix((coo.data[same], (coo.row[same], coo.col[same])), shape=self.matrix.shape)
-            self._order = downwind_order(block, self.layout.angle)
+            angle = self.layout.angle
+            order = downwind_order(_csr_filter(self.matrix, lambda rows, cols: angle[rows] == angle[cols]), angle)
+            self._order = order.astype(self.permutation.dtype)  # int32 below 2^31 cells
         return self._order
 
     def shifted(self, c: float, h: float) -> KineticSolver:
@@ -470,7 +728,7 @@ class KineticSolver:
             start = time.perf_counter()
             # The transpose reverses every dependency: the reversed order sweeps it.
             order = self.sweep_order[::-1].copy() if transpose else self.sweep_order
-            a = self.matrix.T.tocsr() if transpose else self.matrix
+            a = self.matrix.T if transpose else self.matrix  # the transpose as a CSC view, not a copy
             self._preconditioners[transpose] = _Preconditioner(a, self.layout, order, kernels=self.kernels)
             self.factor_seconds += time.perf_counter() - start
         return self._preconditioners[transpose]
@@ -485,36 +743,34 @@ class KineticSolver:
         pre = self._preconditioner(transpose)
         a = pre.matrix
         n = a.shape[0]
-        operator = spla.LinearOperator((n, n), matvec=pre, dtype=float)
-        count = [0]
-
-        def callback(_: Any) -> None:
-            count[0] += 1
-
-        x = None
-        residual = np.inf
         norm_b = max(float(np.linalg.norm(b)), 1e-300)
-        tol = 0.1 * self.rtol
-        # GMRES stops on its preconditioned residual; restart from the iterate with a
-        # tighter tolerance until the true residual meets rtol.
-        for _ in range(3):
-            x, _ = spla.gmres(a, b, x0=x, M=operator, rtol=tol, atol=0.0, restart=self.restart,
-                              maxiter=self.maxiter, callback=callback, callback_type="pr_norm")
-            if not np.all(np.isfinite(x)):
-                raise NonFiniteError("kinetic GMRES returned NaN/inf")
-            with np.errstate(under="ignore"):
-                residual = float(np.linalg.norm(a @ x - b)) / norm_b
+        basis = np.empty((self.restart + 1, n))
+        scratch = np.empty(n)
+        x = np.zeros(n)
+        r = b.copy()
+        residual, iterations = float(np.linalg.norm(r)) / norm_b, 0
+        # Right preconditioning: the Arnoldi estimate is the true residual up to rounding; each
+        # cycle ends with the true residual, which decides whether to go on.
+        for _ in range(self.maxiter):
             if residual <= self.rtol:
                 break
-            tol *= 0.1
+            dx, _, steps = _arnoldi_cycle(pre.product, pre, r, basis, 0.5 * self.rtol * norm_b, scratch)
+            x += dx
+            iterations += steps
+            if not np.all(np.isfinite(x)):
+                raise NonFiniteError("kinetic GMRES returned NaN/inf")
+            pre.residual(b, x, r)
+            with np.errstate(under="ignore"):
+                residual = float(np.linalg.norm(r)) / norm_b
+        del basis, scratch
+        pre.work = None
         self.solves += 1
-        self.iterations.append(count[0])
+        self.iterations.append(iterations)
         self.max_residual = max(self.max_residual, residual)
         if residual > self.rtol:
             raise ConvergenceError(
                 f"kinetic GMRES did not converge: relative residual {residual:.2e} > rtol {self.rtol:.1e} "
-                f"after {count[0]} iterations; try a larger maxiter, method='amg' or method='direct'")
-        assert x is not None
+                f"after {iterations} iterations; try a larger maxiter, method='amg' or method='direct'")
         out = np.empty_like(x)
         out[self.permutation] = x
         return out
