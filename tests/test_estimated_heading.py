@@ -260,3 +260,14 @@ def test_fpe_of_the_closure_matches_monte_carlo_of_the_same_model(n, dt, seed):
     share = captured.mean()
     share_se = math.sqrt(share * (1.0 - share) / captured.size)
     assert abs(fpe.result.splitting["target"] - share) <= 3.0 * share_se + 0.005
+
+
+def test_validity_note_follows_the_rotation_time_scan():
+    """Away from tau_R = 65 the note quotes the tau_R scan at alpha0 = 30 deg, L = 20 (docs/validation.md)."""
+    from fpe.models.validity import NUDGING_CLOSURE_TAU_SCAN, nudging_validity_note
+
+    mc, _, lagged, _ = NUDGING_CLOSURE_TAU_SCAN[13.0]
+    note = nudging_validity_note(PhotonNudgingParameters(tau_r=13.0, alpha0_deg=45.0), "estimated")
+    assert "tau_R = 13" in note and f"{100 * (lagged / mc - 1):+.1f} %" in note
+    assert "this run has alpha0_deg = 45" in note
+    assert "outside the mapped range" in nudging_validity_note(PhotonNudgingParameters(tau_r=1000.0), "estimated")

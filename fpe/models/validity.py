@@ -28,7 +28,8 @@ from typing import Any
 
 from fpe.models.parameters import OpticalTrapParameters, PhotonNudgingParameters
 
-__all__ = ["MAP_BETAS", "MAP_DELAY_RATIOS", "MAP_MC", "MAP_RELATIVE_ERROR", "NUDGING_CLOSURE_MC", "NUDGING_MC",
+__all__ = ["MAP_BETAS", "MAP_DELAY_RATIOS", "MAP_MC", "MAP_RELATIVE_ERROR", "NUDGING_CLOSURE_MC",
+           "NUDGING_CLOSURE_TAU_SCAN", "NUDGING_MC",
            "nearest_map_point",
            "nudging_validity_note", "validity_note"]
 
@@ -196,22 +197,49 @@ NUDGING_CLOSURE_MC: dict[tuple[float, float], tuple[float, float, float, float]]
 #: The fixed settings of :data:`NUDGING_CLOSURE_MC` (outer_radius None: the open plane).
 NUDGING_CLOSURE_SETTINGS = {**NUDGING_SETTINGS, "outer_radius": None, "outer_boundary": "reflecting"}
 NUDGING_CLOSURE_DISTANCES = (10.0, 20.0)
+#: The same at alpha0 = 30 degrees, L = 20 over the rotation time: tau_R (delta) -> (delayed MC mean, SE,
+#: closure, true orientation); the same commands with ``--tau-r``.
+NUDGING_CLOSURE_TAU_SCAN: dict[float, tuple[float, float, float, float]] = {
+    130.0: (5151.7, 62.6, 5151.4, 4988.7), 65.0: NUDGING_CLOSURE_MC[(30.0, 20.0)],
+    26.0: (888.1, 8.6, 866.5, 830.5), 13.0: (606.8, 4.6, 580.8, 553.0), 6.5: (501.6, 2.7, 467.8, 436.5),
+}
+NUDGING_CLOSURE_TAUS = tuple(NUDGING_CLOSURE_TAU_SCAN)
+
+
+def _closure_point(params: PhotonNudgingParameters) -> tuple[str, tuple[float, ...], dict[str, Any]] | None:
+    """(description, (MC, SE, closure, true), fixed settings) of the nearest closure measurement, or None.
+
+    At tau_R nearest to 65 the (alpha0, L) table; at another tau_R level the tau_R scan at
+    alpha0 = 30 degrees, L = 20.  The distance level is the nearest of either table's: a point
+    nearer to the Fig. 6et levels L = 5 or 30 is not described by L = 10 or 20.
+    """
+    tau = _nearest_level(params.tau_r, NUDGING_CLOSURE_TAUS)
+    alpha = _nearest_level(params.alpha0_deg, NUDGING_ALPHAS)
+    distance = _nearest_level(params.L, NUDGING_DISTANCES)
+    if tau is None:
+        return None
+    if tau != 65.0:
+        fixed = {**NUDGING_CLOSURE_SETTINGS, "alpha0_deg": 30.0, "L": 20.0, "tau_r": tau}
+        return f"alpha0 = 30 degrees, L = 20, tau_R = {tau:g}", NUDGING_CLOSURE_TAU_SCAN[tau], fixed
+    if alpha is None or distance not in NUDGING_CLOSURE_DISTANCES:
+        return None
+    return f"alpha0 = {alpha:g} degrees, L = {distance:g}", NUDGING_CLOSURE_MC[(alpha, distance)], \
+        NUDGING_CLOSURE_SETTINGS
 
 
 def _closure_text(params: PhotonNudgingParameters, orientation: str) -> str | None:
     """The measured error of the FPE model ``orientation`` against the delayed MC at the nearest point, or None."""
-    alpha = _nearest_level(params.alpha0_deg, NUDGING_ALPHAS)
-    # The nearest distance of either table: a point nearer to the Fig. 6et levels L = 5 or 30
-    # is not described by the closure table's L = 10 or 20.
-    distance = _nearest_level(params.L, NUDGING_DISTANCES)
-    if alpha is None or distance not in NUDGING_CLOSURE_DISTANCES:
+    point = _closure_point(params)
+    if point is None:
         return None
-    mc, sem, lagged, true = NUDGING_CLOSURE_MC[(alpha, distance)]
+    where, (mc, sem, lagged, true), fixed = point
     error = (lagged if orientation == "estimated" else true) / mc - 1.0
     model = "the lag-averaged closure" if orientation == "estimated" else "this true-orientation FPE"
-    return (f"validity: at the nearest measured point (alpha0 = {alpha:g} degrees, L = {distance:g}, open plane) "
-            f"{model} was {100 * error:+.1f} % off the paper's delayed estimated-orientation model (Monte Carlo, "
-            f"N = 1e4, SE {100 * sem / mc:.1f} %)")
+    text = (f"validity: at the nearest measured point ({where}, open plane) {model} was {100 * error:+.1f} % off "
+            f"the paper's delayed estimated-orientation model (Monte Carlo, N = 1e4, SE {100 * sem / mc:.1f} %)")
+    if orientation != "estimated":
+        text += "; --orientation estimated solves the lag-averaged closure"
+    return text + _departure_text(params, fixed)
 
 
 def nudging_validity_note(params: PhotonNudgingParameters, orientation: str = "true") -> str:
@@ -224,11 +252,11 @@ def nudging_validity_note(params: PhotonNudgingParameters, orientation: str = "t
     """
     closure = _closure_text(params, orientation)
     if closure is not None:
-        hint = "" if orientation == "estimated" else "; --orientation estimated solves the lag-averaged closure"
-        return closure + hint + _departure_text(params, NUDGING_CLOSURE_SETTINGS)
+        return closure
     if orientation == "estimated":
-        return ("validity: outside the mapped range (alpha0 = 15-45 degrees, L = 10-20 sigma): the lag-averaged "
-                "closure's error against the delayed model was not measured here")
+        return ("validity: outside the mapped range (alpha0 = 15-45 degrees, L = 10-20 sigma at tau_R = 65; "
+                "tau_R = 6.5-130 at alpha0 = 30 degrees, L = 20): the lag-averaged closure's error against the "
+                "delayed model was not measured here")
     point = _nearest_nudging_point(params)
     ratios = [est / true for est, _, true, _ in NUDGING_MC.values()]
     span = f"{min(ratios):.2f}-{max(ratios):.2f} over the map, mean {sum(ratios) / len(ratios):.2f}"
