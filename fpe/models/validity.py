@@ -14,11 +14,13 @@ Made by (from the repository root, ``OMP_NUM_THREADS=1``)::
 :func:`validity_note` turns them into the sentence every optical-trap MFPT / arrival result
 carries: the closure's error at the nearest map point, or "outside the mapped range".
 
-Photon nudging's FPE solves the true-orientation Markov model, while the paper's model steers
-by the delayed *estimate* of the orientation.  :data:`NUDGING_MC` holds the two Monte Carlo
-ensembles of Fig. ``6et`` (docs/figures.md: ``fpe figures --only 6et``, 1e3 particles per point,
-dt = 0.05, open plane, the paper's v0 = 0.1, f0 = 7, D_T = 0, tau_R = 65) and :func:`nudging_validity_note`
-states their ratio at the nearest point.
+Photon nudging's FPE solves the true-orientation Markov model or the lag-averaged closure of
+the paper's delayed *estimate* of the orientation.  :data:`NUDGING_CLOSURE_MC` and
+:data:`NUDGING_CLOSURE_TAU_SCAN` hold the delayed Monte Carlo (1e4 particles per point) with both
+FPE models' values; :data:`NUDGING_MC` holds the two Monte Carlo ensembles of Fig. ``6et``
+(docs/figures.md: ``fpe figures --only 6et``, 1e3 particles per point, dt = 0.05, open plane, the
+paper's v0 = 0.1, f0 = 7, D_T = 0, tau_R = 65).  :func:`nudging_validity_note` states the measured
+error at the nearest closure point, or else the ratio of the two 6et ensembles.
 """
 
 from __future__ import annotations
