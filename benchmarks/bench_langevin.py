@@ -14,10 +14,14 @@ rate is active particle-steps per second of wall time; for one worker the
 rate per CPU second of this process is printed too (less sensitive to a
 shared machine's load).
 
-The *normal limit* is the physical floor of this Monte Carlo: the time numpy
-needs to draw the standard normals alone (SFC64, blocks of (32, rows, 4096),
-rows normals per particle-step), measured in the same process right after
-each run, so machine load affects both alike.  ``ratio`` = rate / limit rate
+The *normal limit* is the physical floor of this Monte Carlo: the time its
+backend needs to draw the standard normals alone (SFC64, blocks of
+(32, rows, 512), one chunk's block, rows normals per particle-step), measured
+in the same process right after each run, so machine load affects both alike.
+The numpy backend draws with ``Generator.standard_normal``, the compiled
+kernels with their own copy of numpy's generator
+(:func:`langevin_check.kernels.fill_normals`, the same numbers, faster), so
+each backend is compared with its own limit.  ``ratio`` = rate / limit rate
 (1.0 would mean the physics, arrivals and bookkeeping cost nothing).
 Timing is deliberately not a unit test.
 """
@@ -33,7 +37,8 @@ import numpy as np
 
 from fpe.models.parameters import FreeABPParameters, OpticalTrapParameters, PhotonNudgingParameters
 from langevin_check import simulate_first_passage, simulate_free_abp
-from langevin_check.kernels import numba_available
+from langevin_check.kernels import compiled, numba_available
+from langevin_check.streams import sfc64_states
 
 
 @dataclass(frozen=True)
@@ -72,15 +77,28 @@ def _target_case() -> Case:
                 {"x_min": -50.0, "dt": 0.01, "n": 10000}, 1)
 
 
-def normal_limit_rate(rows: int, seconds: float = 1.0) -> float:
-    """Particle-steps/s if a step cost only its ``rows`` standard normals (numpy SFC64, blocks of 32 steps)."""
+def normal_limit_rate(rows: int, backend: str = "numpy", seconds: float = 1.0) -> float:
+    """Particle-steps/s if a step cost only its ``rows`` standard normals (SFC64, blocks of 32 steps x 512 slots).
+
+    ``backend`` "numpy": ``Generator.standard_normal``; "numba": the kernels' generator (the same numbers).
+    """
     rng = np.random.Generator(np.random.SFC64(0))
-    block = np.empty((32, rows, 4096))
+    block = np.empty((32, rows, 512))
+    if backend == "numba":
+        fill, states = compiled()["fill_normals"], sfc64_states([rng])
+
+        def draw() -> None:
+            fill(states, 0, block, *block.shape)
+    else:
+
+        def draw() -> None:
+            rng.standard_normal(out=block)
+    draw()
     count, start = 0, time.perf_counter()
     while time.perf_counter() - start < seconds:
-        rng.standard_normal(out=block)
+        draw()
         count += 1
-    return count * 32 * 4096 / (time.perf_counter() - start)
+    return count * block[:, 0].size / (time.perf_counter() - start)
 
 
 def run_case(case: Case, backend: str, workers: int) -> tuple[float, float, int, str]:
@@ -135,7 +153,9 @@ def main() -> None:
                 rate = steps / wall
                 per_cpu = f"{steps / cpu:10.4g}" if workers == 1 else f"{'-':>10s}"
                 # The limit of w workers is w times the one-core limit on a machine with >= w free cores.
-                limit = normal_limit_rate(case.normals) * workers
+                # The free ABP's kernel takes numpy-drawn blocks (langevin_check.free_abp).
+                drawn_by = "numpy" if case.dynamics == "free-abp" else backend
+                limit = normal_limit_rate(case.normals, drawn_by) * workers
                 print(f"{case.name:24s} {backend:7s} {workers:7d} {wall:8.2f} {rate:17.4g} {per_cpu} {limit:16.4g} "
                       f"{rate / limit:6.2f}  {summary}", flush=True)
 
