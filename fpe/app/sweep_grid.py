@@ -33,8 +33,8 @@ BLAS_ENV = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 RANGE_FORMS = ("start", "stop", "num", "step")
 #: Per-kind result columns (in CSV order).
 RESULT_KEYS = {
-    "mfpt": ("mfpt", "mfpt_grid", "grid_error_estimate", "extrapolated", "observed_order", "std", "paper_formula",
-             "coords_used", "residual"),
+    "mfpt": ("mfpt", "mfpt_grid", "grid_error_estimate", "closure_error_estimate", "domain_error_estimate",
+             "extrapolated", "observed_order", "std", "paper_formula", "coords_used", "residual"),
     "arrival": ("mean", "std", "median", "q05", "q95", "survival_end", "t_end", "mass_balance", "arrival_status"),
     "mc": ("mfpt", "sem", "arrived", "censored", "arrived_fraction", "restricted_mean", "restricted_sem",
            "clipped_fraction", "mfpt_method", "config_hash"),
