@@ -137,18 +137,32 @@ class TripletStore:
         indptr, indices, data = [np.zeros(1, dtype=pointer)], [], []
         for start in range(0, n, step):
             stop = min(n, start + step)
-            parts = []
-            for rows, cols, vals, negated in pieces:
-                keep = vals != 0.0
+            masks = []
+            for piece_rows, _, piece_vals, _ in pieces:
+                keep = piece_vals != 0.0
                 if slabs > 1:
-                    keep &= (rows >= start) & (rows < stop)
-                if keep.all():  # no copies (one conversion, no zeros: the common small case)
-                    parts.append((rows, cols, -vals if negated else vals))
+                    keep &= (piece_rows >= start) & (piece_rows < stop)
+                masks.append(None if keep.all() else keep)
+            size = sum(piece[2].size if keep is None else int(np.count_nonzero(keep))
+                       for piece, keep in zip(pieces, masks, strict=True))
+            # The slab's COO arrays, filled piece by piece in order of arrival (no list of copies).
+            rows = np.empty(size, dtype=self.index_dtype)
+            cols = np.empty(size, dtype=self.index_dtype)
+            vals = np.empty(size)
+            at = 0
+            for (piece_rows, piece_cols, piece_vals, negated), keep in zip(pieces, masks, strict=True):
+                if keep is not None:
+                    piece_rows, piece_cols, piece_vals = piece_rows[keep], piece_cols[keep], piece_vals[keep]
+                span = slice(at, at + piece_vals.size)
+                rows[span], cols[span] = piece_rows, piece_cols
+                if negated:
+                    np.negative(piece_vals, out=vals[span])
                 else:
-                    parts.append((rows[keep], cols[keep], -vals[keep] if negated else vals[keep]))
-                del keep
-            rows, cols, vals = (np.concatenate([part[k] for part in parts]) for k in range(3))
-            del parts
+                    vals[span] = piece_vals
+                at += piece_vals.size
+            del masks, piece_rows, piece_cols, piece_vals
+            if stop == n:
+                pieces.clear()  # the last slab: the triplets are not needed for its conversion
             if start:
                 rows -= start
             slab = sp.coo_matrix((vals, (rows, cols)), shape=(stop - start, n)).tocsr()
