@@ -4,7 +4,7 @@ Problem: photon nudging on (x, y, phi) (alpha0 = 30 deg, L = 20, R_c = 1, absorb
 outer circle at R_out = 25, face fluxes, 32 angles), the backward solve Q^T T = -1
 to a true relative residual of 1e-10 (``--rtol``), at D_T = 0 and D_T = 0.005.  Each
 point runs in a fresh subprocess, so its peak RSS (``resource`` maxrss) is its own:
-``asm GB`` after the assembly, ``peak GB`` after the solve (the process's peak over
+``asm GiB`` after the assembly, ``peak GiB`` after the solve (the process's peak over
 both); assembly is timed separately and not part of the solve time.  ``load`` is
 the 1-minute load average at the end of the point.  A method is skipped at every
 size above the first one where it exceeded ``--cap`` seconds (or failed / timed out).
@@ -102,7 +102,7 @@ def main() -> int:
         return 0
     sizes = [float(c) for c in args.cells.split(",")]
     print(f"{'D_T':>6} {'method':>8} {'cells':>10} {'n':>5} {'assembly s':>10} {'solve s':>9} {'cpu s':>8} "
-          f"{'iters':>12} {'residual':>9} {'asm GB':>6} {'peak GB':>7} {'MFPT':>10} {'load':>5}")
+          f"{'iters':>12} {'residual':>9} {'asm GiB':>7} {'peak GiB':>8} {'MFPT':>10} {'load':>5}")
     for d_trans in (float(d) for d in args.d_trans.split(",")):
         for method in args.methods.split(","):
             points: list[dict] = []
