@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import tracemalloc
+
 import numpy as np
 import pytest
 import scipy.sparse as sp
@@ -234,3 +236,29 @@ def test_zero_right_hand_side_gives_zero_without_iterations():
     solver = KineticSolver(gen.matrix, kinetic_layout(gen))
     assert np.array_equal(solver.solve(np.zeros(gen.size), transpose=True), np.zeros(gen.size))
     assert solver.iterations == [0]
+
+
+def test_preconditioner_memory_against_the_matrix():
+    """Set-up peak and retained preconditioner memory, in units of the angle-major matrix's bytes.
+
+    Retained at D_T = 0 (5 entries a row, 64 bytes a cell): float32 sweep triangle and
+    diagonal (~28 bytes), float32 line bands (16), sweep order (4), float32 modes (8):
+    0.89 of the matrix, measured; with float64 preconditioner data it was 1.33.  The set-up's
+    transients (COO rows, masks, one prolongation block at a time) peaked at 3.03 of the
+    matrix, against 4.04 with all three prolongation blocks held and the full-length sweep
+    arrays kept until the end.  tracemalloc counts numpy's allocations exactly, so the
+    bounds sit halfway between the two.
+    """
+    gen = _nudging(n=48, n_angle=16)
+    solver = KineticSolver(gen.matrix, kinetic_layout(gen))
+    a = solver.matrix
+    matrix_bytes = a.data.nbytes + a.indices.nbytes + a.indptr.nbytes
+    tracemalloc.start()
+    try:
+        base = tracemalloc.get_traced_memory()[0]
+        solver.prepare(transpose=True)
+        retained, peak = (value - base for value in tracemalloc.get_traced_memory())
+    finally:
+        tracemalloc.stop()
+    assert retained <= 1.1 * matrix_bytes
+    assert peak <= 3.5 * matrix_bytes

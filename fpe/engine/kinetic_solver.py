@@ -75,8 +75,8 @@ class KineticLayout:
         Flat index of each active cell's spatial (plane) cell.
     aggregate : ndarray of int, shape (n,)
         Coarse spatial aggregate (blocks of ``aggregation`` x ``aggregation`` plane cells), 0..n_aggregates-1.
-    phase : ndarray, shape (n,)
-        Angle of each cell's centre in radians on a 2 pi period (for the Fourier modes).
+    phase : ndarray of float32, shape (n,)
+        Angle of each cell's centre in radians on a 2 pi period (for the float32 Fourier modes).
     n_angle : int
         Cells along the angle axis.
     n_aggregates : int
@@ -90,7 +90,7 @@ class KineticLayout:
     angle: IntArray
     space: IntArray
     aggregate: IntArray
-    phase: FloatArray
+    phase: NDArray[np.float32]
     n_angle: int
     n_aggregates: int
     aggregation: int
@@ -133,7 +133,7 @@ def kinetic_layout(generator: Any, *, coarse_cells: int = 8000) -> KineticLayout
         if labels.size <= coarse_cells or aggregation >= max(grid.shape):
             break
         aggregation += 1
-    phase = 2.0 * np.pi * (angle_axis.centers[angle] - angle_axis.lower) / angle_axis.length
+    phase = (2.0 * np.pi * (angle_axis.centers[angle] - angle_axis.lower) / angle_axis.length).astype(np.float32)
     small = np.int32 if grid.size < np.iinfo(np.int32).max else np.int64  # 4 bytes a cell less per array
     return KineticLayout(angle=angle.astype(small), space=space.astype(small), aggregate=aggregate.astype(small),
                          phase=phase,
@@ -313,6 +313,24 @@ def _cyclic_factor(lower: FloatArray, diagonal: FloatArray,
     return pivot, cp, z, weight, 1.0 / (1.0 + z[0] + weight * z[m - 1])
 
 
+def _abs_sum(values: FloatArray, chunk: int = 1 << 20) -> float:
+    """sum |values|, a chunk at a time (no temporary of the full length)."""
+    return float(sum(np.abs(values[k:k + chunk]).sum() for k in range(0, values.size, chunk)))
+
+
+def _line_factors(bands: tuple[FloatArray, FloatArray, FloatArray]) -> tuple[Any, ...]:
+    """The lower band and the :func:`_cyclic_factor` factors, the (m, lines) arrays in float32.
+
+    The lines only precondition (GMRES checks the float64 residual); float32
+    halves their 32 bytes a cell.  The per-line corner weight and denominator
+    stay float64.
+    """
+    lower = bands[0]
+    pivot, cp, z, weight, denominator = _cyclic_factor(*bands)
+    return (lower.astype(np.float32), pivot.astype(np.float32), cp.astype(np.float32), z.astype(np.float32),
+            weight, denominator)
+
+
 def _cyclic_solve(lower: Any, pivot: Any, cp: Any, z: Any, weight: Any, denominator: Any, rhs: Any) -> Any:
     """Solve every periodic tridiagonal line with the factors of :func:`_cyclic_factor` (numpy rows)."""
     m = pivot.shape[0]
@@ -378,9 +396,8 @@ class _Preconditioner:
         self.order = order
         self._build_sweep(coo, layout)
         bands = _periodic_lines(coo, layout)
-        self.line_factors = None if bands is None else (bands[0], *_cyclic_factor(*bands))
+        self.line_factors = None
         self.lines = None
-        same_space = None
         if bands is None:
             same_space = layout.space[coo.row] == layout.space[coo.col]
             # Incomplete or non-tridiagonal lines: factorise them, each line contiguous.
@@ -390,7 +407,11 @@ class _Preconditioner:
             rows, cols = self.line_inverse[coo.row[same_space]], self.line_inverse[coo.col[same_space]]
             lines = sp.csc_matrix((coo.data[same_space], (rows, cols)), shape=(n, n))
             self.lines = _factor(lines, natural=True, what="angular lines")
-        del coo, same_space, bands
+            del same_space, rows, cols, lines
+        del coo  # its row array: released before the line factors are computed
+        if bands is not None:
+            self.line_factors = _line_factors(bands)
+        del bands
         # Coarse space: (1, cos phi, sin phi) on each spatial aggregate, Galerkin operator.  The
         # transfers run by np.bincount / gathers on the aggregate labels (no stored n x 3m matrix).
         m = layout.n_aggregates
@@ -398,23 +419,31 @@ class _Preconditioner:
         self.n_aggregates = m
         # float32 modes (4 bytes a cell less each); P^T A P below is built from the same values, so
         # the coarse operator stays the Galerkin operator of the transfers that are applied.
-        self.modes = (np.cos(layout.phase).astype(np.float32), np.sin(layout.phase).astype(np.float32))
+        phase = layout.phase.astype(float)
+        self.modes = (np.cos(phase).astype(np.float32), np.sin(phase).astype(np.float32))
+        del phase
         # P^T A P block by block (mode q' of the columns, then mode q of the rows): the transient
         # is one n x n_aggregates product, not the n x 3 n_aggregates prolongation and A P.
-        columns = [sp.csr_matrix((np.ones(n) if q == 0 else self.modes[q - 1].astype(float), layout.aggregate,
-                                  np.arange(n + 1)), shape=(n, m)) for q in range(3)]
-        rows = [column.T.tocsr() for column in columns]
+        # One n x m prolongation block is held at a time (the three of them were the set-up's peak).
+        rows = [self._prolongation(q).T.tocsr() for q in range(3)]
         blocks: list[list[Any]] = [[None] * 3 for _ in range(3)]
         for q_col in range(3):
-            product = (matrix @ columns[q_col]).tocsr()
+            product = (matrix @ self._prolongation(q_col)).tocsr()
             for q_row in range(3):
                 blocks[q_row][q_col] = rows[q_row] @ product
             del product
-        del columns, rows
+        del rows
         coarse = sp.bmat(blocks, format="csc")
         del blocks
         self.coarse = _factor(coarse, natural=False, what="coarse angular-moment operator")
         self.coarse_size = coarse.shape[0]
+
+    def _prolongation(self, q: int) -> sp.csr_matrix:
+        """The n x n_aggregates block of mode q (0: 1, 1: cos, 2: sin) of the coarse prolongation."""
+        n = self.aggregate.size
+        values = np.ones(n) if q == 0 else self.modes[q - 1].astype(float)
+        return sp.csr_matrix((values, self.aggregate, np.arange(n + 1, dtype=self.aggregate.dtype)),
+                             shape=(n, self.n_aggregates))
 
     def _build_sweep(self, coo: sp.coo_matrix, layout: KineticLayout) -> None:
         """The slice blocks' lower triangle in sweep order (the whole block when D_T = 0), and its diagonal."""
@@ -426,29 +455,36 @@ class _Preconditioner:
         same_angle = layout.angle[coo.row] == layout.angle[coo.col]
         rows, cols, vals = inverse[coo.row[same_angle]], inverse[coo.col[same_angle]], coo.data[same_angle]
         del same_angle
-        lower = rows >= cols
-        self.upper_fraction = float(np.abs(vals[~lower]).sum() / max(np.abs(vals).sum(), 1e-300))
+        self.upper_fraction = _abs_sum(vals[rows < cols]) / max(_abs_sum(vals), 1e-300)
         # Stored in sweep order so the substitution streams through it (reading the rows in
         # place, in sweep order, was 5x slower at 1e6 cells: cache misses).
-        rows, cols, vals = rows[lower], cols[lower], vals[lower]
-        del lower
         if self.kernels is None:
+            lower = rows >= cols
             # SuperLU with the natural order and no pivoting factorises a triangular matrix
             # without fill: a compiled triangular solve.
             self.inverse = inverse
-            self.sweep = _factor(sp.csc_matrix((vals, (rows, cols)), shape=(n, n)), natural=True,
-                                 what="transport sweep")
+            self.sweep = _factor(sp.csc_matrix((vals[lower], (rows[lower], cols[lower])), shape=(n, n)),
+                                 natural=True, what="transport sweep")
             return
         diagonal = np.zeros(n)
         on = rows == cols
         np.add.at(diagonal, rows[on], vals[on])
+        del on
         if np.any(diagonal == 0.0):
             raise ConvergenceError("a cell of the transport sweep has no outflow (zero diagonal); "
                                    "every cell must be able to reach a sink -- try method='amg'")
-        strict = ~on
-        del on
-        # Rows by sweep position, columns by cell: the kernel reads and writes in cell order.
-        self.sweep = (sp.csr_matrix((vals[strict], (rows[strict], order[cols[strict]])), shape=(n, n)), diagonal)
+        # Rows by sweep position, columns by cell: the kernel reads and writes in cell order.  The
+        # coefficients are held in float32 (12 bytes a cell less; the sweep only preconditions, the
+        # residual GMRES checks is that of the float64 matrix), the substitution runs in float64.
+        # Each full-length array is released as soon as its strictly lower part is taken.
+        strict = rows > cols
+        rows = rows[strict]
+        cols = order[cols[strict]]
+        vals = vals[strict].astype(np.float32)
+        del strict
+        lower = sp.csr_matrix((vals, (rows, cols)), shape=(n, n))
+        del rows, cols, vals
+        self.sweep = (lower, diagonal.astype(np.float32))
 
     def __call__(self, r: FloatArray, out: FloatArray) -> FloatArray:
         """out = M r (``out`` must not share memory with r)."""
@@ -559,11 +595,10 @@ def _periodic_lines(coo: sp.coo_matrix, layout: KineticLayout) -> tuple[FloatArr
         mask = offset == shifts[0]
         for shift in shifts[1:]:
             mask |= offset == shift
-        hit = np.flatnonzero(mask)
-        del mask
-        matched += hit.size
+        matched += int(np.count_nonzero(mask))
         band = np.zeros(n)
-        band[coo.row[hit]] = coo.data[hit]  # canonical CSR: one entry per position
+        band[coo.row[mask]] = coo.data[mask]  # canonical CSR: one entry per position
+        del mask
         bands.append(band.reshape(shape))
     if matched != same_space:
         return None
