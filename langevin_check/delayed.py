@@ -10,11 +10,14 @@ with e = (cos phi, sin phi) for disk-like rotation and e on the unit sphere for
 spherical rotation (D_R = ``params.d_rot``).  The start is (0, 0) with the
 history x(t <= 0) = 0, so Delta x(0) = 0 and I(0) = 1.
 
-The delayed position is read from an exact ring buffer of m = delta/dt past
-positions (shape (m, W), one contiguous row per time level): at step k the
-row ``k mod m`` holds x_{k-m} of every slot; it is read and then overwritten
-by x_k.  A particle that enters a slot gets a zero column (its history
-x(t <= 0) = 0).  The formulas of a step are
+The delayed position is read from an exact ring buffer of past positions.
+The compiled kernel's ring has m = delta/dt levels (shape (m, W), one
+contiguous row per time level): at step k the row ``k mod m`` holds x_{k-m}
+of every slot; it is read and then overwritten by x_k.  The numpy steps keep
+(x, y) themselves in a ring of m + 1 levels (shape (m + 1, 2, W)), so the
+new position is written over the level of x_{k-m} once that is read and no
+per-step copy is made.  A particle that enters a slot gets a zero column (its
+history x(t <= 0) = 0).  The formulas of a step are
 :func:`~langevin_check.physics.trap_intensity` and
 :func:`~langevin_check.physics.delayed_trap_move`, shared with the compiled
 kernel (:func:`langevin_check.kernels.delayed_trap_kernel`).
@@ -73,27 +76,92 @@ class DelayedTrap(LineTargetModel):
         self.noise_rows = self.rotation_rows + (2 if self.noisy else 0)
         self.variance = self.noise_amplitude**2
         self.history = np.zeros((self.m, width))
+        self._bind(np.zeros((2, width)), np.zeros((2, width)))
+        self._noise_block: tuple[int, np.ndarray] | None = None  # (first step, scaled normals (steps, 2, W))
+        self._scaled = np.empty((0, 2, 0))
+        # Without a compiled kernel the positions live in a ring of m + 1 levels (see _enter_ring).
+        self._ring: np.ndarray | None = None
+        self._ring_views: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+        self._ring_row = 0
         self._allocate(width)
 
+    def _bind(self, position: np.ndarray, spare: np.ndarray) -> None:
+        """Make (x, y) the rows of ``position`` (2, W) and x_old the first row of ``spare``.
+
+        Stacked, a step updates both coordinates with one numpy call per operation; the
+        two arrays are swapped every step (double buffering), with their row views made once.
+        """
+        self._views = ((position, position[0], position[1]), (spare, spare[0], spare[1]))
+        self._swap()
+
+    def _swap(self) -> None:
+        """Exchange the current and the spare position arrays."""
+        current, spare = self._views
+        self._position, self.x, self.y = current
+        self._spare, self.x_old = spare[0], spare[1]
+        self._views = (spare, current)
+
     def _fresh_extra(self, rows: np.ndarray) -> None:
-        self.history[:, rows] = 0.0
+        if self._ring is None:
+            self.history[:, rows] = 0.0
+        else:
+            self._ring[:, :, rows] = 0.0
+
+    def _enter_ring(self, step: int) -> None:
+        """Move (x, y) and the delay history into the ring of the numpy steps (before step ``step``).
+
+        The ring holds (x_j, y_j) at level j mod (m + 1) for j = step - m .. step, so a step reads
+        x_{k-m} at level (k + 1) mod (m + 1) and then writes (x_{k+1}, y_{k+1}) over it: the
+        position is the history, with no per-step copy.  The kernel's (m, W) history (level
+        k mod m holds x_{k-m}) stays for the compiled steps.
+        """
+        m = self.m
+        ring = np.zeros((m + 1, 2, self.x.size))
+        for i in range(m):
+            ring[(step - m + i) % (m + 1), 0] = self.history[(step + i) % m]
+        ring[step % (m + 1), 0], ring[step % (m + 1), 1] = self.x, self.y
+        self._set_ring(ring, step % (m + 1))
+
+    def _set_ring(self, ring: np.ndarray, row: int) -> None:
+        """Use ``ring`` (m + 1, 2, W) with the current (x, y) at level ``row``."""
+        self._ring = ring
+        self._ring_views = [(level, level[0], level[1]) for level in ring]
+        self._ring_row = row
+        self._position, self.x, self.y = self._ring_views[row]
+        self.x_old = self._ring_views[row - 1][1]
 
     def _allocate(self, width: int) -> None:
         """Scratch arrays of the in-place step (the working set is narrow in the tail, where
         numpy's per-call and allocation overhead, not arithmetic, sets the cost of a step)."""
         self._lag, self._intensity = np.empty(width), np.empty(width)
         self._drift, self._product = np.empty((2, width)), np.empty((2, width))
-        self._y_spare = np.empty(width)
 
     def prepare(self, pieces: list[tuple[int, np.ndarray]], step: int) -> bool:
         """Precompute what the chunks' normals (steps ``step`` ..) alone determine (disk rotation).
 
-        True when that is all a step needs (disk rotation without translational noise).
+        The orientation increments (see :meth:`DiskOrientation.prepare
+        <langevin_check.orientation.DiskOrientation.prepare>`) and the translational
+        kicks sqrt(2 D_T dt) (z_x, z_y) of the block; True (every step needs nothing else).
         """
         if self.rotation_rows != 1:
             return False
         self.orientation.prepare([(start, piece[:, 0]) for start, piece in pieces], step)
-        return not self.noisy
+        if self.noisy:
+            steps, width = pieces[0][1].shape[0], self.x.size
+            if self._scaled.shape != (steps, 2, width):
+                self._scaled = np.empty((steps, 2, width))
+            for start, piece in pieces:
+                np.multiply(piece[:, 1:3], self.noise_amplitude, out=self._scaled[:, :, start:start + piece.shape[2]])
+            self._noise_block = (step, self._scaled)
+        return True
+
+    def _kicks(self, z: np.ndarray, step: int) -> np.ndarray:
+        """sqrt(2 D_T dt) (z_x, z_y) of step ``step``: prepared for the block, else from ``z``."""
+        block = self._noise_block
+        if block is not None and 0 <= step - block[0] < block[1].shape[0]:
+            return block[1][step - block[0]]
+        r = self.rotation_rows
+        return np.multiply(z[r:r + 2], self.noise_amplitude, out=self._product)
 
     def step(self, z: np.ndarray, step: int, table) -> None:
         """One Euler--Maruyama step of eq. ``bl`` / ``bio1`` for the whole working set.
@@ -101,43 +169,59 @@ class DelayedTrap(LineTargetModel):
         In place on preallocated arrays, with the operations of
         :func:`~langevin_check.physics.trap_intensity` and
         :func:`~langevin_check.physics.delayed_trap_move` in their order (so the
-        compiled kernel agrees bit for bit); x and y are double-buffered.
+        compiled kernel agrees bit for bit); (x, y) are stacked, in the ring of
+        :meth:`_enter_ring` (numpy steps only) or double-buffered (steps between kernel calls).
         """
         if self._lag.shape != self.x.shape:
             self._allocate(self.x.size)
-        x, y = self.x, self.y
+        if self.kernel is None and self._ring is None:
+            self._enter_ring(step)
+        position, x, y = self._position, self.x, self.y
         lag, intensity = self._lag, self._intensity
-        delayed = self.history[step % self.m]
-        np.subtract(x, delayed, out=lag)
-        np.copyto(delayed, x)
+        if self._ring is not None:
+            row = (step + 1) % (self.m + 1)
+            levels = self._ring_views[row]
+            new, delayed = levels[0], levels[1]
+            np.subtract(x, delayed, out=lag)
+        else:
+            new, delayed = self._spare, self.history[step % self.m]
+            np.subtract(x, delayed, out=lag)
+            np.copyto(delayed, x)
         np.multiply(lag, self.beta, out=intensity)
         intensity += 1.0
         if np.minimum.reduce(intensity) < 0.0:
             self.clip_intensity(intensity, table, out=intensity)
         r = self.rotation_rows
         ori = self.orientation
-        x_new, y_new = self.x_old, self._y_spare
         # (x', y') = (x, y) + I (v0 dt e - eta0 dt (lag, y)) [+ sqrt(2 D_T dt) (z_x, z_y)], both rows at once
         drift, product = self._drift, self._product
-        np.multiply(ori.e[:2], self.v0_dt, out=drift)
+        np.multiply(ori.e if r == 1 else ori.e[:2], self.v0_dt, out=drift)
         np.multiply(lag, self.eta0_dt, out=product[0])
         np.multiply(y, self.eta0_dt, out=product[1])
         drift -= product
         drift *= intensity
-        np.add(x, drift[0], out=x_new)
-        np.add(y, drift[1], out=y_new)
+        np.add(position, drift, out=new)
         if self.noisy:
-            np.multiply(z[r:r + 2], self.noise_amplitude, out=product)
-            x_new += product[0]
-            y_new += product[1]
-        self.x_old, self.x = x, x_new
-        self._y_spare, self.y = y, y_new
+            new += self._kicks(z, step)
+        if self._ring is not None:
+            self._ring_row = row
+            self._position, self.x, self.y = levels
+            self.x_old = x
+        else:
+            self._swap()
         ori.advance(z[:r], step)
         self.apply_wall(noisy=self.noisy)
 
     def _compact_extra(self, keep: np.ndarray) -> None:
-        self.history = np.take(self.history, keep, axis=1)
+        self._noise_block = None
         self._allocate(keep.size)
+        if self._ring is not None:  # the kernel's history is not kept up to date by ring steps
+            self._set_ring(np.take(self._ring, keep, axis=2), self._ring_row)
+            return
+        self.history = np.take(self.history, keep, axis=1)
+        spare = np.empty((2, keep.size))
+        spare[0] = self.x_old
+        self._bind(np.stack([self.x, self.y]), spare)
 
     def numba_kernel(self):
         """The compiled step loop bound to this working set (see :mod:`langevin_check.kernels`)."""

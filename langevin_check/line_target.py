@@ -75,18 +75,26 @@ class LineTargetModel:
         self._fresh_extra(rows)
 
     def clip_intensity(self, intensity: np.ndarray, table, out: np.ndarray | None = None) -> np.ndarray:
-        """Apply the clip policy to the intensity factor, counting clipped active rows per chunk."""
-        negative = intensity < 0.0
-        if negative.any():
-            negative &= table.active
-            count = int(np.count_nonzero(negative))
-            if count and self.clip == "raise":
+        """Apply the clip policy to the intensity factor, counting clipped active rows per chunk.
+
+        Only the (few) negative rows are touched: they are set to 0, the values of
+        max(I, 0); the other rows, NaN included, keep their value.
+        """
+        negative = np.flatnonzero(intensity < 0.0)
+        if negative.size:
+            clipped = negative[table.active[negative]]
+            if clipped.size and self.clip == "raise":
                 raise NegativeIntensityError(
-                    f"intensity factor 1 + beta*(x(t) - x(t - delta)) < 0 for {count} particle(s) "
+                    f"intensity factor 1 + beta*(x(t) - x(t - delta)) < 0 for {clipped.size} particle(s) "
                     "(clip='raise'); use clip='zero' or a smaller beta"
                 )
-            table.counts[:, 1] += np.bincount(table.chunk[negative], minlength=table.counts.shape[0])
-        return np.maximum(intensity, 0.0, out=out)
+            table.counts[:, 1] += np.bincount(table.chunk[clipped], minlength=table.counts.shape[0])
+        if out is None:
+            out = intensity.copy()
+        elif out is not intensity:
+            np.copyto(out, intensity)
+        out[negative] = 0.0
+        return out
 
     def prepare(self, pieces: list[tuple[int, np.ndarray]], step: int) -> bool:
         """Hook: precompute from the normals of steps ``step`` .. (numpy backend).
@@ -113,8 +121,8 @@ class LineTargetModel:
             return
         if not noisy:  # wall_stop, in place (one call; cheaper than testing whether it is needed)
             np.maximum(self.x, self.x_min, out=self.x)
-        elif np.minimum.reduce(self.x) < self.x_min:
-            self.x = wall_mirror(self.x, self.x_min)
+        elif np.minimum.reduce(self.x) < self.x_min:  # in place: x may be a view (see DelayedTrap)
+            self.x[...] = wall_mirror(self.x, self.x_min)
 
     def hits(self, step: int, table) -> tuple[np.ndarray, np.ndarray]:
         """Active rows that reached x = L during step ``step`` and the in-step fraction."""
