@@ -9,6 +9,8 @@ in the last bit, which can move a nudging arrival time by round-off.
 
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
 
@@ -16,6 +18,7 @@ from fpe.engine.errors import NegativeIntensityError, ParameterError
 from fpe.models.parameters import FreeABPParameters, OpticalTrapParameters, PhotonNudgingParameters
 from langevin_check import simulate_first_passage, simulate_free_abp
 from langevin_check.config import make_config
+from langevin_check.delayed import DelayedTrap
 from langevin_check.kernels import compiled, numba_available, resolve_backend
 from langevin_check.physics import bridge_uniform, disk_entry, nudging_motility, rotate_disk, rotate_sphere
 from langevin_check.runner import compute_group
@@ -206,3 +209,29 @@ def test_a_failing_group_reports_its_earliest_failure():
     earliest = min(times[(0,)], times[(1,)], times[(2,)])
     assert times[(0, 1, 2)] == times[(2, 1, 0)] == earliest
     assert len({times[(0,)], times[(1,)], times[(2,)]}) > 1  # the chunks fail at different steps
+
+
+def test_delayed_ring_steps_continue_the_double_buffered_steps_bit_for_bit():
+    # Numpy steps keep (x, y) in an (m+1)-level ring; steps run beside a kernel keep the kernel's
+    # (m, W) history. Switching to the ring mid-run (step 7, the ring wraps after m = 20) must
+    # change no bit of the positions.
+    params = OpticalTrapParameters(beta=10.0, L=8.0, d_trans=0.05)
+    width, steps = 16, 70
+    z = np.random.default_rng(0).standard_normal((steps, 3, width))
+    table = SimpleNamespace(active=np.ones(width, dtype=bool), chunk=np.zeros(width, dtype=np.int64),
+                            counts=np.zeros((1, 3), dtype=np.int64))
+    finals = []
+    for switch in (steps, 7, 0):
+        model = DelayedTrap(params, width=width, dt=0.05, clip="zero", x_min=-3.0,
+                            initial=np.linspace(0.0, 6.0, width)[np.newaxis, :])
+        model.fresh(np.arange(width), np.arange(width))
+        model.kernel = object()  # stands for a compiled kernel: the double-buffered steps
+        for k in range(steps):
+            if k == switch:
+                model.kernel = None
+            model.step(z[k], k, table)
+        finals.append((model.x.copy(), model.y.copy(), model.x_old.copy()))
+    assert model._ring is not None  # the last run took the ring path
+    for final in finals[1:]:
+        for a, b in zip(finals[0], final, strict=True):
+            np.testing.assert_array_equal(a, b)
