@@ -34,7 +34,9 @@ Gram--Schmidt by matrix products, reorthogonalised when needed), so its
 residual estimate is the unpreconditioned residual; the true residual is
 computed at the end of every restart cycle.  Memory: the matrix in the
 angle-major order, the sweep's lower triangle, four bands of the angular
-lines, the coarse labels and modes, and restart + 1 basis vectors.
+lines, the coarse labels and modes (the preconditioner's arrays in float32:
+it only preconditions, the residual is that of the float64 matrix), and
+restart + 1 basis vectors.
 """
 
 from __future__ import annotations
