@@ -224,6 +224,10 @@ def _chunk_normals(z, states, c, start, steps, width):
     return start
 
 
+# The delayed, coarse-grained and nudging kernels repeat the same chunk loop around their own
+# _*_chunk function: one shared driver would take the chunk function as an argument, and numba
+# does not cache a function with first-class function arguments on disk (each process would
+# recompile it).
 def delayed_trap_kernel(x, y, history, o0, o1, o2, initial, sphere, fast, kick, beta, v0_dt, eta0_dt,
                         amplitude, noisy, target, x_min, has_wall, clip_raise, dt,
                         pid, birth, active, next_pid, end_pid, offset, active_count, counts, keys, widths,

@@ -341,8 +341,12 @@ def photon_nudging_sde(params: PhotonNudgingParameters, orientation: str = "true
     """
     require_choice("orientation", orientation, ("true", "estimated"))
     if orientation == "estimated" and params.d_trans > 0.0:
+        # Translational noise adds sqrt(2 D_T delta) to a displacement of v delta: a heading error of order
+        # 2 D_T / (v^2 delta), about 1 rad^2 at v0 = 0.1 and D_T = 0.005, which the closure does not model.
         raise ParameterError("orientation", orientation, "'true' when d_trans > 0",
-                             "the lag-averaged closure models the rotational lag of the heading estimate only")
+                             f"the lag-averaged closure models the rotational lag of the heading estimate only; "
+                             f"translational noise (d_trans = {params.d_trans:g}) adds a heading error it does not "
+                             "model; fpe mc simulates the estimated orientation with D_T > 0")
     d_t, v0, f0, alpha0, L = params.d_trans, params.v0, params.f0, params.alpha0, params.L
     amplitude = float(np.sqrt(2.0 * d_t))
     lag = heading_lag_variance(params.d_rot, params.delay) if orientation == "estimated" else 0.0

@@ -387,28 +387,20 @@ def photon_nudging_generator(params: PhotonNudgingParameters, *, coords: str = "
 
 
 def check_orientation(params: PhotonNudgingParameters, orientation: str, geometry: Geometry | None = None) -> None:
-    """Refuse ``orientation="estimated"`` where the lag-averaged closure's premises fail.
+    """Refuse ``orientation="estimated"`` next to reflecting obstacles, before any solve.
 
-    The closure models only the rotational lag of p = r(t) - r(t - delta) behind e(t).  With
-    translational noise p also carries sqrt(2 D_T delta) of noise against a displacement of
-    v delta (a heading error of order 2 D_T / (v^2 delta), about 1 rad^2 at v0 = 0.1 and
-    D_T = 0.005), and next to a reflecting obstacle a D_T = 0 particle slides, so p points
-    along the wall, not along e.  Both are outside the model, so both are refused.
+    The closure models only the rotational lag of p = r(t) - r(t - delta) behind e(t); next to a
+    reflecting obstacle a D_T = 0 particle slides, so p points along the wall, not along e.  (Its
+    other premise, D_T = 0, is a property of the model and is checked where the model is built,
+    :func:`fpe.models.dynamics.photon_nudging_sde`, which every solve builds before it solves.)
 
     Raises
     ------
     ParameterError
-        Unknown orientation, D_T > 0 or reflecting obstacles with ``"estimated"``.
+        Unknown orientation, or reflecting obstacles with ``"estimated"``.
     """
     require_choice("orientation", orientation, ("true", "estimated"))
-    if orientation != "estimated":
-        return
-    if params.d_trans > 0.0:
-        raise ParameterError("orientation", orientation, "'true' when d_trans > 0",
-                             f"the lag-averaged closure models the rotational lag of the heading estimate only; "
-                             f"translational noise (d_trans = {params.d_trans:g}) adds a heading error it does not "
-                             "model; fpe mc simulates the estimated orientation with D_T > 0")
-    if geometry is not None and not geometry.empty and geometry.obstacles:
+    if orientation == "estimated" and geometry is not None and not geometry.empty and geometry.obstacles:
         raise ParameterError("orientation", orientation, "'true' with reflecting obstacles or walls",
                              "the lag-averaged closure assumes that the displacement follows the heading, which "
                              "fails where D_T = 0 particles slide along a wall; fpe mc simulates the estimated "
