@@ -145,3 +145,24 @@ def test_iterative_solver_agrees_with_direct():
         # residual 1e-10 with a condition number ~1e3: ~1e-7 relative at worst
         assert it.value == pytest.approx(direct.value, rel=1e-6)
         assert it.residual <= 1e-10
+
+
+@pytest.mark.parametrize("method", ["gmres", "amg"])
+def test_iterative_splitting_by_complement_agrees_with_direct(method):
+    """With an iterative solver the last sink's field is 1 - the others' (one solve fewer)."""
+    g = Grid((uniform_axis("x", -1, 1, 60), uniform_axis("y", 0, 1, 12)))
+    model = fpe.DriftDiffusionModel(
+        ("x", "y"),
+        lambda x, y: (0.6 + 0 * x * y, -0.5 * y + 0 * x),
+        lambda x, y: {(0, 0): 0.3 + 0 * x * y, (1, 1): 0.2 + 0 * x * y},
+    )
+    gen = fpe.assemble_generator(g, model, {"x": (fpe.Absorbing("left"), fpe.Absorbing("right"))})
+    direct = fpe.mean_first_passage_time(gen, {"x": 0.1}, moments=1)
+    it = fpe.mean_first_passage_time(gen, {"x": 0.1}, moments=1, method=method, rtol=1e-11)
+    assert direct.diagnostics["splitting_complement"] is None
+    assert it.diagnostics["splitting_complement"] == "right"
+    for label in ("left", "right"):
+        # residual 1e-11, condition number ~1e3: the fields agree to ~1e-8, the complement's
+        # error being at most the solved field's
+        np.testing.assert_allclose(it.splitting_fields[label], direct.splitting_fields[label], atol=1e-7)
+    assert 0.05 < it.splitting["left"] < 0.95  # both sinks matter, so the complement is not trivial

@@ -118,7 +118,8 @@ def test_absorbing_circle_square_faces_absorb():
     there (MFPT 267.5 instead of 228.5 at 64^2 x 16).  The cell next to the tangent point must lose
     outward-heading probability to the sink "outer".
     """
-    gen = photon_nudging_generator(_absorbing(), coords="x,y,phi", resolution=NudgingResolution(16, 16, 48))
+    gen = photon_nudging_generator(_absorbing(), coords="x,y,phi", resolution=NudgingResolution(16, 16, 48),
+                                   plane_transport="faces")
     _, y, phi = gen.grid.axes
     outer = gen.expand(gen.sinks["outer"], fill=0.0)
     j = int(np.argmin(np.abs(y.centers)))
@@ -138,7 +139,8 @@ def test_x_y_phi_converges_towards_rho_chi():
                                   {"rho": 20.0}, moments=1).value
     values = []
     for n in (100, 200):
-        gen = photon_nudging_generator(_absorbing(), coords="x,y,phi", resolution=NudgingResolution(16, 32, n))
+        gen = photon_nudging_generator(_absorbing(), coords="x,y,phi", resolution=NudgingResolution(16, 32, n),
+                                       plane_transport="faces")
         values.append(mean_first_passage_time(gen, {"x": 0.0, "y": 0.0}, moments=1, method="amg").value)
     gaps = [ref - v for v in values]
     assert gaps[0] > gaps[1] > 0.0

@@ -54,8 +54,7 @@ def _mfpt_call(settings: Mapping[str, Any]) -> tuple[Any, Any, dict[str, Any]]:
     params = build_parameters(settings)
     options = {**_fpe_options(settings, model), "extrapolate": settings.get("extrapolate", True) is not False}
     if model == "photon-nudging":
-
-        return photon_nudging_mfpt, params, {**options, "plane_transport": settings.get("plane_transport") or "faces"}
+        return photon_nudging_mfpt, params, {**options, "plane_transport": settings.get("plane_transport") or "auto"}
     if settings.get("plane_transport") not in (None, "faces"):
         raise ParameterError("plane_transport", settings["plane_transport"], "'faces' for the optical trap",
                              "the lattice jumps are for photon nudging on coords x,y,phi")

@@ -174,7 +174,8 @@ _OPTION_SETTINGS: tuple[Setting, ...] = (
             allowed="true, false", default=True, commands=("mfpt", "sweep"), models=("optical-trap", "photon-nudging"),
             group="solver", flag="--no-extrapolate"),
     Setting("plane_transport", str, "photon nudging on x,y,phi: (x, y) transport by face fluxes or by lattice "
-            "jumps with little crosswind diffusion (D_T = 0 only); auto: lattice with obstacles, faces otherwise",
+            "jumps with little crosswind diffusion (D_T = 0 only); auto: lattice with obstacles or D_T = 0, faces "
+            "otherwise",
             allowed="auto, faces, lattice", default="auto", commands=("mfpt", "sweep"),
             choices=("auto", "faces", "lattice"), models=("optical-trap", "photon-nudging"), group="solver"),
     Setting("survival_tol", float, "stop the forward propagation when S(t) < this", allowed="(0, 1)",

@@ -144,7 +144,16 @@ def _splitting_fields(generator: Generator, solver: Any) -> dict[str, FloatArray
         # With one sink, pi = 1 solves Q^T pi = -s exactly (the column sums of Q are -s),
         # so no solve is needed.
         return {label: np.ones(generator.size) for label in generator.sinks}
-    return {label: solver.solve(-rates, transpose=True) for label, rates in generator.sinks.items()}
+    if solver.kind == "direct":
+        # Every field from the factorisation (cheap), so the sum-to-one check stays independent.
+        return {label: solver.solve(-rates, transpose=True) for label, rates in generator.sinks.items()}
+    # An iterative solve costs a whole Krylov run: the last field follows from the others by
+    # linearity, Q^T (1 - sum_k pi_k) = -sum_all s + sum_k s_k = -s_last, so one solve fewer.
+    # Its error is at most the sum of the others' (each residual-checked).
+    *solved, last = generator.sinks
+    fields_ = {label: solver.solve(-generator.sinks[label], transpose=True) for label in solved}
+    fields_[last] = 1.0 - np.sum(list(fields_.values()), axis=0)
+    return fields_
 
 
 def _wall_layer_diagnostics(generator: Generator, solver: Any, p0: FloatArray, mean: float) -> dict[str, Any]:
@@ -205,6 +214,10 @@ def mean_first_passage_time(
     Returns
     -------
     MFPTResult
+        With several sinks and an iterative solver, the last sink's splitting field is
+        1 minus the others' (exact by linearity; ``diagnostics["splitting_complement"]``
+        names it), which saves one Krylov solve; the sum-to-one check is then
+        satisfied by construction and each solve's residual check is what guards it.
     """
     start = time.perf_counter()
     moments = require_positive_int("moments", moments)
@@ -218,6 +231,9 @@ def mean_first_passage_time(
     split_fields = _splitting_fields(generator, solver)
     splitting = {label: float(p0 @ f) for label, f in split_fields.items()}
     diagnostics: dict[str, Any] = dict(solver.info())
+    # The sink whose splitting field is 1 - (the others) rather than its own solve (iterative solvers).
+    diagnostics["splitting_complement"] = (list(generator.sinks)[-1]
+                                           if solver.kind != "direct" and len(generator.sinks) > 1 else None)
     if wall_diagnostics:
         diagnostics.update(_wall_layer_diagnostics(generator, solver, p0, values[0]))
     diagnostics["wall_seconds"] = time.perf_counter() - start

@@ -92,13 +92,21 @@ NUDGING_RESOLUTIONS = {
 }
 
 
-#: Presets on (x, y, phi): 32 angles (64 moved the MFPT by -0.1 to -0.2 %, docs/models.md), so
-#: that the 3-axis solve (fpe.engine.kinetic_solver) finishes in well under a minute.
+#: Presets on (x, y, phi): 32 angles (64 moved the MFPT by -0.1 to -0.2 %, docs/models.md); the
+#: finest grid and one with half the plane cells are solved (:func:`photon_nudging_mfpt`).  Measured
+#: at alpha0 = 30 deg, L = 20, absorbing R_out = 25 against (rho, chi): "default" (256^2, 1.6e6
+#: active cells) -1.49 % at D_T = 0 (lattice), -0.84 % at D_T = 0.005 (faces); "fine" (3.7e6
+#: cells) is above :data:`XYPHI_NUDGING_CELL_LIMIT` and refused (minutes).
 XYPHI_NUDGING_RESOLUTIONS = {
-    "coarse": NudgingResolution(n_rho=16, n_angle=32, n_xy=64),
-    "default": NudgingResolution(n_rho=16, n_angle=32, n_xy=128),
-    "fine": NudgingResolution(n_rho=16, n_angle=32, n_xy=192),
+    "coarse": NudgingResolution(n_rho=16, n_angle=32, n_xy=128),
+    "default": NudgingResolution(n_rho=16, n_angle=32, n_xy=256),
+    "fine": NudgingResolution(n_rho=16, n_angle=32, n_xy=384),
 }
+
+#: Largest finest (x, y, phi) grid (active cells) a named nudging preset may solve: two kinetic
+#: adjoint solves (MFPT and one splitting field) on it plus the same on the half grid, ~20 s per
+#: 1e6 cells on one core of the 2-core reference machine (docs/numerics.md).
+XYPHI_NUDGING_CELL_LIMIT = 2_000_000
 
 
 def _resolve(resolution: str | NudgingResolution, coords: str = "rho,chi") -> NudgingResolution:
@@ -304,8 +312,8 @@ def photon_nudging_generator(params: PhotonNudgingParameters, *, coords: str = "
     measured against (rho, chi) at D_T = 0 it cuts the error 2-3x at equal n
     and reaches -0.85 % at n = 500 (docs/models.md); D_T = 0 only, except
     with obstacles, where D_T is added by drift-free face fluxes.
-    ``"auto"`` (default) is the lattice when there are obstacles, else the
-    faces.
+    ``"auto"`` (default) is the lattice on (x, y, phi) when there are obstacles
+    or D_T = 0, else the faces.
 
     ``geometry`` (:class:`fpe.engine.geometry.Geometry`, (x, y, phi) only) adds
     reflecting obstacles (their cells inactive: a staircase no-flux wall; on
@@ -320,7 +328,10 @@ def photon_nudging_generator(params: PhotonNudgingParameters, *, coords: str = "
     geometry = _checked_geometry(params, coords, geometry)
     check_orientation(params, orientation, geometry)
     if plane_transport == "auto":
-        plane_transport = "lattice" if geometry is not None and geometry.obstacles else "faces"
+        # Measured against (rho, chi) at D_T = 0 the lattice's error is 2-3x smaller at equal n
+        # (docs/models.md); with D_T > 0 it needs obstacles (D_T then goes on drift-free faces).
+        obstacles = geometry is not None and bool(geometry.obstacles)
+        plane_transport = "lattice" if coords == "x,y,phi" and (obstacles or params.d_trans == 0) else "faces"
     if coords == "rho,chi" and plane_transport != "faces":
         raise ParameterError("plane_transport", plane_transport, "'faces' on (rho, chi)",
                              "the lattice jumps are for the (x, y) plane: coords='x,y,phi'")
@@ -515,8 +526,10 @@ def photon_nudging_mfpt(params: PhotonNudgingParameters, *, coords: str = "rho,c
     On (rho, chi) three rho-spacings give a Richardson extrapolation (upwind
     in rho when D_T = 0), and one more solve with half the chi cells gives the
     angular error (second order), added to ``grid_error_estimate``; on
-    (x, y, phi) a single grid is solved (``plane_transport`` as in
-    :func:`photon_nudging_generator`).
+    (x, y, phi) the preset's grid and one with half the plane cells are
+    solved, and ``grid_error_estimate`` is their difference (not
+    extrapolated, see :func:`_refinement_factors`; ``plane_transport`` as in
+    :func:`photon_nudging_generator`).  ``extrapolate=False``: the finest grid only.
     """
     start = time.perf_counter()
     check_orientation(params, orientation, geometry)
@@ -536,10 +549,10 @@ def photon_nudging_mfpt(params: PhotonNudgingParameters, *, coords: str = "rho,c
                                                 scheme=scheme, plane_transport=plane_transport,
                                                 geometry=geometry, open_plane_radius=r_open,
                                                 orientation=orientation),
-        _start(coords, params), factors=[4, 2, 1] if extrapolate and coords == "rho,chi" else [1],
+        _start(coords, params), factors=_refinement_factors(coords, extrapolate),
         moments=moments, method=method, paper_formula=float("nan"), closure=f"{orientation}-orientation",
         coords=coords, resolution=resolution if isinstance(resolution, str) else "custom", started=start,
-        build_half_angles=half_angles)
+        build_half_angles=half_angles, cell_limit=XYPHI_NUDGING_CELL_LIMIT)
     result = replace(result, validity=nudging_validity_note(params, orientation))
     if orientation == "estimated" and closure_error:
         result = _with_closure_error(result, photon_nudging_mfpt(
@@ -549,6 +562,18 @@ def photon_nudging_mfpt(params: PhotonNudgingParameters, *, coords: str = "rho,c
         return result
     # ``start`` went to refined_mfpt, so the wall time already includes the domain's solves.
     return replace(result, domain_error_estimate=domain.domain_error_estimate)
+
+
+def _refinement_factors(coords: str, extrapolate: bool) -> list[int]:
+    """Grids solved by :func:`photon_nudging_mfpt`, as coarsening factors, coarsest first.
+
+    On (x, y, phi) the half grid gives the error estimate but no extrapolation: the D_T = 0
+    transport's observed order drifts with n (measured 1.1 over 128/181/256 at D_T = 0.005,
+    where a Richardson step from it overshoots (rho, chi) by +0.9 % against -0.84 % unextrapolated).
+    """
+    if not extrapolate:
+        return [1]
+    return [4, 2, 1] if coords == "rho,chi" else [2, 1]
 
 
 def _with_closure_error(result: ModelMFPT, lower: ModelMFPT, start: float) -> ModelMFPT:

@@ -265,11 +265,11 @@ def optical_trap_mfpt(
 #: solves inside the one-minute budget.  Pass a Resolution for a finer y-field.
 XYPHI_TRAP_RESOLUTIONS = {name: replace(res, n_y=8) for name, res in RESOLUTIONS.items()}
 
-#: Largest finest grid (active cells) a named preset may solve on three coupled axes.
-#: Measured (shared machine, CPU time): one kinetic adjoint solve of 1e6 cells takes
-#: ~22 s and the finest grid gets 3-4 solves, so the trap's and nudging's "fine"
-#: presets (1.05e6 and 7.3e5 cells) would need 70-90 s; they are refused, "default"
-#: (2.6e5 / 4.1e5 cells, 28-36 s whole process) runs.  An explicit Resolution runs anyway.
+#: Largest finest grid (active cells) a named optical-trap preset may solve on three coupled
+#: axes (photon nudging has its own, ``fpe.models.photon_nudging.XYPHI_NUDGING_CELL_LIMIT``).
+#: Measured (shared machine, CPU time): one kinetic adjoint solve of 1e6 trap cells takes
+#: ~22 s and the finest grid gets 3-4 solves, so the "fine" preset (1.05e6 cells) would
+#: need 70-90 s; it is refused, "default" (2.6e5 cells) runs.  An explicit Resolution runs anyway.
 PRESET_CELL_LIMIT_3D = 600_000
 
 
@@ -315,10 +315,10 @@ def refuse_unresolved_grid(params: OpticalTrapParameters, res: Resolution, closu
             "--closure coarse-grained (the diffusive limit)")
 
 
-def _refuse_slow_preset(gen: Generator, resolution: str) -> None:
-    if resolution != "custom" and sum(n > 1 for n in gen.grid.shape) >= 3 and gen.size > PRESET_CELL_LIMIT_3D:
+def _refuse_slow_preset(gen: Generator, resolution: str, cell_limit: int) -> None:
+    if resolution != "custom" and sum(n > 1 for n in gen.grid.shape) >= 3 and gen.size > cell_limit:
         raise ParameterError("resolution", resolution,
-                             f"a preset whose finest 3-axis grid has <= {PRESET_CELL_LIMIT_3D:,} cells",
+                             f"a preset whose finest 3-axis grid has <= {cell_limit:,} cells",
                              f"this one has {gen.size:,} cells (shape {gen.grid.shape}) and would run for "
                              "minutes; use a coarser --resolution, the exact reduction, or pass a grid "
                              "explicitly (Python API) to run it anyway")
@@ -356,6 +356,7 @@ def refined_mfpt(
     resolution: str,
     started: float,
     build_half_angles: Callable[[], Generator] | None = None,
+    cell_limit: int = PRESET_CELL_LIMIT_3D,
 ) -> ModelMFPT:
     """Solve the MFPT on the grids ``build(factor)`` (coarsest first) and Richardson-extrapolate.
 
@@ -363,14 +364,15 @@ def refined_mfpt(
     ``f`` times along the axes with a first-order error; the finest grid (factor 1)
     also gets the requested moments and the wall diagnostics.  ``build_half_angles``,
     if given, returns the finest grid with half the angular cells; its solve adds
-    the angular error estimate to ``grid_error_estimate``.
+    the angular error estimate to ``grid_error_estimate``.  A named preset whose finest
+    3-axis grid has more than ``cell_limit`` active cells is refused before any solve.
     """
     refinement: list[dict[str, Any]] = []
     result: MFPTResult | None = None
     # The finest grid is built first so that a preset too large to finish is refused before any solve.
     t_finest = time.perf_counter()
     finest_gen = build(factors[-1])
-    _refuse_slow_preset(finest_gen, resolution)
+    _refuse_slow_preset(finest_gen, resolution, cell_limit)
     finest_build = time.perf_counter() - t_finest
     for factor in factors:
         finest = factor == factors[-1]
