@@ -6,10 +6,13 @@ tau_r = 65, L = 20, R_c = 1.  Numbers in comments: docs/models.md.
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import pytest
 
 from fpe import mean_first_passage_time
+from fpe.engine.errors import ParameterError
 from fpe.models.parameters import PhotonNudgingParameters
 from fpe.models.photon_nudging import NudgingResolution, photon_nudging_generator, photon_nudging_mfpt
 
@@ -148,22 +151,21 @@ def test_x_y_phi_converges_towards_rho_chi():
 
 
 @pytest.mark.slow
-def test_x_y_phi_agrees_with_rho_chi_at_stokes_einstein_translational_noise():
+def test_x_y_phi_default_preset_agrees_with_rho_chi_at_stokes_einstein_translational_noise():
     """D_T = 0.005 (~ sigma^2 D_R / 3): the layers have a physical width, the circles are cut cells.
 
-    Measured (docs/models.md): n = 100 / 150 / 200 / 256 -> -3.35 / -2.09 / -1.33 / -0.88 % against
-    (rho, chi) 235.43, monotone from below.  1 % agreement at n = 256 (1.6 M cells, ~2 min); the
-    coarse grid must be farther off and below (the convergence is real, not a cancellation).
+    Measured (docs/models.md): n = 128 / 181 / 256 -> -2.9 / -1.7 / -0.84 % against (rho, chi)
+    235.32, monotone from below.  The default preset (256^2 x 32 and its half grid, kinetic
+    solver, ~45 s) is within 1 %; its coarse grid is farther off and below (the convergence is
+    real, not a cancellation), and the error estimate covers the measured gap.
     """
     params = _absorbing(d_trans=0.005)
     ref = mean_first_passage_time(photon_nudging_generator(params, resolution=NudgingResolution(512, 128, 16)),
                                   {"rho": 20.0}, moments=1).value
-    values = []
-    for n in (100, 256):
-        gen = photon_nudging_generator(params, coords="x,y,phi", resolution=NudgingResolution(16, 32, n))
-        values.append(mean_first_passage_time(gen, {"x": 0.0, "y": 0.0}, moments=1, method="amg").value)
-    assert abs(values[1] / ref - 1.0) < 0.01
-    assert values[0] < values[1] < ref
+    r = photon_nudging_mfpt(params, coords="x,y,phi", moments=1)
+    assert abs(r.mfpt / ref - 1.0) < 0.01
+    assert r.refinement[0]["mfpt"] < r.mfpt < ref
+    assert r.grid_error_estimate > ref - r.mfpt
 
 
 @pytest.mark.slow
@@ -245,3 +247,36 @@ def test_angular_error_estimate_predicts_the_error_of_the_angular_step():
     assert 0.5 * r.angular_error_estimate < error < 1.5 * r.angular_error_estimate
     assert r.grid_error_estimate >= r.angular_error_estimate
     assert np.isnan(photon_nudging_mfpt(_absorbing(), resolution=coarse, extrapolate=False).angular_error_estimate)
+
+
+def test_x_y_phi_auto_transport_is_the_lattice_at_d_t_zero_and_faces_with_noise():
+    """The auto rule follows the measured errors (docs/models.md): lattice at D_T = 0, faces otherwise."""
+    small = NudgingResolution(16, 8, 24)
+    for d_trans, expected in ((0.0, "lattice"), (0.005, "faces")):
+        params = _absorbing(d_trans=d_trans)
+        auto = photon_nudging_generator(params, coords="x,y,phi", resolution=small)
+        explicit = photon_nudging_generator(params, coords="x,y,phi", resolution=small, plane_transport=expected)
+        assert (auto.matrix != explicit.matrix).nnz == 0
+    # the (rho, chi) reduction keeps its face fluxes whatever D_T
+    assert photon_nudging_generator(_absorbing(), resolution=NudgingResolution(32, 16, 16)).size == 32 * 16
+
+
+def test_x_y_phi_fine_preset_is_refused_before_assembly():
+    """A named (x, y, phi) preset above the cell limit is refused at once (no minutes-long assembly)."""
+    from fpe.models.photon_nudging import XYPHI_NUDGING_CELL_LIMIT, XYPHI_NUDGING_RESOLUTIONS
+
+    fine, default = XYPHI_NUDGING_RESOLUTIONS["fine"], XYPHI_NUDGING_RESOLUTIONS["default"]
+    assert fine.n_xy**2 * fine.n_angle > XYPHI_NUDGING_CELL_LIMIT >= default.n_xy**2 * default.n_angle
+    start = time.perf_counter()
+    with pytest.raises(ParameterError, match="resolution"):
+        photon_nudging_mfpt(_absorbing(), coords="x,y,phi", resolution="fine")
+    assert time.perf_counter() - start < 5.0  # an assembly of 4.7e6 cells takes > 20 s
+
+
+def test_x_y_phi_mfpt_reports_the_half_grid_difference_as_its_error():
+    """Two grids on (x, y, phi): the finest value, not extrapolated, error = the refinement difference."""
+    r = photon_nudging_mfpt(_absorbing(), coords="x,y,phi", resolution=NudgingResolution(16, 8, 32), moments=1)
+    assert [row["shape"] for row in r.refinement] == [[16, 16, 8], [32, 32, 8]]
+    assert not r.extrapolated and r.mfpt == r.mfpt_grid == r.refinement[-1]["mfpt"]
+    assert r.grid_error_estimate == pytest.approx(abs(r.refinement[1]["mfpt"] - r.refinement[0]["mfpt"]))
+    assert r.grid_error_estimate > 0.0

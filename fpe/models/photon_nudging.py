@@ -47,11 +47,13 @@ from fpe.engine.grid import Axis, Grid, stretched_axis, uniform_axis
 from fpe.engine.results import ArrivalTimeDistribution
 from fpe.models.dynamics import photon_nudging_sde
 from fpe.models.parameters import PhotonNudgingParameters
-from fpe.models.solve import ModelMFPT, refined_mfpt, refuse_slow_forward_preset
+from fpe.models.solve import ModelMFPT, refined_mfpt, refuse_large_preset, refuse_slow_forward_preset
 from fpe.models.validity import nudging_validity_note
 
 __all__ = [
     "NUDGING_RESOLUTIONS",
+    "XYPHI_NUDGING_CELL_LIMIT",
+    "XYPHI_NUDGING_RESOLUTIONS",
     "NudgingResolution",
     "photon_nudging_arrival",
     "photon_nudging_generator",
@@ -103,10 +105,11 @@ XYPHI_NUDGING_RESOLUTIONS = {
     "fine": NudgingResolution(n_rho=16, n_angle=32, n_xy=384),
 }
 
-#: Largest finest (x, y, phi) grid (active cells) a named nudging preset may solve: two kinetic
-#: adjoint solves (MFPT and one splitting field) on it plus the same on the half grid, ~20 s per
-#: 1e6 cells on one core of the 2-core reference machine (docs/numerics.md).
-XYPHI_NUDGING_CELL_LIMIT = 2_000_000
+#: Largest finest (x, y, phi) grid (n_xy^2 n_angle cells, checked before assembly) a named nudging
+#: preset may solve: two kinetic adjoint solves (MFPT and one splitting field) on it plus the same
+#: on the half grid; "default" (2.1e6 cells, 1.6e6 active) took 46-48 s whole process at load ~2
+#: on the 2-core reference machine (docs/models.md), "fine" (4.7e6) would take minutes.
+XYPHI_NUDGING_CELL_LIMIT = 2_500_000
 
 
 def _resolve(resolution: str | NudgingResolution, coords: str = "rho,chi") -> NudgingResolution:
@@ -534,6 +537,9 @@ def photon_nudging_mfpt(params: PhotonNudgingParameters, *, coords: str = "rho,c
     start = time.perf_counter()
     check_orientation(params, orientation, geometry)
     res = _resolve(resolution, coords)
+    if coords == "x,y,phi":
+        refuse_large_preset(res.n_xy**2 * res.n_angle, (res.n_xy, res.n_xy, res.n_angle),
+                            resolution if isinstance(resolution, str) else "custom", XYPHI_NUDGING_CELL_LIMIT)
     domain = _domain_evidence(params, coords, resolution, scheme, geometry, orientation)
     r_open = domain.outer_radius if coords == "rho,chi" and domain is not None else None
     half_angles = None

@@ -44,6 +44,7 @@ __all__ = [
     "optical_trap_mfpt",
     "paper_formula_for",
     "refined_mfpt",
+    "refuse_large_preset",
 ]
 
 
@@ -315,13 +316,22 @@ def refuse_unresolved_grid(params: OpticalTrapParameters, res: Resolution, closu
             "--closure coarse-grained (the diffusive limit)")
 
 
-def _refuse_slow_preset(gen: Generator, resolution: str, cell_limit: int) -> None:
-    if resolution != "custom" and sum(n > 1 for n in gen.grid.shape) >= 3 and gen.size > cell_limit:
+def refuse_large_preset(cells: int, shape: tuple[int, ...], resolution: str, cell_limit: int) -> None:
+    """ParameterError if a named preset's finest 3-axis grid of ``cells`` cells exceeds ``cell_limit``.
+
+    ``resolution="custom"`` (an explicit grid) always runs.  Callers that know the grid before
+    assembling it pass its full cell count, so that the refusal costs nothing.
+    """
+    if resolution != "custom" and sum(n > 1 for n in shape) >= 3 and cells > cell_limit:
         raise ParameterError("resolution", resolution,
                              f"a preset whose finest 3-axis grid has <= {cell_limit:,} cells",
-                             f"this one has {gen.size:,} cells (shape {gen.grid.shape}) and would run for "
+                             f"this one has {cells:,} cells (shape {shape}) and would run for "
                              "minutes; use a coarser --resolution, the exact reduction, or pass a grid "
                              "explicitly (Python API) to run it anyway")
+
+
+def _refuse_slow_preset(gen: Generator, resolution: str, cell_limit: int) -> None:
+    refuse_large_preset(gen.size, gen.grid.shape, resolution, cell_limit)
 
 
 #: Largest 3-axis grid a named preset may propagate forward (arrival-time densities):
