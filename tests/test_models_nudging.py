@@ -280,3 +280,16 @@ def test_x_y_phi_mfpt_reports_the_half_grid_difference_as_its_error():
     assert not r.extrapolated and r.mfpt == r.mfpt_grid == r.refinement[-1]["mfpt"]
     assert r.grid_error_estimate == pytest.approx(abs(r.refinement[1]["mfpt"] - r.refinement[0]["mfpt"]))
     assert r.grid_error_estimate > 0.0
+
+
+def test_x_y_phi_presets_with_obstacles_are_three_quarters_of_the_plane_cells():
+    """Obstacles make each cell dearer (sliding lattice + D_T faces), so their presets are smaller."""
+    from fpe.engine.geometry import Disk, Geometry
+    from fpe.models.photon_nudging import XYPHI_NUDGING_RESOLUTIONS, XYPHI_OBSTACLE_RESOLUTIONS
+
+    assert XYPHI_OBSTACLE_RESOLUTIONS["default"].n_xy == 192 == 3 * XYPHI_NUDGING_RESOLUTIONS["default"].n_xy // 4
+    params = PhotonNudgingParameters(alpha0_deg=45, L=10, d_trans=0.005, outer_radius=25, outer_boundary="absorbing")
+    gen = photon_nudging_generator(params, coords="x,y,phi", resolution="coarse", geometry=Geometry((Disk(5, 0, 2),)))
+    assert gen.grid.shape == (96, 96, 32)
+    with pytest.raises(ParameterError, match="resolution"):
+        photon_nudging_mfpt(params, coords="x,y,phi", resolution="fine", geometry=Geometry((Disk(5, 0, 2),)))

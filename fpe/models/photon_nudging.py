@@ -54,6 +54,7 @@ __all__ = [
     "NUDGING_RESOLUTIONS",
     "XYPHI_NUDGING_CELL_LIMIT",
     "XYPHI_NUDGING_RESOLUTIONS",
+    "XYPHI_OBSTACLE_RESOLUTIONS",
     "NudgingResolution",
     "photon_nudging_arrival",
     "photon_nudging_generator",
@@ -105,6 +106,12 @@ XYPHI_NUDGING_RESOLUTIONS = {
     "fine": NudgingResolution(n_rho=16, n_angle=32, n_xy=384),
 }
 
+#: Presets on (x, y, phi) with reflecting obstacles: 3/4 of the plane cells, because the sliding
+#: lattice plus D_T faces has 8 entries a row and needs ~1.5x the iterations (256^2 with a disk:
+#: 65 + 50 GMRES iterations, 48 s CPU for the solves against 30 s without); "fine" is refused.
+XYPHI_OBSTACLE_RESOLUTIONS = {name: NudgingResolution(res.n_rho, res.n_angle, 3 * res.n_xy // 4)
+                              for name, res in XYPHI_NUDGING_RESOLUTIONS.items()}
+
 #: Largest finest (x, y, phi) grid (n_xy^2 n_angle cells, checked before assembly) a named nudging
 #: preset may solve: two kinetic adjoint solves (MFPT and one splitting field) on it plus the same
 #: on the half grid; "default" (2.1e6 cells, 1.6e6 active) took 46-48 s whole process at load ~2
@@ -112,10 +119,14 @@ XYPHI_NUDGING_RESOLUTIONS = {
 XYPHI_NUDGING_CELL_LIMIT = 2_500_000
 
 
-def _resolve(resolution: str | NudgingResolution, coords: str = "rho,chi") -> NudgingResolution:
+def _resolve(resolution: str | NudgingResolution, coords: str = "rho,chi",
+             geometry: Geometry | None = None) -> NudgingResolution:
     if isinstance(resolution, NudgingResolution):
         return resolution
-    presets = XYPHI_NUDGING_RESOLUTIONS if coords == "x,y,phi" else NUDGING_RESOLUTIONS
+    presets = NUDGING_RESOLUTIONS
+    if coords == "x,y,phi":
+        obstacles = geometry is not None and bool(geometry.obstacles)
+        presets = XYPHI_OBSTACLE_RESOLUTIONS if obstacles else XYPHI_NUDGING_RESOLUTIONS
     return presets[require_choice("resolution", resolution, tuple(presets))]
 
 
@@ -324,7 +335,7 @@ def photon_nudging_generator(params: PhotonNudgingParameters, *, coords: str = "
     :func:`_lattice_with_walls`) and extra absorbing target disks, each with
     its own sink label and the exact crossing point like the capture disk.
     """
-    res = _resolve(resolution, coords)
+    res = _resolve(resolution, coords, geometry)
     model = photon_nudging_model(params, coords=coords, orientation=orientation)
     r_c, r_out, L = params.capture_radius, params.effective_outer_radius, params.L
     require_choice("plane_transport", plane_transport, ("auto", "faces", "lattice"))
@@ -536,7 +547,7 @@ def photon_nudging_mfpt(params: PhotonNudgingParameters, *, coords: str = "rho,c
     """
     start = time.perf_counter()
     check_orientation(params, orientation, geometry)
-    res = _resolve(resolution, coords)
+    res = _resolve(resolution, coords, geometry)
     if coords == "x,y,phi":
         refuse_large_preset(res.n_xy**2 * res.n_angle, (res.n_xy, res.n_xy, res.n_angle),
                             resolution if isinstance(resolution, str) else "custom", XYPHI_NUDGING_CELL_LIMIT)
