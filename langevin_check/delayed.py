@@ -75,6 +75,11 @@ class DelayedTrap(LineTargetModel):
         self.rotation_rows = orientation.noise_rows
         self.noise_rows = self.rotation_rows + (2 if self.noisy else 0)
         self.variance = self.noise_amplitude**2
+        # The step's scalar operands as 0-d arrays (a numpy call converts a Python float anew each time).
+        self._beta, self._one, self._eta0_dt = np.array(self.beta), np.array(1.0), np.array(self.eta0_dt)
+        self._v0_dt = np.array(self.v0_dt)
+        self._velocity: tuple[int, np.ndarray] | None = None  # (first step, v0 dt e of the block's steps)
+        self._velocities = np.empty((0, 2, 0))
         self.history = np.zeros((self.m, width))
         self._bind(np.zeros((2, width)), np.zeros((2, width)))
         self._noise_block: tuple[int, np.ndarray] | None = None  # (first step, scaled normals (steps, 2, W))
@@ -145,7 +150,18 @@ class DelayedTrap(LineTargetModel):
         """
         if self.rotation_rows != 1:
             return False
-        self.orientation.prepare([(start, piece[:, 0]) for start, piece in pieces], step)
+        ori = self.orientation
+        # Without a kernel nobody else moves e during the block: it may be rotated through it at once.
+        ori.prepare([(start, piece[:, 0]) for start, piece in pieces], step, whole=self.kernel is None)
+        self._velocity = None
+        if ori.whole is not None:
+            headings = ori.whole[2]
+            steps, width = headings.shape[0] - 1, headings.shape[1]
+            if self._velocities.shape != (steps, 2, width):
+                self._velocities = np.empty((steps, 2, width))
+            np.multiply(headings.real[:steps], self._v0_dt, out=self._velocities[:, 0])
+            np.multiply(headings.imag[:steps], self._v0_dt, out=self._velocities[:, 1])
+            self._velocity = (step, self._velocities)
         if self.noisy:
             steps, width = pieces[0][1].shape[0], self.x.size
             if self._scaled.shape != (steps, 2, width):
@@ -154,6 +170,17 @@ class DelayedTrap(LineTargetModel):
                 np.multiply(piece[:, 1:3], self.noise_amplitude, out=self._scaled[:, :, start:start + piece.shape[2]])
             self._noise_block = (step, self._scaled)
         return True
+
+    def fresh(self, rows: np.ndarray, particles: np.ndarray) -> None:
+        """Start group particles ``particles`` at (0, 0) in slots ``rows`` (and their block's v0 dt e)."""
+        super().fresh(rows, particles)
+        velocity = self._velocity  # set only while the (disk) orientation has a whole block
+        if velocity is not None and self.orientation.whole is not None:
+            i, headings = self.orientation._row, self.orientation.whole[2]
+            steps = headings.shape[0] - 1
+            if i < steps:
+                velocity[1][i:, 0, rows] = headings.real[i:steps, rows] * self._v0_dt
+                velocity[1][i:, 1, rows] = headings.imag[i:steps, rows] * self._v0_dt
 
     def _kicks(self, z: np.ndarray, step: int) -> np.ndarray:
         """sqrt(2 D_T dt) (z_x, z_y) of step ``step``: prepared for the block, else from ``z``."""
@@ -187,18 +214,22 @@ class DelayedTrap(LineTargetModel):
             new, delayed = self._spare, self.history[step % self.m]
             np.subtract(x, delayed, out=lag)
             np.copyto(delayed, x)
-        np.multiply(lag, self.beta, out=intensity)
-        intensity += 1.0
+        np.multiply(lag, self._beta, out=intensity)
+        np.add(intensity, self._one, out=intensity)
         if np.minimum.reduce(intensity) < 0.0:
             self.clip_intensity(intensity, table, out=intensity)
         r = self.rotation_rows
         ori = self.orientation
         # (x', y') = (x, y) + I (v0 dt e - eta0 dt (lag, y)) [+ sqrt(2 D_T dt) (z_x, z_y)], both rows at once
         drift, product = self._drift, self._product
-        np.multiply(ori.e if r == 1 else ori.e[:2], self.v0_dt, out=drift)
-        np.multiply(lag, self.eta0_dt, out=product[0])
-        np.multiply(y, self.eta0_dt, out=product[1])
-        drift -= product
+        np.multiply(lag, self._eta0_dt, out=product[0])
+        np.multiply(y, self._eta0_dt, out=product[1])
+        velocity = self._velocity
+        if velocity is not None and 0 <= step - velocity[0] < velocity[1].shape[0]:
+            np.subtract(velocity[1][step - velocity[0]], product, out=drift)
+        else:
+            np.multiply(ori.e if r == 1 else ori.e[:2], self._v0_dt, out=drift)
+            drift -= product
         drift *= intensity
         np.add(position, drift, out=new)
         if self.noisy:
@@ -213,7 +244,7 @@ class DelayedTrap(LineTargetModel):
         self.apply_wall(noisy=self.noisy)
 
     def _compact_extra(self, keep: np.ndarray) -> None:
-        self._noise_block = None
+        self._noise_block = self._velocity = None
         self._allocate(keep.size)
         if self._ring is not None:  # the kernel's history is not kept up to date by ring steps
             self._set_ring(np.take(self._ring, keep, axis=2), self._ring_row)

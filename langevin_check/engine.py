@@ -246,7 +246,9 @@ class _GroupNoise:
 
 def _check_bounds(model, active: np.ndarray, time: float) -> None:
     for name, values in zip(("x", "y"), model.positions(), strict=True):
-        if not np.all(np.abs(values) <= BLOW_UP_BOUND):
+        # Two reductions instead of |values| <= bound over the array (a NaN fails both comparisons).
+        if values.size and not (np.maximum.reduce(values) <= BLOW_UP_BOUND
+                                and np.minimum.reduce(values) >= -BLOW_UP_BOUND):
             bad = ~(np.abs(values) <= BLOW_UP_BOUND) & active
             if bad.any():
                 raise BlowUpError(

@@ -57,6 +57,8 @@ class LineTargetModel:
         self.variance: float | np.ndarray = 0.0
         self.kernel = None
         self._reach: tuple[float, float] | None = None  # (scalar variance, reach of the bridge test)
+        # The wall as a 0-d array (a numpy call converts a Python float anew each time).
+        self._wall = None if x_min is None else np.array(float(x_min))
 
     # --- hooks for subclasses -------------------------------------------------
     def _fresh_extra(self, rows: np.ndarray) -> None:
@@ -120,7 +122,7 @@ class LineTargetModel:
         if self.x_min is None:
             return
         if not noisy:  # wall_stop, in place (one call; cheaper than testing whether it is needed)
-            np.maximum(self.x, self.x_min, out=self.x)
+            np.maximum(self.x, self._wall, out=self.x)
         elif np.minimum.reduce(self.x) < self.x_min:  # in place: x may be a view (see DelayedTrap)
             self.x[...] = wall_mirror(self.x, self.x_min)
 

@@ -18,6 +18,8 @@ late starts from its own orientation whatever slot or step it gets.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from .physics import rotate_disk, rotate_sphere
@@ -28,6 +30,33 @@ __all__ = ["DiskOrientation", "SphereOrientation", "initial_orientations", "make
 RESYNC_EVERY = 256
 #: Disk rotation: kicks sqrt(2 D_R dt) above this use exact cos/sin every step.
 FAST_KICK_LIMIT = 0.05
+#: Disk rotation: a working set of at most this many rows may rotate e through a whole block of
+#: steps in one call (see DiskOrientation.prepare); wider ones rotate step by step, which is faster there.
+WHOLE_BLOCK_ROWS = 256
+
+
+@functools.cache
+def complex_rotation_exact() -> bool:
+    """Whether numpy's complex ``multiply.accumulate`` along axis 0 is the rotation of :func:`rotate_disk`.
+
+    The product (e_x + i e_y)(c + i s) is (e_x c - e_y s) + i (e_x s + e_y c), the
+    operations of the rotation (``+`` and ``*`` commute exactly); a build whose complex
+    loop fuses the products (FMA) or reorders them differs in the last bit on almost
+    every element.  Checked once on random rotations of the shape a block uses.
+    """
+    rng = np.random.default_rng(12345)
+    steps, width = 9, 257
+    c, s = 1.0 - 1e-4 * rng.random((steps, width)), 1e-2 * rng.standard_normal((steps, width))
+    turns = np.empty((steps + 1, width), dtype=complex)
+    turns.real[0], turns.imag[0] = np.cos(rng.uniform(0.0, 6.3, width)), np.sin(rng.uniform(0.0, 6.3, width))
+    turns.real[1:], turns.imag[1:] = c, s
+    headings = np.multiply.accumulate(turns, axis=0)
+    ex, ey = turns.real[0].copy(), turns.imag[0].copy()
+    for k in range(steps):
+        ex, ey = ex * c[k] - ey * s[k], ey * c[k] + ex * s[k]
+        if not (np.array_equal(headings.real[k + 1], ex) and np.array_equal(headings.imag[k + 1], ey)):
+            return False
+    return True
 
 
 class DiskOrientation:
@@ -66,7 +95,13 @@ class DiskOrientation:
         self.e[0] = 1.0
         self._allocate(width)
         self._block: tuple[int, np.ndarray, np.ndarray | None, np.ndarray | None] | None = None
-        self._factors = np.empty((4, 0, 0))  # a, cos and sin factors, a^2 of a block's steps (see prepare)
+        # Row 0: phi at the block's start; rows 1..: a, cos and sin factors, a^2 of the block's steps.
+        self._factors = np.empty((4, 0, 0))
+        # A whole block's (first step, phi, e as e_x + i e_y) at the start of each of its steps and after the
+        # last (see prepare); the turns (c + i s) of its steps; the block row phi currently is.
+        self.whole: tuple[int, np.ndarray, np.ndarray] | None = None
+        self._turns = np.empty((0, 0), dtype=complex)
+        self._row = 0
 
     def _allocate(self, width: int) -> None:
         self._spare, self._product = np.empty((2, width)), np.empty((2, width))
@@ -81,7 +116,7 @@ class DiskOrientation:
         """y-component of e (a view)."""
         return self.e[1]
 
-    def prepare(self, pieces: list[tuple[int, np.ndarray]], step: int) -> None:
+    def prepare(self, pieces: list[tuple[int, np.ndarray]], step: int, whole: bool = False) -> None:
         """Precompute the increments a (and the rotation's cos/sin factors) of steps ``step`` ..
 
         ``pieces`` holds (first row, normals of shape (steps, width)) per chunk, together
@@ -90,11 +125,18 @@ class DiskOrientation:
         numbers are those of :func:`~langevin_check.physics.small_angle_cos_sin` and
         :func:`~langevin_check.physics.rotate_disk`, the same operations in the same order,
         here in place on arrays kept from block to block.
+
+        With ``whole`` (nobody else changes phi or e during the block), a working set of at
+        most :data:`WHOLE_BLOCK_ROWS` rows gets the block's whole trajectory at once
+        (:attr:`whole`): phi by one ``add.accumulate`` and e by one complex
+        ``multiply.accumulate`` of the turns c + i s (the same sums and products, in step
+        order; only where :func:`complex_rotation_exact` holds).
         """
         steps, width = pieces[0][1].shape[0], self.phi.size
-        if self._factors.shape != (4, steps, width):
-            self._factors = np.empty((4, steps, width))
-        a, c, s, a2 = self._factors
+        self.whole = None
+        if self._factors.shape != (4, steps + 1, width):
+            self._factors = np.empty((4, steps + 1, width))
+        a, c, s, a2 = self._factors[:, 1:]
         for start, normals in pieces:
             np.multiply(normals, self.kick, out=a[:, start:start + normals.shape[1]])
         if not self.fast:
@@ -110,15 +152,60 @@ class DiskOrientation:
         np.subtract(1.0, s, out=s)
         s *= a
         self._block = (step, a, c, s)
+        # (A resynchronisation step can only be the block's last: cos/sin then replace its product.)
+        resync_inside = RESYNC_EVERY - 1 - step % RESYNC_EVERY < steps - 1
+        if whole and width <= WHOLE_BLOCK_ROWS and not resync_inside and complex_rotation_exact():
+            self._whole_block(step, c, s)
+
+    def _whole_block(self, step: int, c: np.ndarray, s: np.ndarray) -> None:
+        """phi and e at every step of the block starting at ``step`` (see :meth:`prepare`)."""
+        steps, width = c.shape
+        increments = self._factors[0]
+        increments[0] = self.phi
+        if self._turns.shape != (steps + 1, width):
+            self._turns = np.empty((steps + 1, width), dtype=complex)
+            self._phis, self._headings = np.empty((steps + 1, width)), np.empty((steps + 1, width), dtype=complex)
+        turns, phis, headings = self._turns, self._phis, self._headings
+        np.add.accumulate(increments, axis=0, out=phis)
+        turns.real[0], turns.imag[0] = self.e
+        turns.real[1:], turns.imag[1:] = c, s
+        np.multiply.accumulate(turns, axis=0, out=headings)
+        if (step + steps) % RESYNC_EVERY == 0:  # the block's last step is a resynchronisation step
+            np.cos(phis[steps], out=headings.real[steps])
+            np.sin(phis[steps], out=headings.imag[steps])
+        self.whole, self._row, self.phi = (step, phis, headings), 0, phis[0]
 
     def fresh(self, rows: np.ndarray, initial: np.ndarray) -> None:
         """Start rows ``rows`` from the initial angles ``initial`` (shape (1, k))."""
         self.phi[rows] = initial[0]
         self.e[0, rows] = np.cos(initial[0])
         self.e[1, rows] = np.sin(initial[0])
+        whole, i = self.whole, self._row
+        if whole is not None and i < whole[1].shape[0] - 1:
+            # The rest of the block's trajectory of these rows, from their new start.
+            step, phis, headings = whole
+            increments = self._factors[0][i:, rows]
+            increments[0] = initial[0]
+            phis[i:, rows] = np.add.accumulate(increments, axis=0)
+            turns = self._turns[i:, rows]
+            turns.real[0], turns.imag[0] = self.e[0, rows], self.e[1, rows]
+            headings[i:, rows] = np.multiply.accumulate(turns, axis=0)
+            last = phis.shape[0] - 1
+            if (step + last) % RESYNC_EVERY == 0:
+                resync = np.empty(rows.size, dtype=complex)
+                resync.real, resync.imag = np.cos(phis[last, rows]), np.sin(phis[last, rows])
+                headings[last, rows] = resync
 
     def advance(self, normals: np.ndarray, step: int) -> None:
         """Advance step ``step`` (0-based) with ``normals`` of shape (1, n)."""
+        whole = self.whole
+        if whole is not None and 0 <= step - whole[0] < whole[1].shape[0] - 1:
+            # The block's trajectory is known: phi moves one row on; e is copied out after the last step.
+            self._row = i = step - whole[0] + 1
+            self.phi = whole[1][i]
+            if i == whole[1].shape[0] - 1:
+                self.e[0], self.e[1] = whole[2].real[i], whole[2].imag[i]
+            return
         block = self._block
         new = self._spare
         if block is not None and 0 <= step - block[0] < block[1].shape[0]:
@@ -151,7 +238,7 @@ class DiskOrientation:
         """Keep only the rows ``keep`` (working-set compaction)."""
         self.phi, self.e = self.phi[keep], np.take(self.e, keep, axis=1)
         self._allocate(keep.size)
-        self._block = None
+        self._block = self.whole = None
 
 
 class SphereOrientation:

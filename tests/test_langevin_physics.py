@@ -6,7 +6,7 @@ import pytest
 from fpe.models.closures import coarse_grained_drift
 from fpe.models.parameters import FreeABPParameters, OpticalTrapParameters
 from langevin_check import simulate_first_passage, simulate_free_abp
-from langevin_check.orientation import SphereOrientation
+from langevin_check.orientation import DiskOrientation, SphereOrientation, complex_rotation_exact
 from langevin_check.streams import NormalBlocks, chunk_generator
 
 
@@ -70,3 +70,30 @@ def test_all_trap_dynamics_run_and_report(tmp_path):
         summary = result.to_dict()
         for key in ("mfpt", "sem", "n", "arrived_fraction", "clipped_fraction", "wall_s"):
             assert key in summary
+
+
+def test_whole_block_disk_rotation_is_the_step_by_step_one_bit_for_bit():
+    # A narrow working set rotates e through a block in one complex accumulate; with a refill mid-block
+    # and the resynchronisation at step 255 it must still give exactly the per-step numbers.
+    if not complex_rotation_exact():
+        pytest.skip("this numpy build's complex product is not the rotation's (whole blocks are not used)")
+    rng = np.random.default_rng(3)
+    width = 40
+    whole, stepwise = DiskOrientation(width, 1.0 / 130.0, 0.01), DiskOrientation(width, 1.0 / 130.0, 0.01)
+    initial = rng.uniform(0.0, 2.0 * np.pi, (1, width))
+    for ori in (whole, stepwise):
+        ori.fresh(np.arange(width), initial)
+    for start in (192, 224, 256):  # the block of 224 ends with a resynchronisation step
+        normals = rng.standard_normal((32, width))
+        whole.prepare([(0, normals[:, :25]), (25, normals[:, 25:])], start, whole=True)
+        stepwise.prepare([(0, normals)], start)
+        assert whole.whole is not None and stepwise.whole is None
+        for k in range(32):
+            whole.advance(normals[k:k + 1], start + k)
+            stepwise.advance(normals[k:k + 1], start + k)
+            if k in (10, 31):
+                rows, angles = np.array([3, 17, 30]), rng.uniform(0.0, 2.0 * np.pi, (1, 3))
+                whole.fresh(rows, angles)
+                stepwise.fresh(rows, angles)
+            np.testing.assert_array_equal(whole.phi, stepwise.phi)
+        np.testing.assert_array_equal(whole.e, stepwise.e)  # e is brought up to date after the block
