@@ -293,3 +293,13 @@ def test_x_y_phi_presets_with_obstacles_are_three_quarters_of_the_plane_cells():
     assert gen.grid.shape == (96, 96, 32)
     with pytest.raises(ParameterError, match="resolution"):
         photon_nudging_mfpt(params, coords="x,y,phi", resolution="fine", geometry=Geometry((Disk(5, 0, 2),)))
+
+
+def test_x_y_phi_arrival_preset_is_refused_before_assembly():
+    """Forward runs on a named (x, y, phi) preset are refused from the grid size, at once."""
+    from fpe.models.photon_nudging import photon_nudging_arrival
+
+    start = time.perf_counter()
+    with pytest.raises(ParameterError, match="forward"):
+        photon_nudging_arrival(_absorbing(), coords="x,y,phi")
+    assert time.perf_counter() - start < 2.0  # assembling the 256^2 x 32 grid takes > 4 s

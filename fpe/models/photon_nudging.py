@@ -47,7 +47,13 @@ from fpe.engine.grid import Axis, Grid, stretched_axis, uniform_axis
 from fpe.engine.results import ArrivalTimeDistribution
 from fpe.models.dynamics import photon_nudging_sde
 from fpe.models.parameters import PhotonNudgingParameters
-from fpe.models.solve import ModelMFPT, refined_mfpt, refuse_large_preset, refuse_slow_forward_preset
+from fpe.models.solve import (
+    ModelMFPT,
+    refined_mfpt,
+    refuse_large_forward_preset,
+    refuse_large_preset,
+    refuse_slow_forward_preset,
+)
 from fpe.models.validity import nudging_validity_note
 
 __all__ = [
@@ -632,6 +638,10 @@ def photon_nudging_arrival(params: PhotonNudgingParameters, *, coords: str = "rh
     """Capture-time distribution of nudging (``geometry``: x, y, phi only; ``orientation`` as in
     :func:`photon_nudging_mfpt`)."""
     check_orientation(params, orientation, geometry)
+    if coords == "x,y,phi":
+        # Refused on the grid's cell count before the (seconds-long) assembly.
+        res = _resolve(resolution, coords, geometry)
+        refuse_large_forward_preset(res.n_xy**2 * res.n_angle, (res.n_xy, res.n_xy, res.n_angle), resolution)
     gen = photon_nudging_generator(params, coords=coords, resolution=resolution, geometry=geometry,
                                    orientation=orientation)
     refuse_slow_forward_preset(gen, resolution)

@@ -44,6 +44,7 @@ __all__ = [
     "optical_trap_mfpt",
     "paper_formula_for",
     "refined_mfpt",
+    "refuse_large_forward_preset",
     "refuse_large_preset",
 ]
 
@@ -343,12 +344,16 @@ FORWARD_PRESET_CELL_LIMIT_3D = 50_000
 
 def refuse_slow_forward_preset(gen: Generator, resolution: Any) -> None:
     """ParameterError if a named preset's 3-axis grid is too large for a forward run of about a minute."""
-    if (isinstance(resolution, str) and sum(n > 1 for n in gen.grid.shape) >= 3
-            and gen.size > FORWARD_PRESET_CELL_LIMIT_3D):
+    refuse_large_forward_preset(gen.size, gen.grid.shape, resolution)
+
+
+def refuse_large_forward_preset(cells: int, shape: tuple[int, ...], resolution: Any) -> None:
+    """:func:`refuse_slow_forward_preset` from a cell count, for callers that know the grid before assembling it."""
+    if isinstance(resolution, str) and sum(n > 1 for n in shape) >= 3 and cells > FORWARD_PRESET_CELL_LIMIT_3D:
         raise ParameterError("resolution", resolution,
                              f"a preset whose 3-axis grid has <= {FORWARD_PRESET_CELL_LIMIT_3D:,} cells for a "
                              "forward (arrival-time) run",
-                             f"this one has {gen.size:,} cells and the implicit steps would run for minutes; "
+                             f"this one has {cells:,} cells and the implicit steps would run for minutes; "
                              "use the exact reduction (default --coords), fpe mfpt for the mean and moments, "
                              "or pass a grid explicitly (Python API) to run it anyway")
 
