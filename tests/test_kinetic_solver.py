@@ -108,7 +108,9 @@ def test_mfpt_method_kinetic_matches_direct_and_auto_rule():
     direct = mean_first_passage_time(gen, {"x": 0.0, "y": 0.0}, method="direct")
     kinetic = mean_first_passage_time(gen, {"x": 0.0, "y": 0.0}, method="kinetic")
     assert kinetic.value == pytest.approx(direct.value, rel=1e-9)
-    assert kinetic.splitting["target"] == pytest.approx(direct.splitting["target"], rel=1e-9)
+    # The target splitting is 0 here: an absolute bound of the solver's tolerance (rtol 1e-10 on the
+    # residual; the field may come as 1 minus the other sinks' field, each residual-checked).
+    assert kinetic.splitting["target"] == pytest.approx(direct.splitting["target"], rel=1e-9, abs=1e-9)
     assert kinetic.moments[1] == pytest.approx(direct.moments[1], rel=1e-8)
     assert kinetic.diagnostics["solver"].startswith("iterative (GMRES + transport sweeps")
     assert kinetic.diagnostics["peak_rss_mb"] > 0
@@ -239,26 +241,29 @@ def test_zero_right_hand_side_gives_zero_without_iterations():
 
 
 def test_preconditioner_memory_against_the_matrix():
-    """Set-up peak and retained preconditioner memory, in units of the angle-major matrix's bytes.
+    """Solver set-up peak and retained memory, in units of the caller's matrix's bytes.
 
-    Retained at D_T = 0 (5 entries a row, 64 bytes a cell): float32 sweep triangle and
-    diagonal (~28 bytes), float32 line bands (16), sweep order (4), float32 modes (8):
-    0.89 of the matrix, measured; with float64 preconditioner data it was 1.33.  The set-up's
-    transients (COO rows, masks, one prolongation block at a time) peaked at 3.03 of the
-    matrix, against 4.04 with all three prolongation blocks held and the full-length sweep
-    arrays kept until the end.  tracemalloc counts numpy's allocations exactly, so the
-    bounds sit halfway between the two.
+    Retained at D_T = 0 (5 entries a row, 64 bytes a cell): the angle-major cell
+    layout and permutation (~20 bytes), the float32 sweep triangle and diagonal
+    (~28), five float32 line bands (20), the sweep order (4) and the float32 modes
+    (8): 1.29 of the matrix, measured, and no reordered copy of the matrix; the
+    solver that held an angle-major copy retained 2.24.  The set-up's transients
+    (relabelled entry rows and columns, masks, one prolongation block at a time)
+    peaked at 3.55 of the matrix, against 4.37 with the copy.  tracemalloc counts
+    numpy's allocations exactly, so the bounds sit halfway between the two.
     """
     gen = _nudging(n=48, n_angle=16)
-    solver = KineticSolver(gen.matrix, kinetic_layout(gen))
-    a = solver.matrix
+    a = gen.matrix
     matrix_bytes = a.data.nbytes + a.indices.nbytes + a.indptr.nbytes
+    layout = kinetic_layout(gen)
     tracemalloc.start()
     try:
         base = tracemalloc.get_traced_memory()[0]
+        solver = KineticSolver(gen.matrix, layout)
         solver.prepare(transpose=True)
         retained, peak = (value - base for value in tracemalloc.get_traced_memory())
     finally:
         tracemalloc.stop()
-    assert retained <= 1.1 * matrix_bytes
-    assert peak <= 3.5 * matrix_bytes
+    assert np.shares_memory(solver.matrix.data, a.data)  # GMRES multiplies by the caller's matrix, not a copy
+    assert retained <= 1.75 * matrix_bytes
+    assert peak <= 3.95 * matrix_bytes

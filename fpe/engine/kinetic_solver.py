@@ -32,11 +32,16 @@ faces, to Q, Q^T and the implicit-step matrices c I - h Q alike.
 The Krylov method is right-preconditioned restarted GMRES (classical
 Gram--Schmidt by matrix products, reorthogonalised when needed), so its
 residual estimate is the unpreconditioned residual; the true residual is
-computed at the end of every restart cycle.  Memory: the matrix in the
-angle-major order, the sweep's lower triangle, four bands of the angular
-lines, the coarse labels and modes (the preconditioner's arrays in float32:
-it only preconditions, the residual is that of the float64 matrix), and
-restart + 1 basis vectors.
+computed at the end of every restart cycle.  GMRES works in the caller's cell
+order on the caller's matrix; the preconditioner reorders its input to the
+angle-major order (each angle slice contiguous) and back, and computes the
+residuals between its steps from its own blocks (after a sweep, the angular
+couplings and those the sweep drops are left; after a line solve, the plane
+ones), so no reordered copy of the matrix is held.  Memory: the sweep's
+lower triangle, five bands of the angular lines, the coarse labels and modes
+(the preconditioner's arrays in float32: it only preconditions, the residual
+is that of the float64 matrix), the angle-major layout, and restart + 1 basis
+vectors plus six work vectors.
 """
 
 from __future__ import annotations
@@ -63,6 +68,10 @@ IntArray = NDArray[np.int64]
 
 #: Accepted values of :class:`KineticSolver`'s ``backend``.
 BACKENDS = ("auto", "numba", "scipy")
+
+# Precision of the preconditioner's stored coefficients (sweep, lines, coarse modes); it only
+# preconditions, the residual GMRES tests is that of the float64 matrix.
+_PRECONDITIONER_DTYPE = np.float32
 
 
 @dataclass(frozen=True)
@@ -143,26 +152,6 @@ def kinetic_layout(generator: Any, *, coarse_cells: int = 8000) -> KineticLayout
                          n_aggregates=int(labels.size), aggregation=aggregation, angle_axis=angle_axis.name)
 
 
-def _permuted(matrix: sp.csr_matrix, permutation: IntArray) -> sp.csr_matrix:
-    """P A P^T for the cell order ``permutation`` (new cell i is old cell permutation[i]), canonical CSR.
-
-    A row gather and a relabelling of the column indices, sorted within each row
-    (3x faster at 1e6 cells than scipy's column fancy indexing, which goes through
-    a sparse product).
-    """
-    matrix = sp.csr_matrix(matrix)
-    if not matrix.has_canonical_format:
-        matrix = matrix.copy()
-        matrix.sum_duplicates()
-    out = matrix[permutation]
-    inverse = np.empty_like(permutation)
-    inverse[permutation] = np.arange(permutation.size, dtype=permutation.dtype)
-    out.indices = inverse[out.indices].astype(out.indices.dtype, copy=False)
-    out.has_sorted_indices = False
-    out.sort_indices()
-    return out
-
-
 def _csr_rows(matrix: sp.csr_matrix) -> NDArray[np.int32]:
     """The row of every stored entry of a CSR matrix (its COO rows), as the indices' integer type."""
     return np.repeat(np.arange(matrix.shape[0], dtype=matrix.indices.dtype), np.diff(matrix.indptr))
@@ -182,6 +171,43 @@ def _csr_filter(matrix: sp.csr_matrix, keep: Any, *, nonzero: bool = False) -> s
     indptr = np.zeros(matrix.shape[0] + 1, dtype=np.int64)
     np.cumsum(counts, out=indptr[1:])
     return sp.csr_matrix((matrix.data[mask], matrix.indices[mask], indptr), shape=matrix.shape)
+
+
+def _inverse(permutation: IntArray) -> IntArray:
+    """The inverse permutation, in the same integer type."""
+    inverse = np.empty_like(permutation)
+    inverse[permutation] = np.arange(permutation.size, dtype=permutation.dtype)
+    return inverse
+
+
+def _angle_major_entries(matrix: sp.spmatrix, inverse: IntArray) -> sp.coo_matrix:
+    """The entries of a canonical CSR matrix (or of the CSC view of its transpose) relabelled by ``inverse``.
+
+    Cell c of the matrix becomes cell ``inverse[c]``; the values are shared with
+    the matrix, not copied, and there is one entry per position.
+    """
+    rows = _csr_rows(matrix if isinstance(matrix, sp.csr_matrix) else matrix.T)
+    np.take(inverse, rows, out=rows, mode="clip")  # in place: the row array is this function's own
+    cols = inverse[matrix.indices]
+    if isinstance(matrix, sp.csc_matrix):  # the transpose of a CSR matrix: rows and columns swap
+        rows, cols = cols, rows
+    return sp.coo_matrix((matrix.data, (rows, cols)), shape=matrix.shape, copy=False)
+
+
+def _negated_part(coo: sp.coo_matrix, mask: NDArray[np.bool_]) -> sp.csr_matrix | None:
+    """-(the entries of ``coo`` where ``mask``) as a CSR matrix (float64), or None if there are none."""
+    if not np.any(mask):
+        return None
+    part = sp.csr_matrix((-coo.data[mask], (coo.row[mask], coo.col[mask])), shape=coo.shape)
+    part.eliminate_zeros()
+    return part if part.nnz else None
+
+
+def _accumulate(part: sp.csr_matrix | None, x: FloatArray, out: FloatArray) -> FloatArray:
+    """out += part @ x (nothing if part is None)."""
+    if part is not None:
+        _sparsetools.csr_matvec(part.shape[0], part.shape[1], part.indptr, part.indices, part.data, x, out)
+    return out
 
 
 def downwind_order(block: sp.spmatrix, groups: IntArray | None = None) -> IntArray:
@@ -263,6 +289,52 @@ def _sweep_kernel(indptr: Any, indices: Any, data: Any, diagonal: Any, order: An
         x[cell] = total / diagonal[i]
 
 
+def _second_sweep_kernel(indptr: Any, indices: Any, data: Any, diagonal: Any, order: Any, d: Any, rest: Any,
+                         has_rest: bool, y: Any) -> None:
+    """y = the sweep of -(S_L d) + rest (rest = -E d, read only if ``has_rest``); y may be ``rest``.
+
+    The residual after the line solve d, -(S_L + E) d, and the sweep of it in one
+    pass over the strictly lower sweep part (S_L): the same coefficients and the
+    same cells of d and y.
+    """
+    for i in range(order.size):
+        cell = order[i]
+        total = rest[cell] if has_rest else 0.0
+        for k in range(indptr[i], indptr[i + 1]):
+            j = indices[k]
+            total -= data[k] * (d[j] + y[j])
+        y[cell] = total / diagonal[i]
+
+
+def _transpose_kernel(source: Any, out: Any) -> None:
+    """out = source.T for 2-d arrays, in blocks of 256 rows (compiled by numba)."""
+    rows, cols = source.shape
+    for start in range(0, rows, 256):
+        stop = min(start + 256, rows)
+        for j in range(cols):
+            for i in range(start, stop):
+                out[j, i] = source[i, j]
+
+
+def _band_product(lower: Any, upper: Any, x: Any, out: Any) -> None:
+    """out = -(lower[k] x[k-1] + upper[k] x[k+1]) on every periodic line; arrays of shape (m, lines)."""
+    np.multiply(lower[1:], x[:-1], out=out[1:])
+    np.multiply(lower[0], x[-1], out=out[0])
+    out[:-1] += upper[:-1] * x[1:]
+    out[-1] += upper[-1] * x[0]
+    np.negative(out, out=out)
+
+
+def _band_product_kernel(lower: Any, upper: Any, x: Any, out: Any) -> None:
+    """:func:`_band_product` as scalar loops, line index innermost (compiled by numba)."""
+    m, lines = x.shape
+    for k in range(m):
+        below = k - 1 if k > 0 else m - 1
+        above = k + 1 if k < m - 1 else 0
+        for s in range(lines):
+            out[k, s] = -(lower[k, s] * x[below, s] + upper[k, s] * x[above, s])
+
+
 def _restrict_kernel(labels: Any, cos: Any, sin: Any, r: Any, m: int, out: Any) -> None:
     """out = the (1, cos, sin) sums of r over each aggregate label, in three blocks of m."""
     out[:] = 0.0
@@ -329,8 +401,8 @@ def _line_factors(bands: tuple[FloatArray, FloatArray, FloatArray]) -> tuple[Any
     """
     lower = bands[0]
     pivot, cp, z, weight, denominator = _cyclic_factor(*bands)
-    return (lower.astype(np.float32), pivot.astype(np.float32), cp.astype(np.float32), z.astype(np.float32),
-            weight, denominator)
+    dtype = _PRECONDITIONER_DTYPE
+    return (lower.astype(dtype), pivot.astype(dtype), cp.astype(dtype), z.astype(dtype), weight, denominator)
 
 
 def _cyclic_solve(lower: Any, pivot: Any, cp: Any, z: Any, weight: Any, denominator: Any, rhs: Any) -> Any:
@@ -378,59 +450,96 @@ def _compiled_kernels() -> tuple[Any, ...] | None:
     except ImportError:
         return None
     jit = numba.njit(cache=True, nogil=True)
-    return jit(_sweep_kernel), jit(_cyclic_solve_kernel), jit(_restrict_kernel), jit(_prolong_kernel)
+    return (jit(_sweep_kernel), jit(_cyclic_solve_kernel), jit(_restrict_kernel), jit(_prolong_kernel),
+            jit(_second_sweep_kernel), jit(_band_product_kernel), jit(_transpose_kernel))
 
 
 class _Preconditioner:
     """One multiplicative cycle sweep -> angular lines -> sweep -> coarse P1 correction, for one matrix.
 
-    Works in the solver's angle-major cell order (each angle slice contiguous),
-    so one slice's sweep touches one block of memory.
+    Applied to vectors in the caller's cell order; the cycle runs in the solver's
+    angle-major order (each angle slice contiguous, so one slice's sweep touches
+    one block of memory), the vector is reordered on the way in and out.  The
+    cycle never multiplies by the whole matrix: with A = D + S_L + G + E (the
+    diagonal, the sweep's strict lower part, the angular couplings of the lines,
+    and the rest -- the couplings the sweep drops and those in neither an angle
+    slice nor a line), the residual after an exact sweep (D + S_L) x = r is
+    -(G + E) x, and after an exact line solve (D + G) d = t it is -(S_L + E) d.
+    So the matrix itself is only read by :meth:`product` (GMRES), in the caller's
+    order, and the solver holds no reordered copy of it.
     """
 
-    def __init__(self, matrix: sp.spmatrix, layout: KineticLayout, order: IntArray, *,
-                 kernels: tuple[Any, ...] | None) -> None:
+    def __init__(self, matrix: sp.spmatrix, layout: KineticLayout, order: IntArray, permutation: IntArray, *,
+                 kernels: tuple[Any, ...] | None, block: tuple[int, int] | None) -> None:
         self.matrix = matrix
         self.kernels = kernels
-        self.work: tuple[FloatArray, FloatArray] | None = None
+        self.permutation = permutation
+        self.block = block
+        inverse = _inverse(permutation)
+        self.work: tuple[FloatArray, FloatArray, FloatArray] | None = None
         n = matrix.shape[0]
-        coo = matrix.tocoo()
+        coo = _angle_major_entries(matrix, inverse)
         self.order = order
-        self._build_sweep(coo, layout)
+        same_angle = layout.angle[coo.row] == layout.angle[coo.col]
+        rest = self._build_sweep(coo, same_angle)
+        same_space = ~same_angle
+        same_space &= layout.space[coo.row] == layout.space[coo.col]
+        # The rest E: the dropped (upper) sweep couplings and what is in neither a slice nor a line.
+        rest |= ~same_angle & ~same_space
+        del same_angle
+        self.rest = _negated_part(coo, rest)
+        del rest
         bands = _periodic_lines(coo, layout)
         self.line_factors = None
         self.lines = None
+        self.angular = None
         if bands is None:
-            same_space = layout.space[coo.row] == layout.space[coo.col]
             # Incomplete or non-tridiagonal lines: factorise them, each line contiguous.
             self.line_order = np.lexsort((layout.angle, layout.space))
             self.line_inverse = np.empty(n, dtype=np.int64)
             self.line_inverse[self.line_order] = np.arange(n)
+            self.angular = _negated_part(coo, same_space)
+            same_space |= coo.row == coo.col
             rows, cols = self.line_inverse[coo.row[same_space]], self.line_inverse[coo.col[same_space]]
             lines = sp.csc_matrix((coo.data[same_space], (rows, cols)), shape=(n, n))
             self.lines = _factor(lines, natural=True, what="angular lines")
-            del same_space, rows, cols, lines
-        del coo  # its row array: released before the line factors are computed
+            del rows, cols, lines
+        del coo, same_space  # the row and column arrays: released before the line factors are computed
         if bands is not None:
             self.line_factors = _line_factors(bands)
+            self.upper_band = bands[2].astype(_PRECONDITIONER_DTYPE)
         del bands
-        # Coarse space: (1, cos phi, sin phi) on each spatial aggregate, Galerkin operator.  The
-        # transfers run by np.bincount / gathers on the aggregate labels (no stored n x 3m matrix).
+        self._build_coarse(layout, inverse)
+        del inverse
+
+    def _build_coarse(self, layout: KineticLayout, inverse: IntArray) -> None:
+        """The Galerkin operator P^T A P on (1, cos phi, sin phi) of every aggregate, factorised.
+
+        The transfers run by np.bincount / gathers on the aggregate labels (no
+        stored n x 3m matrix).  P^T A P is built block by block (mode q' of the
+        columns, then mode q of the rows) with the caller-ordered matrix and the
+        labels and modes in its order: the transient is one n x n_aggregates
+        product and one prolongation block at a time.
+        """
         m = layout.n_aggregates
         self.aggregate = layout.aggregate
         self.n_aggregates = m
-        # float32 modes (4 bytes a cell less each); P^T A P below is built from the same values, so
+        # The modes in the preconditioner's precision; P^T A P below is built from the same values, so
         # the coarse operator stays the Galerkin operator of the transfers that are applied.
         phase = layout.phase.astype(float)
-        self.modes = (np.cos(phase).astype(np.float32), np.sin(phase).astype(np.float32))
+        self.modes = (np.cos(phase).astype(_PRECONDITIONER_DTYPE), np.sin(phase).astype(_PRECONDITIONER_DTYPE))
         del phase
-        # P^T A P block by block (mode q' of the columns, then mode q of the rows): the transient
-        # is one n x n_aggregates product, not the n x 3 n_aggregates prolongation and A P.
-        # One n x m prolongation block is held at a time (the three of them were the set-up's peak).
-        rows = [self._prolongation(q).T.tocsr() for q in range(3)]
+        labels = self.aggregate[inverse]
+
+        def prolongation(q: int) -> sp.csr_matrix:
+            values = np.ones(labels.size) if q == 0 else self.modes[q - 1][inverse].astype(float)
+            return sp.csr_matrix((values, labels, np.arange(labels.size + 1, dtype=labels.dtype)),
+                                 shape=(labels.size, m))
+
+        rows = [prolongation(q).T.tocsr() for q in range(3)]
         blocks: list[list[Any]] = [[None] * 3 for _ in range(3)]
         for q_col in range(3):
-            product = (matrix @ self._prolongation(q_col)).tocsr()
+            product = (self.matrix @ prolongation(q_col)).tocsr()
             for q_row in range(3):
                 blocks[q_row][q_col] = rows[q_row] @ product
             del product
@@ -440,23 +549,19 @@ class _Preconditioner:
         self.coarse = _factor(coarse, natural=False, what="coarse angular-moment operator")
         self.coarse_size = coarse.shape[0]
 
-    def _prolongation(self, q: int) -> sp.csr_matrix:
-        """The n x n_aggregates block of mode q (0: 1, 1: cos, 2: sin) of the coarse prolongation."""
-        n = self.aggregate.size
-        values = np.ones(n) if q == 0 else self.modes[q - 1].astype(float)
-        return sp.csr_matrix((values, self.aggregate, np.arange(n + 1, dtype=self.aggregate.dtype)),
-                             shape=(n, self.n_aggregates))
+    def _build_sweep(self, coo: sp.coo_matrix, same_angle: NDArray[np.bool_]) -> NDArray[np.bool_]:
+        """The slice blocks' lower triangle in sweep order (the whole block when D_T = 0) and its diagonal.
 
-    def _build_sweep(self, coo: sp.coo_matrix, layout: KineticLayout) -> None:
-        """The slice blocks' lower triangle in sweep order (the whole block when D_T = 0), and its diagonal."""
+        Returns the mask of the entries the sweep drops (in a slice, above the diagonal in sweep order).
+        """
         n = coo.shape[0]
         order = self.order
         small = np.int32 if n < np.iinfo(np.int32).max else np.int64
-        inverse = np.empty(n, dtype=small)
-        inverse[order] = np.arange(n, dtype=small)
-        same_angle = layout.angle[coo.row] == layout.angle[coo.col]
-        rows, cols, vals = inverse[coo.row[same_angle]], inverse[coo.col[same_angle]], coo.data[same_angle]
-        del same_angle
+        position = np.empty(n, dtype=small)
+        position[order] = np.arange(n, dtype=small)
+        dropped = same_angle.copy()
+        dropped[same_angle] = position[coo.row[same_angle]] < position[coo.col[same_angle]]
+        rows, cols, vals = position[coo.row[same_angle]], position[coo.col[same_angle]], coo.data[same_angle]
         self.upper_fraction = _abs_sum(vals[rows < cols]) / max(_abs_sum(vals), 1e-300)
         # Stored in sweep order so the substitution streams through it (reading the rows in
         # place, in sweep order, was 5x slower at 1e6 cells: cache misses).
@@ -464,10 +569,13 @@ class _Preconditioner:
             lower = rows >= cols
             # SuperLU with the natural order and no pivoting factorises a triangular matrix
             # without fill: a compiled triangular solve.
-            self.inverse = inverse
+            self.inverse = position
             self.sweep = _factor(sp.csc_matrix((vals[lower], (rows[lower], cols[lower])), shape=(n, n)),
                                  natural=True, what="transport sweep")
-            return
+            strict = same_angle & ~dropped
+            strict &= coo.row != coo.col
+            self.plane = _negated_part(coo, strict)
+            return dropped
         diagonal = np.zeros(n)
         on = rows == cols
         np.add.at(diagonal, rows[on], vals[on])
@@ -476,41 +584,90 @@ class _Preconditioner:
             raise ConvergenceError("a cell of the transport sweep has no outflow (zero diagonal); "
                                    "every cell must be able to reach a sink -- try method='amg'")
         # Rows by sweep position, columns by cell: the kernel reads and writes in cell order.  The
-        # coefficients are held in float32 (12 bytes a cell less; the sweep only preconditions, the
+        # coefficients are held in the preconditioner's precision (the sweep only preconditions, the
         # residual GMRES checks is that of the float64 matrix), the substitution runs in float64.
         # Each full-length array is released as soon as its strictly lower part is taken.
         strict = rows > cols
         rows = rows[strict]
         cols = order[cols[strict]]
-        vals = vals[strict].astype(np.float32)
+        vals = vals[strict].astype(_PRECONDITIONER_DTYPE)
         del strict
         lower = sp.csr_matrix((vals, (rows, cols)), shape=(n, n))
         del rows, cols, vals
-        self.sweep = (lower, diagonal.astype(np.float32))
+        self.sweep = (lower, diagonal.astype(_PRECONDITIONER_DTYPE))
+        self.plane = None
+        return dropped
 
     def __call__(self, r: FloatArray, out: FloatArray) -> FloatArray:
         """out = M r (``out`` must not share memory with r)."""
-        x = out
-        t, d = self._workspace()
-        self.transport_sweep(r, x)
-        self.residual(r, x, t)
+        d, x, t = self._workspace()
+        self._to_angle_major(r, d)
+        self.transport_sweep(d, x)
+        self._after_sweep(x, t)
         x += self.angular_lines(t, d)
-        self.residual(r, x, t)
-        x += self.transport_sweep(t, d)
-        self.residual(r, x, t)
-        self.prolong(self.coarse.solve(self.restrict(t, d)), x, d)
-        return x
+        x += self._second_sweep(d, t)
+        self._after_sweep(t, d)
+        self.prolong(self.coarse.solve(self.restrict(d, t)), x, t)
+        return self._to_caller_order(x, out)
 
-    def _workspace(self) -> tuple[FloatArray, FloatArray]:
+    def _workspace(self) -> tuple[FloatArray, FloatArray, FloatArray]:
         # Kept between applications: a fresh 8 n-byte array costs its page faults at every use
         # (measured at 1e7 cells: 87 s of system time in one solve that allocated its temporaries).
         if self.work is None:
             n = self.matrix.shape[0]
-            self.work = (np.empty(n), np.empty(n))
+            self.work = (np.empty(n), np.empty(n), np.empty(n))
         return self.work
 
+    def _to_angle_major(self, r: FloatArray, out: FloatArray) -> FloatArray:
+        if self.block is None:
+            return np.take(r, self.permutation, out=out)
+        lines, m = self.block
+        self._transpose(r.reshape(lines, m), out.reshape(m, lines))
+        return out
+
+    def _to_caller_order(self, x: FloatArray, out: FloatArray) -> FloatArray:
+        if self.block is None:
+            out[self.permutation] = x
+            return out
+        lines, m = self.block
+        self._transpose(x.reshape(m, lines), out.reshape(lines, m))
+        return out
+
+    def _transpose(self, source: FloatArray, out: FloatArray) -> None:
+        if self.kernels is None:
+            np.copyto(out, source.T)
+        else:
+            self.kernels[6](source, out)
+
+    def _after_sweep(self, x: FloatArray, out: FloatArray) -> FloatArray:
+        """out = -(G + E) x: the residual left by an exact sweep that produced x."""
+        if self.angular is not None:
+            out.fill(0.0)
+            _accumulate(self.angular, x, out)
+        else:
+            lower, upper = self.line_factors[0], self.upper_band
+            shape = lower.shape
+            kernel = _band_product if self.kernels is None else self.kernels[5]
+            kernel(lower, upper, x.reshape(shape), out.reshape(shape))
+        return _accumulate(self.rest, x, out)
+
+    def _second_sweep(self, d: FloatArray, out: FloatArray) -> FloatArray:
+        """out = the sweep of -(S_L + E) d, the residual left by an exact line solve that produced d."""
+        if self.kernels is None:
+            out.fill(0.0)
+            _accumulate(self.plane, d, out)
+            _accumulate(self.rest, d, out)
+            return self.transport_sweep(out.copy(), out)
+        if self.rest is not None:
+            out.fill(0.0)
+            _accumulate(self.rest, d, out)
+        lower, diagonal = self.sweep
+        self.kernels[4](lower.indptr, lower.indices, lower.data, diagonal, self.order, d, out,
+                        self.rest is not None, out)
+        return out
+
     def product(self, x: FloatArray, out: FloatArray) -> FloatArray:
-        """out = A x."""
+        """out = A x (caller's order)."""
         a = self.matrix
         out.fill(0.0)
         # scipy's own kernels accumulate into a given array (a @ x would allocate its result).
@@ -519,7 +676,7 @@ class _Preconditioner:
         return out
 
     def residual(self, r: FloatArray, x: FloatArray, out: FloatArray) -> FloatArray:
-        """out = r - A x."""
+        """out = r - A x (caller's order)."""
         self.product(x, out)
         np.subtract(r, out, out=out)
         return out
@@ -716,15 +873,26 @@ class KineticSolver:
             raise ParameterError("backend", backend, "'auto' or 'scipy' (numba is not installed)",
                                  "pip install numba")
         self.backend = "numba" if self.kernels is not None else "scipy"
-        # Angle-major cell order: each slice contiguous in memory (measured at 1e6 cells: the
-        # compiled sweep over the C-order cells, angle fastest, took 0.4-0.9 s against 0.05 s).
+        if not matrix.has_canonical_format:
+            matrix = matrix.copy()
+            matrix.sum_duplicates()
+        # The caller's matrix, not a reordered copy: GMRES works in the caller's cell order.
+        self.matrix = matrix
+        # The preconditioner works angle-major, each slice contiguous in memory (measured at 1e6
+        # cells: the compiled sweep over the C-order cells, angle fastest, took 0.4-0.9 s against 0.05 s).
         small = np.int32 if layout.angle.size < np.iinfo(np.int32).max else np.int64
         self.permutation = np.lexsort((layout.space, layout.angle)).astype(small)
-        self.matrix = _permuted(matrix, self.permutation)
         p = self.permutation
         self.layout = KineticLayout(angle=layout.angle[p], space=layout.space[p], aggregate=layout.aggregate[p],
                                     phase=layout.phase[p], n_angle=layout.n_angle, n_aggregates=layout.n_aggregates,
                                     aggregation=layout.aggregation, angle_axis=layout.angle_axis)
+        # Complete angle lines in the caller's order, angle fastest (the C order of an (x, y, phi)
+        # grid): the reordering is the transpose of an (n / n_angle, n_angle) array.
+        lines = p.size // layout.n_angle
+        block = np.arange(p.size, dtype=p.dtype).reshape(lines, layout.n_angle).T.ravel() if not p.size % \
+            layout.n_angle else None
+        self._block = (lines, layout.n_angle) if block is not None and np.array_equal(block, p) else None
+        del block
         self._order = order
         self._preconditioners: dict[bool, _Preconditioner] = {}
         self.factor_seconds = 0.0
@@ -740,7 +908,11 @@ class KineticSolver:
             # handled by the lines, and an asymmetric angular coupling (an angular drift) would
             # otherwise create cross-slice cycles that the cycle breaker resolves inside a slice.
             angle = self.layout.angle
-            order = downwind_order(_csr_filter(self.matrix, lambda rows, cols: angle[rows] == angle[cols]), angle)
+            coo = _angle_major_entries(self.matrix, _inverse(self.permutation))
+            keep = angle[coo.row] == angle[coo.col]
+            block = sp.csr_matrix((coo.data[keep], (coo.row[keep], coo.col[keep])), shape=coo.shape)
+            del coo, keep
+            order = downwind_order(block, angle)
             self._order = order.astype(self.permutation.dtype)  # int32 below 2^31 cells
         return self._order
 
@@ -766,7 +938,8 @@ class KineticSolver:
             # The transpose reverses every dependency: the reversed order sweeps it.
             order = self.sweep_order[::-1].copy() if transpose else self.sweep_order
             a = self.matrix.T if transpose else self.matrix  # the transpose as a CSC view, not a copy
-            self._preconditioners[transpose] = _Preconditioner(a, self.layout, order, kernels=self.kernels)
+            self._preconditioners[transpose] = _Preconditioner(a, self.layout, order, self.permutation,
+                                                               kernels=self.kernels, block=self._block)
             self.factor_seconds += time.perf_counter() - start
         return self._preconditioners[transpose]
 
@@ -776,7 +949,7 @@ class KineticSolver:
 
     def solve(self, b: Any, *, transpose: bool = False) -> FloatArray:
         """Solve A x = b (or A^T x = b); raise ConvergenceError if the true residual exceeds rtol."""
-        b = np.asarray(b, dtype=float)[self.permutation]
+        b = np.asarray(b, dtype=float)
         pre = self._preconditioner(transpose)
         a = pre.matrix
         n = a.shape[0]
@@ -808,9 +981,7 @@ class KineticSolver:
             raise ConvergenceError(
                 f"kinetic GMRES did not converge: relative residual {residual:.2e} > rtol {self.rtol:.1e} "
                 f"after {iterations} iterations; try a larger maxiter, method='amg' or method='direct'")
-        out = np.empty_like(x)
-        out[self.permutation] = x
-        return out
+        return x
 
     def info(self) -> dict[str, Any]:
         """Diagnostics of the preconditioners and the solves."""
