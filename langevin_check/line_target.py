@@ -59,6 +59,7 @@ class LineTargetModel:
         self._reach: tuple[float, float] | None = None  # (scalar variance, reach of the bridge test)
         # The wall as a 0-d array (a numpy call converts a Python float anew each time).
         self._wall = None if x_min is None else np.array(float(x_min))
+        self._negative = np.empty(0, dtype=bool)  # scratch mask of clip_intensity
 
     # --- hooks for subclasses -------------------------------------------------
     def _fresh_extra(self, rows: np.ndarray) -> None:
@@ -82,7 +83,9 @@ class LineTargetModel:
         Only the (few) negative rows are touched: they are set to 0, the values of
         max(I, 0); the other rows, NaN included, keep their value.
         """
-        negative = np.flatnonzero(intensity < 0.0)
+        if self._negative.shape != intensity.shape:
+            self._negative = np.empty(intensity.shape, dtype=bool)
+        negative = np.less(intensity, 0.0, out=self._negative).nonzero()[0]
         if negative.size:
             clipped = negative[table.active[negative]]
             if clipped.size and self.clip == "raise":
@@ -90,7 +93,10 @@ class LineTargetModel:
                     f"intensity factor 1 + beta*(x(t) - x(t - delta)) < 0 for {clipped.size} particle(s) "
                     "(clip='raise'); use clip='zero' or a smaller beta"
                 )
-            table.counts[:, 1] += np.bincount(table.chunk[clipped], minlength=table.counts.shape[0])
+            if clipped.size == 1:  # the usual case: one particle, one chunk
+                table.counts[table.chunk[clipped[0]], 1] += 1
+            elif clipped.size:
+                table.counts[:, 1] += np.bincount(table.chunk[clipped], minlength=table.counts.shape[0])
         if out is None:
             out = intensity.copy()
         elif out is not intensity:
