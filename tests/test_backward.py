@@ -166,3 +166,23 @@ def test_iterative_splitting_by_complement_agrees_with_direct(method):
         # error being at most the solved field's
         np.testing.assert_allclose(it.splitting_fields[label], direct.splitting_fields[label], atol=1e-7)
     assert 0.05 < it.splitting["left"] < 0.95  # both sinks matter, so the complement is not trivial
+
+
+def test_a_rare_complemented_sink_is_solved_for_instead():
+    """1 - (others) is not used below COMPLEMENT_FLOOR: its absolute error would swamp a rare sink."""
+    from fpe.engine.backward import COMPLEMENT_FLOOR
+
+    g = Grid((uniform_axis("x", -1, 1, 60), uniform_axis("y", 0, 1, 12)))
+    # strong drift to the left: the right sink is reached with probability ~e^-(v L / D) << 1e-3
+    model = fpe.DriftDiffusionModel(
+        ("x", "y"),
+        lambda x, y: (-3.0 + 0 * x * y, -0.5 * y + 0 * x),
+        lambda x, y: {(0, 0): 0.2 + 0 * x * y, (1, 1): 0.2 + 0 * x * y},
+    )
+    gen = fpe.assemble_generator(g, model, {"x": (fpe.Absorbing("left"), fpe.Absorbing("right"))})
+    direct = fpe.mean_first_passage_time(gen, {"x": 0.0}, moments=1)
+    it = fpe.mean_first_passage_time(gen, {"x": 0.0}, moments=1, method="gmres", rtol=1e-11)
+    assert 0.0 < direct.splitting["right"] < COMPLEMENT_FLOOR
+    assert it.diagnostics["splitting_complement"] is None
+    # solved for, the rare probability keeps its relative accuracy (residual 1e-11)
+    assert it.splitting["right"] == pytest.approx(direct.splitting["right"], rel=1e-5)

@@ -138,22 +138,31 @@ def _moment_fields(solver: Any, n: int, moments: int) -> list[FloatArray]:
     return fields_
 
 
-def _splitting_fields(generator: Generator, solver: Any) -> dict[str, FloatArray]:
-    """Splitting probabilities pi_k(x) of every sink: Q^T pi_k = -s_k."""
+#: A complemented splitting probability below this (from the start distribution) is solved for
+#: instead: 1 - sum(others) carries their absolute error (~ rtol), too much relative to a rare sink.
+COMPLEMENT_FLOOR = 1e-3
+
+
+def _splitting_fields(generator: Generator, solver: Any,
+                      p0: FloatArray) -> tuple[dict[str, FloatArray], str | None]:
+    """Splitting probabilities pi_k(x) of every sink (Q^T pi_k = -s_k) and the complemented sink, if any."""
     if len(generator.sinks) == 1:
         # With one sink, pi = 1 solves Q^T pi = -s exactly (the column sums of Q are -s),
         # so no solve is needed.
-        return {label: np.ones(generator.size) for label in generator.sinks}
+        return {label: np.ones(generator.size) for label in generator.sinks}, None
     if solver.kind == "direct":
         # Every field from the factorisation (cheap), so the sum-to-one check stays independent.
-        return {label: solver.solve(-rates, transpose=True) for label, rates in generator.sinks.items()}
+        return {label: solver.solve(-rates, transpose=True) for label, rates in generator.sinks.items()}, None
     # An iterative solve costs a whole Krylov run: the last field follows from the others by
     # linearity, Q^T (1 - sum_k pi_k) = -sum_all s + sum_k s_k = -s_last, so one solve fewer.
-    # Its error is at most the sum of the others' (each residual-checked).
+    # Its absolute error is at most the sum of the others' (each residual-checked).
     *solved, last = generator.sinks
     fields_ = {label: solver.solve(-generator.sinks[label], transpose=True) for label in solved}
     fields_[last] = 1.0 - np.sum(list(fields_.values()), axis=0)
-    return fields_
+    if float(p0 @ fields_[last]) >= COMPLEMENT_FLOOR:
+        return fields_, last
+    fields_[last] = solver.solve(-generator.sinks[last], transpose=True)
+    return fields_, None
 
 
 def _wall_layer_diagnostics(generator: Generator, solver: Any, p0: FloatArray, mean: float) -> dict[str, Any]:
@@ -218,6 +227,8 @@ def mean_first_passage_time(
         1 minus the others' (exact by linearity; ``diagnostics["splitting_complement"]``
         names it), which saves one Krylov solve; the sum-to-one check is then
         satisfied by construction and each solve's residual check is what guards it.
+        If that probability is below ``COMPLEMENT_FLOOR`` (1e-3) it is solved for
+        instead, since the complement's absolute error (~ rtol) would dominate it.
     """
     start = time.perf_counter()
     moments = require_positive_int("moments", moments)
@@ -228,12 +239,11 @@ def mean_first_passage_time(
     solver = generator_solver(generator, method, rtol, **solver_options)
     fields_ = _moment_fields(solver, generator.size, moments)
     values = tuple(float(p0 @ f) for f in fields_)
-    split_fields = _splitting_fields(generator, solver)
+    split_fields, complement = _splitting_fields(generator, solver, p0)
     splitting = {label: float(p0 @ f) for label, f in split_fields.items()}
     diagnostics: dict[str, Any] = dict(solver.info())
     # The sink whose splitting field is 1 - (the others) rather than its own solve (iterative solvers).
-    diagnostics["splitting_complement"] = (list(generator.sinks)[-1]
-                                           if solver.kind != "direct" and len(generator.sinks) > 1 else None)
+    diagnostics["splitting_complement"] = complement
     if wall_diagnostics:
         diagnostics.update(_wall_layer_diagnostics(generator, solver, p0, values[0]))
     diagnostics["wall_seconds"] = time.perf_counter() - start

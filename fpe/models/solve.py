@@ -371,7 +371,7 @@ def refined_mfpt(
     resolution: str,
     started: float,
     build_half_angles: Callable[[], Generator] | None = None,
-    cell_limit: int = PRESET_CELL_LIMIT_3D,
+    cell_limit: int | None = None,
 ) -> ModelMFPT:
     """Solve the MFPT on the grids ``build(factor)`` (coarsest first) and Richardson-extrapolate.
 
@@ -380,14 +380,15 @@ def refined_mfpt(
     also gets the requested moments and the wall diagnostics.  ``build_half_angles``,
     if given, returns the finest grid with half the angular cells; its solve adds
     the angular error estimate to ``grid_error_estimate``.  A named preset whose finest
-    3-axis grid has more than ``cell_limit`` active cells is refused before any solve.
+    3-axis grid has more than ``cell_limit`` active cells (default :data:`PRESET_CELL_LIMIT_3D`)
+    is refused before any solve.
     """
     refinement: list[dict[str, Any]] = []
     result: MFPTResult | None = None
     # The finest grid is built first so that a preset too large to finish is refused before any solve.
     t_finest = time.perf_counter()
     finest_gen = build(factors[-1])
-    _refuse_slow_preset(finest_gen, resolution, cell_limit)
+    _refuse_slow_preset(finest_gen, resolution, PRESET_CELL_LIMIT_3D if cell_limit is None else cell_limit)
     finest_build = time.perf_counter() - t_finest
     for factor in factors:
         finest = factor == factors[-1]
