@@ -199,13 +199,15 @@ class DelayedTrap(LineTargetModel):
         compiled kernel agrees bit for bit); (x, y) are stacked, in the ring of
         :meth:`_enter_ring` (numpy steps only) or double-buffered (steps between kernel calls).
         """
-        if self._lag.shape != self.x.shape:
-            self._allocate(self.x.size)
-        if self.kernel is None and self._ring is None:
-            self._enter_ring(step)
+        if self._ring is None:
+            if self.kernel is None:
+                self._enter_ring(step)
+            elif self._lag.shape != self.x.shape:
+                self._allocate(self.x.size)
         position, x, y = self._position, self.x, self.y
         lag, intensity = self._lag, self._intensity
-        if self._ring is not None:
+        ring = self._ring is not None
+        if ring:
             row = (step + 1) % (self.m + 1)
             levels = self._ring_views[row]
             new, delayed = levels[0], levels[1]
@@ -234,14 +236,17 @@ class DelayedTrap(LineTargetModel):
         np.add(position, drift, out=new)
         if self.noisy:
             new += self._kicks(z, step)
-        if self._ring is not None:
+        if ring:
             self._ring_row = row
             self._position, self.x, self.y = levels
             self.x_old = x
         else:
             self._swap()
         ori.advance(z[:r], step)
-        self.apply_wall(noisy=self.noisy)
+        if self._wall is not None and not self.noisy:  # apply_wall's wall_stop, inline (every step)
+            np.maximum(self.x, self._wall, out=self.x)
+        else:
+            self.apply_wall(noisy=self.noisy)
 
     def _compact_extra(self, keep: np.ndarray) -> None:
         self._noise_block = self._velocity = None

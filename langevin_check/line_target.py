@@ -19,6 +19,7 @@ __all__ = ["LineTargetModel"]
 
 _NO_ROWS = np.zeros(0, dtype=np.intp)
 _NO_FRACTION = np.zeros(0)
+_FMAX = np.fmax.reduce
 
 
 class LineTargetModel:
@@ -56,7 +57,7 @@ class LineTargetModel:
         self.x_old = np.zeros(width)
         self.variance: float | np.ndarray = 0.0
         self.kernel = None
-        self._reach: tuple[float, float] | None = None  # (scalar variance, reach of the bridge test)
+        self._reach: tuple[float, float, float] | None = None  # (scalar variance, as float, reach of the bridge test)
         # The wall as a 0-d array (a numpy call converts a Python float anew each time).
         self._wall = None if x_min is None else np.array(float(x_min))
         self._negative = np.empty(0, dtype=bool)  # scratch mask of clip_intensity
@@ -134,17 +135,19 @@ class LineTargetModel:
 
     def hits(self, step: int, table) -> tuple[np.ndarray, np.ndarray]:
         """Active rows that reached x = L during step ``step`` and the in-step fraction."""
-        x, x_old, target = self.x, self.x_old, self.target
-        variance = self.variance
+        x, variance, cached = self.x, self.variance, self._reach
+        if cached is not None and cached[0] is variance:  # a scalar variance's reach, cached (the usual step)
+            if not _FMAX(x) >= cached[2]:  # nobody near the line (fmax skips NaN rows)
+                return _NO_ROWS, _NO_FRACTION
+        x_old, target = self.x_old, self.target
         if isinstance(variance, np.ndarray):
             largest = float(variance.max()) if variance.size else 0.0
             reach = target - BRIDGE_REACH * np.sqrt(largest) if largest > 0.0 else target
         else:
             largest = float(variance)
-            if self._reach is None or self._reach[0] != largest:  # a step's only scalar work: cached
-                self._reach = (largest, target - BRIDGE_REACH * np.sqrt(largest) if largest > 0.0 else target)
-            reach = self._reach[1]
-        if not np.fmax.reduce(x) >= reach:  # nobody near the line (fmax skips NaN rows)
+            reach = target - BRIDGE_REACH * np.sqrt(largest) if largest > 0.0 else target
+            self._reach = (variance, largest, reach)
+        if not _FMAX(x) >= reach:
             return _NO_ROWS, _NO_FRACTION
         rows = np.flatnonzero(x >= target)
         rows = rows[table.active[rows]]
