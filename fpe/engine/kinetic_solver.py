@@ -559,10 +559,12 @@ class _Preconditioner:
         small = np.int32 if n < np.iinfo(np.int32).max else np.int64
         position = np.empty(n, dtype=small)
         position[order] = np.arange(n, dtype=small)
-        dropped = same_angle.copy()
-        dropped[same_angle] = position[coo.row[same_angle]] < position[coo.col[same_angle]]
         rows, cols, vals = position[coo.row[same_angle]], position[coo.col[same_angle]], coo.data[same_angle]
-        self.upper_fraction = _abs_sum(vals[rows < cols]) / max(_abs_sum(vals), 1e-300)
+        above = rows < cols
+        dropped = same_angle.copy()
+        dropped[same_angle] = above
+        self.upper_fraction = _abs_sum(vals[above]) / max(_abs_sum(vals), 1e-300)
+        del above
         # Stored in sweep order so the substitution streams through it (reading the rows in
         # place, in sweep order, was 5x slower at 1e6 cells: cache misses).
         if self.kernels is None:
@@ -576,9 +578,8 @@ class _Preconditioner:
             strict &= coo.row != coo.col
             self.plane = _negated_part(coo, strict)
             return dropped
-        diagonal = np.zeros(n)
         on = rows == cols
-        np.add.at(diagonal, rows[on], vals[on])
+        diagonal = np.bincount(rows[on], weights=vals[on], minlength=n)
         del on
         if np.any(diagonal == 0.0):
             raise ConvergenceError("a cell of the transport sweep has no outflow (zero diagonal); "
