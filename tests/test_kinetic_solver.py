@@ -12,7 +12,7 @@ from fpe import mean_first_passage_time
 from fpe.engine.backward import solver_method
 from fpe.engine.errors import ConvergenceError, ParameterError
 from fpe.engine.forward import arrival_time_distribution, propagate
-from fpe.engine.kinetic_solver import KineticSolver, _compiled_kernels, downwind_order, kinetic_layout
+from fpe.engine.kinetic_solver import KineticLayout, KineticSolver, _compiled_kernels, downwind_order, kinetic_layout
 from fpe.engine.linalg import DirectSolver, make_solver
 from fpe.models import OpticalTrapParameters
 from fpe.models.optical_trap import Resolution, optical_trap_generator
@@ -267,3 +267,44 @@ def test_preconditioner_memory_against_the_matrix():
     assert np.shares_memory(solver.matrix.data, a.data)  # GMRES multiplies by the caller's matrix, not a copy
     assert retained <= 1.75 * matrix_bytes
     assert peak <= 3.95 * matrix_bytes
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_any_caller_cell_order(backend):
+    """Cells in a random order (no transpose structure): the gathers into angle-major order and back."""
+    gen = _nudging(d_trans=0.005)
+    layout = kinetic_layout(gen)
+    perm = np.random.default_rng(3).permutation(gen.size)
+    matrix = gen.matrix[perm][:, perm].tocsr()
+    shuffled = KineticLayout(angle=layout.angle[perm], space=layout.space[perm], aggregate=layout.aggregate[perm],
+                             phase=layout.phase[perm], n_angle=layout.n_angle, n_aggregates=layout.n_aggregates,
+                             aggregation=layout.aggregation, angle_axis=layout.angle_axis)
+    solver = KineticSolver(matrix, shuffled, rtol=1e-11, backend=backend)
+    assert solver._block is None
+    b = -np.ones(gen.size)
+    x = solver.solve(b, transpose=True)
+    exact = DirectSolver(matrix).solve(b, transpose=True)
+    # rtol 1e-11 on the residual, condition < 1e3 relative to the solution scale (as above).
+    assert np.max(np.abs(x - exact)) <= 1e-8 * np.max(np.abs(exact))
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("transpose", [False, True])
+def test_angular_lines_that_are_not_tridiagonal(backend, transpose):
+    """A jump of two angle cells: the lines are factorised by SuperLU and their couplings kept as a matrix."""
+    gen = _nudging()
+    layout = kinetic_layout(gen)
+    m = layout.n_angle
+    cells = np.arange(gen.size)
+    assert np.array_equal(layout.angle, cells % m)  # complete lines, angle fastest
+    target = cells - cells % m + (cells % m + 2) % m
+    rate = 0.05 * np.abs(gen.matrix.diagonal()).mean()
+    jump = sp.csr_matrix((np.full(gen.size, rate), (target, cells)), shape=gen.matrix.shape)
+    matrix = (gen.matrix + jump - rate * sp.identity(gen.size)).tocsr()  # column sums kept
+    solver = KineticSolver(matrix, layout, rtol=1e-11, backend=backend)
+    solver.prepare(transpose=transpose)
+    assert solver._preconditioner(transpose).lines is not None
+    b = -np.ones(gen.size)
+    x = solver.solve(b, transpose=transpose)
+    exact = DirectSolver(matrix).solve(b, transpose=transpose)
+    assert np.max(np.abs(x - exact)) <= 1e-8 * np.max(np.abs(exact))  # as above
