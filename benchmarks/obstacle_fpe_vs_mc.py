@@ -57,7 +57,7 @@ def main() -> None:
     for n in args.n_xy:
         t0 = time.perf_counter()
         r = photon_nudging_mfpt(params, coords="x,y,phi", resolution=NudgingResolution(8, args.n_angle, n),
-                                geometry=geometry, moments=1, method=args.method)
+                                geometry=geometry, moments=1, method=args.method, extrapolate=False)
         rows.append({"n_xy": n, "cells": r.refinement[-1]["cells"], "mfpt": r.mfpt, **r.result.splitting,
                      "seconds": time.perf_counter() - t0})
     mc = simulate_geometry(params, geometry, n=args.mc_n, dt=args.dt, seed=args.seed, orientation="true")

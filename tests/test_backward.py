@@ -186,3 +186,43 @@ def test_a_rare_complemented_sink_is_solved_for_instead():
     assert it.diagnostics["splitting_complement"] is None
     # solved for, the rare probability keeps its relative accuracy (residual 1e-11)
     assert it.splitting["right"] == pytest.approx(direct.splitting["right"], rel=1e-5)
+
+
+def test_complement_with_three_sinks_agrees_with_direct():
+    """Three sinks, iterative: two fields solved, the third by complement, all as the direct solve's."""
+    g = Grid((uniform_axis("x", -1, 1, 40), uniform_axis("y", -1, 1, 40)))
+    model = fpe.DriftDiffusionModel(
+        ("x", "y"),
+        lambda x, y: (0.4 + 0 * x * y, 0.2 + 0 * x * y),
+        lambda x, y: {(0, 0): 0.3 + 0 * x * y, (1, 1): 0.3 + 0 * x * y},
+    )
+    gen = fpe.assemble_generator(g, model, {"x": (fpe.Absorbing("left"), fpe.Absorbing("right")),
+                                            "y": (fpe.Absorbing("bottom"), fpe.Reflecting())})
+    direct = fpe.mean_first_passage_time(gen, {"x": 0.0, "y": 0.0}, moments=1)
+    it = fpe.mean_first_passage_time(gen, {"x": 0.0, "y": 0.0}, moments=1, method="gmres", rtol=1e-11)
+    assert it.diagnostics["splitting_complement"] == list(gen.sinks)[-1]
+    assert all(direct.splitting[k] > 0.01 for k in gen.sinks)
+    for label in gen.sinks:
+        # residual 1e-11, condition number ~1e3: fields agree to ~1e-8
+        np.testing.assert_allclose(it.splitting_fields[label], direct.splitting_fields[label], atol=1e-7)
+
+
+def test_no_complement_when_probability_leaks_outside_the_sinks():
+    """A generator whose columns do not sum to minus its sink rates gets every field solved."""
+    import scipy.sparse as sp
+
+    g = Grid((uniform_axis("x", -1, 1, 60), uniform_axis("y", 0, 1, 12)))
+    model = fpe.DriftDiffusionModel(
+        ("x", "y"),
+        lambda x, y: (0.6 + 0 * x * y, 0.0 * y + 0 * x),
+        lambda x, y: {(0, 0): 0.3 + 0 * x * y, (1, 1): 0.2 + 0 * x * y},
+    )
+    gen = fpe.assemble_generator(g, model, {"x": (fpe.Absorbing("left"), fpe.Absorbing("right"))})
+    # an unlabelled loss of rate 1e-3 in every cell: Q^T 1 != -sum_k s_k
+    from dataclasses import replace
+
+    gen = replace(gen, matrix=(gen.matrix - 1e-3 * sp.identity(gen.size, format="csr")).tocsr())
+    assert gen.column_sum_residual() > 1e-6
+    it = fpe.mean_first_passage_time(gen, {"x": 0.1}, moments=1, method="gmres", rtol=1e-11)
+    assert it.diagnostics["splitting_complement"] is None
+    assert it.status == 1 and "sum to" in it.message  # the leak is reported, not hidden in the last sink

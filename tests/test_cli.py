@@ -75,7 +75,7 @@ def test_out_of_range_value(capsys):
 def test_numerical_failure_exit_3(monkeypatch, capsys):
     import fpe.app.commands
 
-    def broken(settings):
+    def broken(settings, geometry=None):
         raise ConvergenceError("GMRES stalled (injected)")
 
     monkeypatch.setattr(fpe.app.commands, "solve_mfpt", broken)

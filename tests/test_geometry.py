@@ -272,3 +272,23 @@ def test_censored_geometry_mc_is_not_the_mean_of_the_absorbed():
     assert cut.restricted_mean > absorbed_only
     assert cut.mfpt_method != "sample mean"
     assert not (cut.mfpt == pytest.approx(absorbed_only))
+
+
+def test_cli_shapes_keep_the_solver_options(monkeypatch, capsys):
+    """``fpe mfpt`` with shapes passes --no-extrapolate (and the rest) like the solve without shapes."""
+    import fpe.app.commands as commands
+    from fpe.app.cli import main
+
+    seen = {}
+
+    def recording(params, **options):
+        seen.update(options)
+        raise ParameterError("resolution", "stop", "recorded", "test double")
+
+    monkeypatch.setattr(commands, "photon_nudging_mfpt", recording)
+    argv = ["mfpt", "--model", "photon-nudging", "--coords", "x,y,phi", "--obstacle", "5,0,2", "--L", "10",
+            "--resolution", "coarse", "--no-extrapolate", "--plane-transport", "lattice"]
+    assert main(argv) == 2
+    capsys.readouterr()
+    assert seen["extrapolate"] is False and seen["resolution"] == "coarse" and seen["plane_transport"] == "lattice"
+    assert seen["geometry"].obstacles and seen["coords"] == "x,y,phi"

@@ -109,7 +109,7 @@ def test_mfpt_method_kinetic_matches_direct_and_auto_rule():
     kinetic = mean_first_passage_time(gen, {"x": 0.0, "y": 0.0}, method="kinetic")
     assert kinetic.value == pytest.approx(direct.value, rel=1e-9)
     # The target splitting is 0 here: an absolute bound of the solver's tolerance (rtol 1e-10 on the
-    # residual; the field may come as 1 minus the other sinks' field, each residual-checked).
+    # residual); below COMPLEMENT_FLOOR it is solved for, not taken as 1 minus the other sinks'.
     assert kinetic.splitting["target"] == pytest.approx(direct.splitting["target"], rel=1e-9, abs=1e-9)
     assert kinetic.moments[1] == pytest.approx(direct.moments[1], rel=1e-8)
     assert kinetic.diagnostics["solver"].startswith("iterative (GMRES + transport sweeps")
@@ -270,7 +270,8 @@ def test_preconditioner_memory_against_the_matrix():
 
 
 @pytest.mark.parametrize("backend", BACKENDS)
-def test_any_caller_cell_order(backend):
+@pytest.mark.parametrize("transpose", [False, True])
+def test_any_caller_cell_order(backend, transpose):
     """Cells in a random order (no transpose structure): the gathers into angle-major order and back."""
     gen = _nudging(d_trans=0.005)
     layout = kinetic_layout(gen)
@@ -282,8 +283,8 @@ def test_any_caller_cell_order(backend):
     solver = KineticSolver(matrix, shuffled, rtol=1e-11, backend=backend)
     assert solver._block is None
     b = -np.ones(gen.size)
-    x = solver.solve(b, transpose=True)
-    exact = DirectSolver(matrix).solve(b, transpose=True)
+    x = solver.solve(b, transpose=transpose)
+    exact = DirectSolver(matrix).solve(b, transpose=transpose)
     # rtol 1e-11 on the residual, condition < 1e3 relative to the solution scale (as above).
     assert np.max(np.abs(x - exact)) <= 1e-8 * np.max(np.abs(exact))
 

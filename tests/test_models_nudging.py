@@ -6,8 +6,6 @@ tau_r = 65, L = 20, R_c = 1.  Numbers in comments: docs/models.md.
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import pytest
 
@@ -155,7 +153,7 @@ def test_x_y_phi_default_preset_agrees_with_rho_chi_at_stokes_einstein_translati
     """D_T = 0.005 (~ sigma^2 D_R / 3): the layers have a physical width, the circles are cut cells.
 
     Measured (docs/models.md): n = 128 / 181 / 256 -> -2.9 / -1.7 / -0.84 % against (rho, chi)
-    235.32, monotone from below.  The default preset (256^2 x 32 and its half grid, kinetic
+    235.32, monotone from below.  The default preset (256^2 x 32 and its 128^2 grid, kinetic
     solver, ~45 s) is within 1 %; its coarse grid is farther off and below (the convergence is
     real, not a cancellation), and the error estimate covers the measured gap.
     """
@@ -261,16 +259,24 @@ def test_x_y_phi_auto_transport_is_the_lattice_at_d_t_zero_and_faces_with_noise(
     assert photon_nudging_generator(_absorbing(), resolution=NudgingResolution(32, 16, 16)).size == 32 * 16
 
 
-def test_x_y_phi_fine_preset_is_refused_before_assembly():
+def _no_assembly(monkeypatch):
+    import fpe.models.photon_nudging as nudging
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("the grid was assembled before the refusal")
+
+    monkeypatch.setattr(nudging, "assemble_generator", refuse)
+
+
+def test_x_y_phi_fine_preset_is_refused_before_assembly(monkeypatch):
     """A named (x, y, phi) preset above the cell limit is refused at once (no minutes-long assembly)."""
     from fpe.models.photon_nudging import XYPHI_NUDGING_CELL_LIMIT, XYPHI_NUDGING_RESOLUTIONS
 
     fine, default = XYPHI_NUDGING_RESOLUTIONS["fine"], XYPHI_NUDGING_RESOLUTIONS["default"]
     assert fine.n_xy**2 * fine.n_angle > XYPHI_NUDGING_CELL_LIMIT >= default.n_xy**2 * default.n_angle
-    start = time.perf_counter()
+    _no_assembly(monkeypatch)
     with pytest.raises(ParameterError, match="resolution"):
         photon_nudging_mfpt(_absorbing(), coords="x,y,phi", resolution="fine")
-    assert time.perf_counter() - start < 5.0  # an assembly of 4.7e6 cells takes > 20 s
 
 
 def test_x_y_phi_mfpt_reports_the_half_grid_difference_as_its_error():
@@ -295,11 +301,10 @@ def test_x_y_phi_presets_with_obstacles_are_three_quarters_of_the_plane_cells():
         photon_nudging_mfpt(params, coords="x,y,phi", resolution="fine", geometry=Geometry((Disk(5, 0, 2),)))
 
 
-def test_x_y_phi_arrival_preset_is_refused_before_assembly():
+def test_x_y_phi_arrival_preset_is_refused_before_assembly(monkeypatch):
     """Forward runs on a named (x, y, phi) preset are refused from the grid size, at once."""
     from fpe.models.photon_nudging import photon_nudging_arrival
 
-    start = time.perf_counter()
+    _no_assembly(monkeypatch)
     with pytest.raises(ParameterError, match="forward"):
         photon_nudging_arrival(_absorbing(), coords="x,y,phi")
-    assert time.perf_counter() - start < 2.0  # assembling the 256^2 x 32 grid takes > 4 s

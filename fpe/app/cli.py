@@ -242,18 +242,8 @@ def _cmd_mfpt(args: argparse.Namespace) -> int:
     _check_out(settings)
     _refuse_channel_coords(settings)
     from fpe.app.commands import solve_mfpt
-    from fpe.app.settings import default
 
-    geometry = _geometry(settings)
-    if geometry is not None:
-        from fpe.models.photon_nudging import photon_nudging_mfpt
-
-        result = photon_nudging_mfpt(_nudging_parameters(settings), coords="x,y,phi",
-                                     resolution=settings.get("resolution") or "default",
-                                     plane_transport=settings.get("plane_transport") or "auto", geometry=geometry,
-                                     orientation=settings.get("orientation") or default("orientation", "mfpt"))
-    else:
-        result = solve_mfpt(settings)
+    result = solve_mfpt(settings, _geometry(settings))
     summary = result.to_dict()
 
     def write(directory: Path) -> None:

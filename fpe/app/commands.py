@@ -62,9 +62,15 @@ def _mfpt_call(settings: Mapping[str, Any]) -> tuple[Any, Any, dict[str, Any]]:
     return optical_trap_mfpt, params, options
 
 
-def solve_mfpt(settings: Mapping[str, Any]) -> Any:
-    """MFPT of the configured model (a :class:`~fpe.models.solve.ModelMFPT` for both models)."""
+def solve_mfpt(settings: Mapping[str, Any], geometry: Any = None) -> Any:
+    """MFPT of the configured model (a :class:`~fpe.models.solve.ModelMFPT` for both models).
+
+    ``geometry`` (a :class:`fpe.engine.geometry.Geometry`, photon nudging on x,y,phi) adds shapes;
+    every other option (resolution, extrapolation, transport, orientation) is the same as without.
+    """
     solver, params, options = _mfpt_call(settings)
+    if geometry is not None:
+        options = {**options, "geometry": geometry}
     return solver(params, **options)
 
 

@@ -138,28 +138,33 @@ def _moment_fields(solver: Any, n: int, moments: int) -> list[FloatArray]:
     return fields_
 
 
-#: A complemented splitting probability below this (from the start distribution) is solved for
-#: instead: 1 - sum(others) carries their absolute error (~ rtol), too much relative to a rare sink.
+#: A complemented splitting probability below max(this, 1e4 rtol) (from the start distribution) is
+#: solved for instead: 1 - sum(others) carries their absolute error, about cond(Q) rtol each, which
+#: would swamp a rare sink's probability.
 COMPLEMENT_FLOOR = 1e-3
 
+#: The complement needs Q^T 1 = -sum_k s_k (probability conserved up to the labelled sinks); it is used
+#: only when the generator's column sums plus sink rates vanish to this (relative to the diagonal).
+COMPLEMENT_CONSERVATION_TOL = 1e-12
 
-def _splitting_fields(generator: Generator, solver: Any,
-                      p0: FloatArray) -> tuple[dict[str, FloatArray], str | None]:
+
+def _splitting_fields(generator: Generator, solver: Any, p0: FloatArray,
+                      rtol: float) -> tuple[dict[str, FloatArray], str | None]:
     """Splitting probabilities pi_k(x) of every sink (Q^T pi_k = -s_k) and the complemented sink, if any."""
     if len(generator.sinks) == 1:
         # With one sink, pi = 1 solves Q^T pi = -s exactly (the column sums of Q are -s),
         # so no solve is needed.
         return {label: np.ones(generator.size) for label in generator.sinks}, None
-    if solver.kind == "direct":
-        # Every field from the factorisation (cheap), so the sum-to-one check stays independent.
+    if solver.kind == "direct" or generator.column_sum_residual() > COMPLEMENT_CONSERVATION_TOL:
+        # Every field solved: cheap from a factorisation, and needed where probability leaks
+        # other than into the labelled sinks (the sum-to-one check then reports the leak).
         return {label: solver.solve(-rates, transpose=True) for label, rates in generator.sinks.items()}, None
     # An iterative solve costs a whole Krylov run: the last field follows from the others by
     # linearity, Q^T (1 - sum_k pi_k) = -sum_all s + sum_k s_k = -s_last, so one solve fewer.
-    # Its absolute error is at most the sum of the others' (each residual-checked).
     *solved, last = generator.sinks
     fields_ = {label: solver.solve(-generator.sinks[label], transpose=True) for label in solved}
     fields_[last] = 1.0 - np.sum(list(fields_.values()), axis=0)
-    if float(p0 @ fields_[last]) >= COMPLEMENT_FLOOR:
+    if float(p0 @ fields_[last]) >= max(COMPLEMENT_FLOOR, 1e4 * rtol):
         return fields_, last
     fields_[last] = solver.solve(-generator.sinks[last], transpose=True)
     return fields_, None
@@ -227,8 +232,10 @@ def mean_first_passage_time(
         1 minus the others' (exact by linearity; ``diagnostics["splitting_complement"]``
         names it), which saves one Krylov solve; the sum-to-one check is then
         satisfied by construction and each solve's residual check is what guards it.
-        If that probability is below ``COMPLEMENT_FLOOR`` (1e-3) it is solved for
-        instead, since the complement's absolute error (~ rtol) would dominate it.
+        Its field can be slightly negative (about cond(Q) rtol) where the probability is ~0.
+        It is solved for instead if that probability is below max(``COMPLEMENT_FLOOR``,
+        1e4 rtol) = max(1e-3, 1e4 rtol), or if the generator does not conserve probability
+        up to its sinks (``COMPLEMENT_CONSERVATION_TOL``).
     """
     start = time.perf_counter()
     moments = require_positive_int("moments", moments)
@@ -239,7 +246,7 @@ def mean_first_passage_time(
     solver = generator_solver(generator, method, rtol, **solver_options)
     fields_ = _moment_fields(solver, generator.size, moments)
     values = tuple(float(p0 @ f) for f in fields_)
-    split_fields, complement = _splitting_fields(generator, solver, p0)
+    split_fields, complement = _splitting_fields(generator, solver, p0, rtol)
     splitting = {label: float(p0 @ f) for label, f in split_fields.items()}
     diagnostics: dict[str, Any] = dict(solver.info())
     # The sink whose splitting field is 1 - (the others) rather than its own solve (iterative solvers).

@@ -837,7 +837,10 @@ class KineticSolver:
     Parameters
     ----------
     matrix : sparse matrix, shape (n, n)
-        The matrix A (the generator Q, or c I - h Q for implicit steps).
+        The matrix A (the generator Q, or c I - h Q for implicit steps).  A CSR matrix in
+        canonical format is used as it is, not copied (``self.matrix`` is the caller's, in the
+        caller's cell order): changing it in place afterwards leaves the preconditioner built
+        for the old values, so build a new solver for a new matrix.
     layout : KineticLayout
         Cell structure from :func:`kinetic_layout`.
     rtol : float
@@ -848,9 +851,9 @@ class KineticSolver:
     maxiter : int
         Limit on the number of restart cycles.
     order : ndarray of int, optional
-        Sweep order of the angle-major matrix (``sweep_order`` of another solver
-        for a matrix of the same sparsity pattern and dominance, e.g. c I - h Q
-        for another h); computed if None.
+        Sweep order of the cells in the solver's angle-major numbering
+        (``sweep_order`` of another solver for a matrix of the same sparsity pattern
+        and dominance, e.g. c I - h Q for another h); computed if None.
     backend : {"auto", "numba", "scipy"}
         Sweep and line kernels: compiled loops (numba, if installed: "auto"),
         or a SuperLU triangular solve and numpy-vectorised lines.

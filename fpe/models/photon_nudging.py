@@ -102,7 +102,7 @@ NUDGING_RESOLUTIONS = {
 
 
 #: Presets on (x, y, phi): 32 angles (64 moved the MFPT by -0.1 to -0.2 %, docs/models.md); the
-#: finest grid and one with half the plane cells are solved (:func:`photon_nudging_mfpt`).  Measured
+#: finest grid and one with n/2 cells per plane axis are solved (:func:`photon_nudging_mfpt`).  Measured
 #: at alpha0 = 30 deg, L = 20, absorbing R_out = 25 against (rho, chi): "default" (256^2, 1.6e6
 #: active cells) -1.49 % at D_T = 0 (lattice), -0.84 % at D_T = 0.005 (faces); "fine" (3.7e6
 #: cells) is above :data:`XYPHI_NUDGING_CELL_LIMIT` and refused (minutes).
@@ -119,8 +119,8 @@ XYPHI_OBSTACLE_RESOLUTIONS = {name: NudgingResolution(res.n_rho, res.n_angle, 3 
                               for name, res in XYPHI_NUDGING_RESOLUTIONS.items()}
 
 #: Largest finest (x, y, phi) grid (n_xy^2 n_angle cells, checked before assembly) a named nudging
-#: preset may solve: two kinetic adjoint solves (MFPT and one splitting field) on it plus the same
-#: on the half grid; "default" (2.1e6 cells, 1.6e6 active) took 46-48 s whole process at load ~2
+#: preset may solve: three kinetic adjoint solves on it (two moments, one splitting field) and two
+#: on the n/2 grid; "default" (2.1e6 cells, 1.6e6 active) took 46-48 s whole process at load ~2
 #: on the 2-core reference machine (docs/models.md), "fine" (4.7e6) would take minutes.
 XYPHI_NUDGING_CELL_LIMIT = 2_500_000
 
@@ -546,7 +546,7 @@ def photon_nudging_mfpt(params: PhotonNudgingParameters, *, coords: str = "rho,c
     On (rho, chi) three rho-spacings give a Richardson extrapolation (upwind
     in rho when D_T = 0), and one more solve with half the chi cells gives the
     angular error (second order), added to ``grid_error_estimate``; on
-    (x, y, phi) the preset's grid and one with half the plane cells are
+    (x, y, phi) the preset's grid and one with n/2 cells per plane axis are
     solved, and ``grid_error_estimate`` is their difference (not
     extrapolated, see :func:`_refinement_factors`; ``plane_transport`` as in
     :func:`photon_nudging_generator`).  ``extrapolate=False``: the finest grid only.
@@ -556,7 +556,8 @@ def photon_nudging_mfpt(params: PhotonNudgingParameters, *, coords: str = "rho,c
     res = _resolve(resolution, coords, geometry)
     if coords == "x,y,phi":
         refuse_large_preset(res.n_xy**2 * res.n_angle, (res.n_xy, res.n_xy, res.n_angle),
-                            resolution if isinstance(resolution, str) else "custom", XYPHI_NUDGING_CELL_LIMIT)
+                            resolution if isinstance(resolution, str) else "custom", XYPHI_NUDGING_CELL_LIMIT,
+                            counted="grid cells")
     domain = _domain_evidence(params, coords, resolution, scheme, geometry, orientation)
     r_open = domain.outer_radius if coords == "rho,chi" and domain is not None else None
     half_angles = None
@@ -590,7 +591,7 @@ def photon_nudging_mfpt(params: PhotonNudgingParameters, *, coords: str = "rho,c
 def _refinement_factors(coords: str, extrapolate: bool) -> list[int]:
     """Grids solved by :func:`photon_nudging_mfpt`, as coarsening factors, coarsest first.
 
-    On (x, y, phi) the half grid gives the error estimate but no extrapolation: the D_T = 0
+    On (x, y, phi) the n/2 grid gives the error estimate but no extrapolation: the D_T = 0
     transport's observed order drifts with n (measured 1.1 over 128/181/256 at D_T = 0.005,
     where a Richardson step from it overshoots (rho, chi) by +0.9 % against -0.84 % unextrapolated).
     """

@@ -317,16 +317,33 @@ def refuse_unresolved_grid(params: OpticalTrapParameters, res: Resolution, closu
             "--closure coarse-grained (the diffusive limit)")
 
 
-def refuse_large_preset(cells: int, shape: tuple[int, ...], resolution: str, cell_limit: int) -> None:
-    """ParameterError if a named preset's finest 3-axis grid of ``cells`` cells exceeds ``cell_limit``.
+def refuse_large_preset(cells: int, shape: tuple[int, ...], resolution: str, cell_limit: int, *,
+                        counted: str = "active cells") -> None:
+    """Refuse a named preset whose finest 3-axis grid is too large to finish in about a minute.
 
-    ``resolution="custom"`` (an explicit grid) always runs.  Callers that know the grid before
-    assembling it pass its full cell count, so that the refusal costs nothing.
+    Parameters
+    ----------
+    cells : int
+        Size of the finest grid, counted as ``counted`` says.
+    shape : tuple of int
+        Its grid shape (only grids with three or more axes of more than one cell are refused).
+    resolution : str
+        The preset's name; ``"custom"`` (an explicit grid) always runs.
+    cell_limit : int
+        Largest allowed ``cells``.
+    counted : str
+        What ``cells`` counts, for the message: "active cells" (an assembled generator) or
+        "grid cells" (a grid checked before assembly, which costs nothing).
+
+    Raises
+    ------
+    ParameterError
+        Naming ``resolution``, the limit and the grid's size.
     """
     if resolution != "custom" and sum(n > 1 for n in shape) >= 3 and cells > cell_limit:
         raise ParameterError("resolution", resolution,
-                             f"a preset whose finest 3-axis grid has <= {cell_limit:,} cells",
-                             f"this one has {cells:,} cells (shape {shape}) and would run for "
+                             f"a preset whose finest 3-axis grid has <= {cell_limit:,} {counted}",
+                             f"this one has {cells:,} {counted} (shape {shape}) and would run for "
                              "minutes; use a coarser --resolution, the exact reduction, or pass a grid "
                              "explicitly (Python API) to run it anyway")
 
@@ -348,7 +365,22 @@ def refuse_slow_forward_preset(gen: Generator, resolution: Any) -> None:
 
 
 def refuse_large_forward_preset(cells: int, shape: tuple[int, ...], resolution: Any) -> None:
-    """:func:`refuse_slow_forward_preset` from a cell count, for callers that know the grid before assembling it."""
+    """Refuse a forward (arrival-time) run on a named 3-axis preset above ``FORWARD_PRESET_CELL_LIMIT_3D``.
+
+    Parameters
+    ----------
+    cells : int
+        Cells of the grid (active cells, or all grid cells when checked before assembly).
+    shape : tuple of int
+        Its grid shape.
+    resolution : str or Resolution
+        A preset name is refused above the limit; an explicit grid always runs.
+
+    Raises
+    ------
+    ParameterError
+        Naming ``resolution``, the limit and the grid's size.
+    """
     if isinstance(resolution, str) and sum(n > 1 for n in shape) >= 3 and cells > FORWARD_PRESET_CELL_LIMIT_3D:
         raise ParameterError("resolution", resolution,
                              f"a preset whose 3-axis grid has <= {FORWARD_PRESET_CELL_LIMIT_3D:,} cells for a "
