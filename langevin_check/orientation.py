@@ -42,20 +42,23 @@ def complex_rotation_exact() -> bool:
     The product (e_x + i e_y)(c + i s) is (e_x c - e_y s) + i (e_x s + e_y c), the
     operations of the rotation (``+`` and ``*`` commute exactly); a build whose complex
     loop fuses the products (FMA) or reorders them differs in the last bit on almost
-    every element.  Checked once on random rotations of the shape a block uses.
+    every element.  Checked once on random rotations of the shapes blocks use (33 rows of
+    1 ... WHOLE_BLOCK_ROWS columns: numpy's inner loops may take other code paths for short,
+    odd or SIMD-width rows).
     """
     rng = np.random.default_rng(12345)
-    steps, width = 9, 257
-    c, s = 1.0 - 1e-4 * rng.random((steps, width)), 1e-2 * rng.standard_normal((steps, width))
-    turns = np.empty((steps + 1, width), dtype=complex)
-    turns.real[0], turns.imag[0] = np.cos(rng.uniform(0.0, 6.3, width)), np.sin(rng.uniform(0.0, 6.3, width))
-    turns.real[1:], turns.imag[1:] = c, s
-    headings = np.multiply.accumulate(turns, axis=0)
-    ex, ey = turns.real[0].copy(), turns.imag[0].copy()
-    for k in range(steps):
-        ex, ey = ex * c[k] - ey * s[k], ey * c[k] + ex * s[k]
-        if not (np.array_equal(headings.real[k + 1], ex) and np.array_equal(headings.imag[k + 1], ey)):
-            return False
+    steps = 32
+    for width in (1, 3, 8, 61, WHOLE_BLOCK_ROWS - 1, WHOLE_BLOCK_ROWS):
+        c, s = 1.0 - 1e-4 * rng.random((steps, width)), 1e-2 * rng.standard_normal((steps, width))
+        turns = np.empty((steps + 1, width), dtype=complex)
+        turns.real[0], turns.imag[0] = np.cos(rng.uniform(0.0, 6.3, width)), np.sin(rng.uniform(0.0, 6.3, width))
+        turns.real[1:], turns.imag[1:] = c, s
+        headings = np.multiply.accumulate(turns, axis=0)
+        ex, ey = turns.real[0].copy(), turns.imag[0].copy()
+        for k in range(steps):
+            ex, ey = ex * c[k] - ey * s[k], ey * c[k] + ex * s[k]
+            if not (np.array_equal(headings.real[k + 1], ex) and np.array_equal(headings.imag[k + 1], ey)):
+                return False
     return True
 
 
