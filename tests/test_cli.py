@@ -75,7 +75,7 @@ def test_out_of_range_value(capsys):
 def test_numerical_failure_exit_3(monkeypatch, capsys):
     import fpe.app.commands
 
-    def broken(settings, geometry=None):
+    def broken(settings, **options):
         raise ConvergenceError("GMRES stalled (injected)")
 
     monkeypatch.setattr(fpe.app.commands, "solve_mfpt", broken)
@@ -120,7 +120,8 @@ def test_validate_strict_mismatch_exit_3(tmp_path, monkeypatch, capsys):
     import fpe.app.commands
 
     real = fpe.app.commands.solve_mfpt
-    monkeypatch.setattr(fpe.app.commands, "solve_mfpt", lambda s: dataclasses.replace(real(s), mfpt=3 * real(s).mfpt))
+    monkeypatch.setattr(fpe.app.commands, "solve_mfpt",
+                        lambda s, **options: dataclasses.replace(real(s), mfpt=3 * real(s).mfpt))
     out = tmp_path / "val"
     code, stdout, err = run(["validate", "--closure", "coarse-grained", "--L", "20", "--beta", "10", "--n", "200",
                              "--dt", "0.05", "--resolution", "coarse", "--strict", "--quiet", "--out", out], capsys)

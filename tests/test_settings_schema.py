@@ -126,7 +126,7 @@ def _capture(monkeypatch):
     """Replace the three solvers by a recorder of the settings they receive."""
     seen: list[dict] = []
 
-    def record(settings):
+    def record(settings, **options):
         seen.append({k: v for k, v in settings.items() if v is not None and k not in RUN_KEYS and v != []})
         raise _Captured
 

@@ -243,7 +243,7 @@ def _cmd_mfpt(args: argparse.Namespace) -> int:
     _refuse_channel_coords(settings)
     from fpe.app.commands import solve_mfpt
 
-    result = solve_mfpt(settings, _geometry(settings))
+    result = solve_mfpt(settings, geometry=_geometry(settings))
     summary = result.to_dict()
 
     def write(directory: Path) -> None:

@@ -62,7 +62,7 @@ def _mfpt_call(settings: Mapping[str, Any]) -> tuple[Any, Any, dict[str, Any]]:
     return optical_trap_mfpt, params, options
 
 
-def solve_mfpt(settings: Mapping[str, Any], geometry: Any = None) -> Any:
+def solve_mfpt(settings: Mapping[str, Any], *, geometry: Any = None) -> Any:
     """MFPT of the configured model (a :class:`~fpe.models.solve.ModelMFPT` for both models).
 
     ``geometry`` (a :class:`fpe.engine.geometry.Geometry`, photon nudging on x,y,phi) adds shapes;
