@@ -63,7 +63,6 @@ import math
 from typing import Any
 
 import numpy as np
-from scipy.special import ndtr
 
 __all__ = ["heading_lag_variance", "lag_averaged_motility"]
 
@@ -90,6 +89,8 @@ def heading_lag_variance(d_rot: float, delay: float) -> float:
 
 def _smoothed_ramp(x: Any, s: float) -> Any:
     """E max(x + epsilon, 0) for epsilon ~ N(0, s^2): x Phi(x/s) + s varphi(x/s)."""
+    from scipy.special import ndtr  # lazy: scipy.special takes 0.24 s to import, half of a Monte Carlo worker's start
+
     z = x / s
     # Far from the kinks (periodic images, tiny s) the density term is below the smallest double; 0 is
     # then the correctly rounded value, so underflow is not an error here.
