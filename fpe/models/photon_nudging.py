@@ -29,6 +29,7 @@ cells, so the two describe the same physics.
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, replace
 from typing import Any
@@ -52,7 +53,6 @@ from fpe.models.solve import (
     refined_mfpt,
     refuse_large_forward_preset,
     refuse_large_preset,
-    refuse_slow_forward_preset,
 )
 from fpe.models.validity import nudging_validity_note
 
@@ -88,6 +88,11 @@ class NudgingResolution:
     n_rho: int
     n_angle: int
     n_xy: int
+
+    @property
+    def xyphi_shape(self) -> tuple[int, int, int]:
+        """Grid shape (n_xy, n_xy, n_angle) on (x, y, phi), before inactive cells are removed."""
+        return (self.n_xy, self.n_xy, self.n_angle)
 
     def coarsened(self, factor: int) -> NudgingResolution:
         """Fewer rho (and x, y) cells by ``factor``, same angular resolution."""
@@ -555,7 +560,7 @@ def photon_nudging_mfpt(params: PhotonNudgingParameters, *, coords: str = "rho,c
     check_orientation(params, orientation, geometry)
     res = _resolve(resolution, coords, geometry)
     if coords == "x,y,phi":
-        refuse_large_preset(res.n_xy**2 * res.n_angle, (res.n_xy, res.n_xy, res.n_angle),
+        refuse_large_preset(math.prod(res.xyphi_shape), res.xyphi_shape,
                             resolution if isinstance(resolution, str) else "custom", XYPHI_NUDGING_CELL_LIMIT,
                             counted="grid cells")
     domain = _domain_evidence(params, coords, resolution, scheme, geometry, orientation)
@@ -640,11 +645,11 @@ def photon_nudging_arrival(params: PhotonNudgingParameters, *, coords: str = "rh
     :func:`photon_nudging_mfpt`)."""
     check_orientation(params, orientation, geometry)
     if coords == "x,y,phi":
-        # Refused on the grid's cell count before the (seconds-long) assembly.
-        res = _resolve(resolution, coords, geometry)
-        refuse_large_forward_preset(res.n_xy**2 * res.n_angle, (res.n_xy, res.n_xy, res.n_angle), resolution)
+        # Refused on the grid's cell count before the (seconds-long) assembly; (rho, chi) has two axes
+        # and is never refused.
+        shape = _resolve(resolution, coords, geometry).xyphi_shape
+        refuse_large_forward_preset(math.prod(shape), shape, resolution)
     gen = photon_nudging_generator(params, coords=coords, resolution=resolution, geometry=geometry,
                                    orientation=orientation)
-    refuse_slow_forward_preset(gen, resolution)
     dist = arrival_time_distribution(gen, _start(coords, params), **options)
     return replace(dist, diagnostics={**dist.diagnostics, "validity": nudging_validity_note(params, orientation)})

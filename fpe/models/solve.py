@@ -348,10 +348,6 @@ def refuse_large_preset(cells: int, shape: tuple[int, ...], resolution: str, cel
                              "explicitly (Python API) to run it anyway")
 
 
-def _refuse_slow_preset(gen: Generator, resolution: str, cell_limit: int) -> None:
-    refuse_large_preset(gen.size, gen.grid.shape, resolution, cell_limit)
-
-
 #: Largest 3-axis grid a named preset may propagate forward (arrival-time densities):
 #: the implicit steps need one Krylov solve each (hundreds of steps), measured 154 s
 #: CPU at 9.8e4 cells (trap x,y,phi, --resolution coarse), so every named
@@ -420,7 +416,8 @@ def refined_mfpt(
     # The finest grid is built first so that a preset too large to finish is refused before any solve.
     t_finest = time.perf_counter()
     finest_gen = build(factors[-1])
-    _refuse_slow_preset(finest_gen, resolution, PRESET_CELL_LIMIT_3D if cell_limit is None else cell_limit)
+    refuse_large_preset(finest_gen.size, finest_gen.grid.shape, resolution,
+                        PRESET_CELL_LIMIT_3D if cell_limit is None else cell_limit)
     finest_build = time.perf_counter() - t_finest
     for factor in factors:
         finest = factor == factors[-1]
