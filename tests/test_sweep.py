@@ -213,6 +213,38 @@ def test_interrupted_sweep_resumes_without_loss_or_duplicates(tmp_path, capsys, 
     assert json.loads(out)["computed"] == 0
 
 
+def test_resume_removes_a_killed_writers_temporary_and_keeps_other_files(tmp_path, capsys):
+    """A sweep killed while renaming a point into place leaves ``.<point>.json.<random>.tmp``; the
+    resumed sweep deletes it (the folder's lock guarantees no live writer owns it)."""
+    cfg = write(tmp_path / "mc.toml", MC_CONFIG.replace("x_min = [-50, -100]", ""))
+    out = tmp_path / "o"
+    argv = ["sweep", "--config", cfg, "--out", out, "--scheduler", "serial", "--quiet"]
+    assert run(argv, capsys)[0] == 0
+    points = out / "points"
+    orphan = points / ".000001-0123456789ab.json.k2x9_q.tmp"
+    orphan.write_text("{")
+    notes = points / "notes.tmp"  # not a point temporary: left alone
+    notes.write_text("mine")
+    assert run(argv, capsys)[0] == 0
+    assert not orphan.exists() and notes.read_text() == "mine"
+
+
+@pytest.mark.skipif(sys.platform == "win32", reason="the folder lock is POSIX flock")
+def test_second_sweep_into_a_folder_in_use_is_refused(tmp_path, capsys):
+    import fcntl
+
+    cfg = write(tmp_path / "mc.toml", MC_CONFIG.replace("x_min = [-50, -100]", ""))
+    out = tmp_path / "o"
+    argv = ["sweep", "--config", cfg, "--out", out, "--scheduler", "serial", "--quiet"]
+    assert run(argv, capsys)[0] == 0
+    with open(out / "points" / sweep_grid.LOCK, "a+b") as holder:  # another process's sweep, as the kernel sees it
+        fcntl.flock(holder.fileno(), fcntl.LOCK_EX)
+        code, _, err = run(argv, capsys)
+        fcntl.flock(holder.fileno(), fcntl.LOCK_UN)
+    assert code == 2 and "--out" in err and "another fpe sweep" in err
+    assert run(argv, capsys)[0] == 0  # released: the same sweep resumes
+
+
 def test_out_directory_policy(tmp_path, capsys):
     cfg = write(tmp_path / "mc.toml", MC_CONFIG.replace("x_min = [-50, -100]", ""))
     out = tmp_path / "o"

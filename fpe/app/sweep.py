@@ -33,6 +33,7 @@ worker can pin its BLAS threads before numpy is imported.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import math
@@ -47,6 +48,7 @@ from fpe.app.output import check_output_dir, open_output_dir
 from fpe.app.sweep_grid import (
     BLAS_ENV,
     KINDS,
+    LOCK,
     MANIFEST,
     POINT_DIR,
     RESULT_KEYS,
@@ -314,6 +316,45 @@ def _prepare(directory: Path, fingerprint: str, force: bool) -> bool:
     return False
 
 
+@contextlib.contextmanager
+def _exclusive(directory: Path) -> Iterator[None]:
+    """Hold an exclusive lock on the sweep folder ``directory`` for the duration of the block.
+
+    Two sweeps writing one folder would compute the same points twice and race on the table; the
+    second is refused instead.  The lock is an ``flock`` on ``<out>/points/.lock``, which the kernel
+    releases when its holder dies (SIGKILL included), so a killed sweep never leaves a stale lock.
+    Platforms without :mod:`fcntl` run unlocked.
+    """
+    from fpe.engine.errors import ParameterError
+
+    try:
+        import fcntl
+    except ImportError:  # not POSIX
+        yield
+        return
+    with open(directory / POINT_DIR / LOCK, "a+b") as handle:
+        try:
+            fcntl.flock(handle.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise ParameterError("--out", str(directory), "a sweep folder no other fpe sweep is writing",
+                                 "another fpe sweep holds it: wait for it to finish, or choose another --out") from None
+        try:
+            yield
+        finally:
+            fcntl.flock(handle.fileno(), fcntl.LOCK_UN)
+
+
+def _remove_orphaned_temporaries(directory: Path) -> None:
+    """Delete the temporary point files a killed sweep left behind (``.<point file>.*.tmp``).
+
+    A point file is written to a temporary sibling and renamed into place, so a sweep killed during
+    that write leaves the temporary behind and never a half-written point.  Called only under
+    :func:`_exclusive`, when no other sweep can be writing one.
+    """
+    for path in (directory / POINT_DIR).glob(".*.json.*.tmp"):
+        path.unlink(missing_ok=True)
+
+
 def run_sweep(spec: SweepSpec, *, command_settings: Mapping[str, Any] | None = None,
               on_record: Callable[[dict[str, Any]], None] | None = None) -> dict[str, Any]:
     """Run (or resume) ``spec`` into ``spec.out``; returns a summary (``records`` included).
@@ -322,9 +363,7 @@ def run_sweep(spec: SweepSpec, *, command_settings: Mapping[str, Any] | None = N
     computed on ``spec.scheduler`` and each record is written atomically as it
     arrives; ``sweep.csv`` and ``provenance.json`` are written atomically at the end.
     """
-    from fpe.app.config import provenance_record, write_record
     from fpe.engine.errors import ParameterError
-    from fpe.engine.io import atomic_write_json, atomic_write_text
 
     start = time.perf_counter()
     if not spec.out:
@@ -341,6 +380,18 @@ def run_sweep(spec: SweepSpec, *, command_settings: Mapping[str, Any] | None = N
                       "seed": seed, "root_seed": spec.root_seed})
     fingerprint = _fingerprint(tasks)
     resumed = _prepare(directory, fingerprint, spec.force)
+    with _exclusive(directory):
+        _remove_orphaned_temporaries(directory)
+        return _run_locked(spec, directory, tasks, fingerprint, resumed, command_settings, on_record, start)
+
+
+def _run_locked(spec: SweepSpec, directory: Path, tasks: list[dict[str, Any]], fingerprint: str, resumed: bool,
+                command_settings: Mapping[str, Any] | None, on_record: Callable[[dict[str, Any]], None] | None,
+                start: float) -> dict[str, Any]:
+    """The body of :func:`run_sweep`, run while this process holds the folder's lock."""
+    from fpe.app.config import provenance_record, write_record
+    from fpe.engine.io import atomic_write_json, atomic_write_text
+
     if not resumed:
         atomic_write_json(directory / MANIFEST, {"fingerprint": fingerprint, "n_points": len(tasks),
                                                  "root_seed": spec.root_seed, "axes": spec.axes,
