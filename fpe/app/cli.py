@@ -41,7 +41,8 @@ def _raise_terminated(signum: int, frame: Any) -> None:
 def _interrupted(command: str, exc: BaseException, hint: str = "") -> int:
     """Print the one line of an interrupted command; its exit code (130 Ctrl-C, 143 SIGTERM)."""
     terminated = isinstance(exc, Terminated)
-    print(f"fpe {command}: interrupted by {'SIGTERM' if terminated else 'Ctrl-C (SIGINT)'}{hint}", file=sys.stderr)
+    name = f"fpe {command}" if command else "fpe"
+    print(f"{name}: interrupted by {'SIGTERM' if terminated else 'Ctrl-C (SIGINT)'}{hint}", file=sys.stderr)
     return EXIT_TERMINATED if terminated else EXIT_INTERRUPTED
 
 DESCRIPTION = """\
@@ -563,8 +564,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``fpe`` command; returns the exit code."""
     from fpe.engine.errors import NumericalError, ParameterError
 
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = build_parser().parse_args(argv)
+    except KeyboardInterrupt as exc:  # Ctrl-C while the settings schema loads (its imports): one line too
+        return _interrupted(next((a for a in (sys.argv[1:] if argv is None else argv) if a in COMMANDS), ""), exc)
     # SIGTERM unwinds like Ctrl-C (worker pools are shut down, one line, exit 143); only the main
     # thread may install a handler, and the previous one is restored for in-process callers.
     previous = (signal.signal(signal.SIGTERM, _raise_terminated)

@@ -22,22 +22,43 @@ __all__ = ["ignore_sigint", "terminate_pool", "workers_ignore_sigint"]
 
 @contextmanager
 def workers_ignore_sigint() -> Iterator[None]:
-    """Processes started inside this block ignore SIGINT from their first instruction.
+    """Processes started inside this block never see SIGINT; a Ctrl-C meanwhile reaches the driver after it.
 
-    An ignored signal stays ignored across ``exec`` and Python then installs no
-    ``KeyboardInterrupt`` handler, so a spawned worker still importing when Ctrl-C
-    arrives exits no traceback (an initializer runs only after the imports).  The
-    driver ignores Ctrl-C only while it starts the processes (pool creation and
-    submission); outside the main thread the block does nothing.
+    The block is the driver's worker start-up (pool creation and submission).  On
+    POSIX the driver's main thread blocks SIGINT in it: the signal mask survives
+    ``fork`` and ``exec``, so a spawned worker still importing cannot receive a
+    Ctrl-C and print a traceback (its initializer :func:`ignore_sigint` then ignores
+    SIGINT for good).  The driver itself holds a Ctrl-C back rather than losing it:
+    one aimed at the blocked main thread stays pending until the block ends, one
+    the kernel hands to another thread is recorded at once, and either raises ``KeyboardInterrupt`` (through the
+    handler that was in place) as soon as the block ends.  Where there are no signal
+    masks, SIGINT is ignored during the block instead, which spawned workers inherit
+    through ``exec``.  Outside the main thread the block does nothing.
     """
     if threading.current_thread() is not threading.main_thread():
         yield
         return
-    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if not hasattr(signal, "pthread_sigmask"):
+        previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+        try:
+            yield
+        finally:
+            signal.signal(signal.SIGINT, previous)
+        return
+    held: list[int] = []
+    mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    previous = signal.signal(signal.SIGINT, lambda signum, frame: held.append(signum))
     try:
         yield
     finally:
+        # The mask first, while the recorder is still installed: a SIGINT pending on the main thread
+        # is recorded (no KeyboardInterrupt can escape between the two calls and leave SIGINT blocked).
+        signal.pthread_sigmask(signal.SIG_SETMASK, mask)
         signal.signal(signal.SIGINT, previous)
+    if held and callable(previous):
+        previous(signal.SIGINT, None)
+    elif held and previous == signal.SIG_DFL:
+        raise KeyboardInterrupt
 
 
 def ignore_sigint() -> None:
