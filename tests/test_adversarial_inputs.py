@@ -422,8 +422,15 @@ def _alive(pids: list[int]) -> list[int]:
 
 def _start(argv: list[str], cwd: Path, *, new_group: bool = False) -> subprocess.Popen:
     env = {**os.environ, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
+    # A shell without job control starts background jobs (such as a CI run) with SIGINT ignored, and
+    # the child would inherit that: it gets the default disposition, as under an interactive shell.
     return subprocess.Popen([sys.executable, "-m", "fpe", *argv], cwd=cwd, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, env=env, start_new_session=new_group)
+                            stderr=subprocess.PIPE, text=True, env=env, start_new_session=new_group,
+                            preexec_fn=_default_sigint)
+
+
+def _default_sigint() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
 def _wait_for_workers(proc: subprocess.Popen, count: int, timeout: float = 20.0) -> list[int]:

@@ -14,6 +14,14 @@ from fpe.engine.processes import workers_ignore_sigint
 posix_only = pytest.mark.skipif(not hasattr(signal, "pthread_sigmask"), reason="signal masks are POSIX")
 
 
+@pytest.fixture(autouse=True)
+def _python_sigint_handler():
+    """Python's own Ctrl-C handler, also when pytest was started with SIGINT ignored (a background job)."""
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, previous)
+
+
 @posix_only
 def test_ctrl_c_while_workers_start_is_raised_after_the_block_not_lost():
     """A SIGINT arriving while the driver starts its workers raises KeyboardInterrupt when it is done."""
