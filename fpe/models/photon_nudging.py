@@ -596,9 +596,9 @@ def photon_nudging_mfpt(params: PhotonNudgingParameters, *, coords: str = "rho,c
 def _refinement_factors(coords: str, extrapolate: bool) -> list[int]:
     """Grids solved by :func:`photon_nudging_mfpt`, as coarsening factors, coarsest first.
 
-    On (x, y, phi) the n/2 grid gives the error estimate but no extrapolation: the D_T = 0
-    transport's observed order drifts with n (measured 1.1 over 128/181/256 at D_T = 0.005,
-    where a Richardson step from it overshoots (rho, chi) by +0.9 % against -0.84 % unextrapolated).
+    On (x, y, phi) the n/2 grid gives the error estimate but no extrapolation: the presets'
+    grids are not in the asymptotic range (measured on n = 64 / 128 / 256: the differences grow,
+    2.70 then 4.87, at D_T = 0.005; at D_T = 0 the MFPT is not monotone in n; docs/models.md).
     """
     if not extrapolate:
         return [1]
