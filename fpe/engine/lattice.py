@@ -81,27 +81,28 @@ def _flat_neighbour(shape: tuple[int, ...], index: tuple[IntArray, ...], cells: 
     return out
 
 
-def _bracketing_rates(u: FloatArray, w: FloatArray, offset: Callable[[int], tuple[FloatArray, FloatArray]],
-                      ) -> tuple[IntArray, IntArray, FloatArray, FloatArray]:
+def _bracketing_rates(u: FloatArray, w: FloatArray, index: tuple[IntArray, IntArray],
+                      steps: list[dict[int, FloatArray]]) -> tuple[IntArray, IntArray, FloatArray, FloatArray]:
     """The two offsets bracketing (u, w) per cell and their rates a, b >= 0 with a E1 + b E2 = (u, w).
 
-    ``offset(d)`` gives the displacement (E_x, E_y) of offset d from every cell; the
-    directions are visited one at a time (no (8, cells) arrays are kept).
+    ``index`` holds each cell's indices along axes 0 and 1; ``steps[k][s]`` is the displacement
+    along axis k of the shift s in {-1, 0, 1} from each index of that axis, so the jump of offset
+    (p, q) from a cell is (steps[0][p][i], steps[1][q][j]).  The offsets' directions are evaluated
+    on the (n0, n1) plane and gathered per cell.
     """
     n_dir = len(LATTICE_OFFSETS)
+    i, j = index
     theta = np.arctan2(w, u) % (2 * np.pi)
     count = np.zeros(u.size, dtype=np.int64)
-    for d in range(n_dir):
-        ex, ey = offset(d)
-        count += (np.arctan2(ey, ex) % (2 * np.pi)) <= theta  # the angles increase with the offset order
+    for p, q in LATTICE_OFFSETS:
+        direction = np.arctan2(steps[1][q][None, :], steps[0][p][:, None]) % (2 * np.pi)
+        count += direction[i, j] <= theta  # the angles increase with the offset order
     first = (count - 1) % n_dir
     second = (first + 1) % n_dir
-    e1x, e1y, e2x, e2y = (np.empty(u.size) for _ in range(4))
-    for d in range(n_dir):
-        ex, ey = offset(d)
-        one, two = first == d, second == d
-        e1x[one], e1y[one] = ex[one], ey[one]
-        e2x[two], e2y[two] = ex[two], ey[two]
+    along_0 = np.stack([steps[0][shift] for shift in (-1, 0, 1)])  # row shift + 1
+    along_1 = np.stack([steps[1][shift] for shift in (-1, 0, 1)])
+    e1x, e1y = along_0[LATTICE_OFFSETS[first, 0] + 1, i], along_1[LATTICE_OFFSETS[first, 1] + 1, j]
+    e2x, e2y = along_0[LATTICE_OFFSETS[second, 0] + 1, i], along_1[LATTICE_OFFSETS[second, 1] + 1, j]
     det = e1x * e2y - e1y * e2x
     a = np.maximum((u * e2y - w * e2x) / det, 0.0)
     b = np.maximum((e1x * w - e1y * u) / det, 0.0)
@@ -149,7 +150,11 @@ class _LatticeJumps:
         u = np.broadcast_to(model.drift_component(0, centres, shape), shape).ravel()[active]
         w = np.broadcast_to(model.drift_component(1, centres, shape), shape).ravel()[active]
         self.index = np.unravel_index(active, shape)
-        self.first, self.second, self.a, self.b = _bracketing_rates(u, w, self.offset)
+        # Jump displacements depend on a cell's index along one axis only: tabulated per axis and
+        # shift (n values each) and gathered, rather than evaluated on every cell for every offset.
+        self._steps = [{shift: _extended_centres(axis.centers, np.arange(axis.n) + shift) - axis.centers
+                        for shift in (-1, 0, 1)} for axis in grid.axes[:2]]
+        self.first, self.second, self.a, self.b = _bracketing_rates(u, w, self.index[:2], self._steps)
         self.position = -np.ones(grid.size, dtype=np.int64)
         self.position[active] = np.arange(active.size)
         self.labels = list(region_masks)
@@ -161,9 +166,7 @@ class _LatticeJumps:
     def offset(self, d: int, cells: Any = slice(None)) -> tuple[FloatArray, FloatArray]:
         """Displacement (E_x, E_y) of the jump with offset d from ``cells`` (centres continued beyond the grid)."""
         p, q = LATTICE_OFFSETS[d]
-        ex = _extended_centres(self.grid.axes[0].centers, self.index[0][cells] + p) - self.coords[0][cells]
-        ey = _extended_centres(self.grid.axes[1].centers, self.index[1][cells] + q) - self.coords[1][cells]
-        return ex, ey
+        return self._steps[0][p][self.index[0][cells]], self._steps[1][q][self.index[1][cells]]
 
     def rate(self, d: int) -> FloatArray:
         """Rate of the jump with offset d from every active cell (0 where it does not bracket V)."""
