@@ -26,7 +26,7 @@ def test_linear_memory_without_feedback_matches_the_exact_conditional_mean(rotat
     lam = p.d_rot * (1.0 if rotation == "2d" else 2.0)
     errors = []
     for n_memory in (240, 960):
-        law = memory_velocity_law(p, n_angle=32, n_memory=n_memory)
+        law = memory_velocity_law(p, n_angle=32, n_memory=n_memory, window_correction=False)
         exact = p.v0 * _orientation(law) * (1.0 - 2.0 * p.eta0 / (2.0 * p.eta0 + 2.0 / p.delay + lam))
         errors.append(np.max(np.abs(law.velocity - exact)))
     # Upwinded memory flux: first order in the memory cells (measured 5.5e-3 and 1.4e-3, largest at
@@ -73,15 +73,23 @@ def test_clipped_velocity_is_the_papers_rule():
     assert clipped_velocity(0.5, 0.3, p) == pytest.approx(4.0 * (0.5 - 0.03))
 
 
-def test_mfpt_carries_the_closure_error_estimate():
+def test_mfpt_carries_the_closure_error_estimate(monkeypatch):
+    import fpe.models.solve as solve
+
     p = OpticalTrapParameters(beta=10.0, tau_r=13.0, L=100.0)
     delayed = optical_trap_mfpt(p, closure="delayed", resolution="coarse")
-    lower = optical_trap_mfpt(p, closure="self-consistent", resolution="coarse")
-    assert delayed.closure_error_estimate == pytest.approx(abs(delayed.mfpt - lower.mfpt))
+    # The level below, solved on its own: the one-state memory without the window correction.
+    monkeypatch.setattr(solve, "memory_velocity_law",
+                        lambda params: memory_velocity_law(params, window_correction=False))
+    memory = optical_trap_mfpt(p, closure="delayed", resolution="coarse")
+    monkeypatch.undo()
+    sc = optical_trap_mfpt(p, closure="self-consistent", resolution="coarse")
+    assert delayed.closure_error_estimate == pytest.approx(abs(delayed.mfpt - memory.mfpt), rel=1e-12)
     assert delayed.to_dict()["closure_error_estimate"] == delayed.closure_error_estimate
-    assert np.isnan(lower.closure_error_estimate)
-    # The memory closure is slower than the self-consistent one at delta/tau_R = 1/13 (the delayed MC is too).
-    assert delayed.mfpt > lower.mfpt
+    assert np.isnan(sc.closure_error_estimate)
+    # Each level is slower at delta/tau_R = 1/13, as the delayed MC is: the turning during the window
+    # lowers the mean velocity, and the box window's spread lowers it more than the memory's.
+    assert sc.mfpt < memory.mfpt < delayed.mfpt
 
 
 @pytest.mark.parametrize(("change", "name"), [
@@ -117,6 +125,19 @@ def test_cli_accepts_the_delayed_closure(capsys):
     code = main(["mfpt", "--closure", "delayed", "--L", "50", "--resolution", "coarse", "--json"])
     assert code == 0
     assert '"closure_error_estimate"' in capsys.readouterr().out
+
+
+def test_delayed_closure_at_a_short_rotation_time_against_delayed_monte_carlo():
+    from langevin_check import simulate_first_passage
+
+    # delta/tau_R = 1/6.5, where the one-state memory alone is 6.5 % fast: the window correction brings
+    # the closure to +0.1 % of the delayed MC (docs/validation.md, N = 1e4).  Here N = 4000 (SE 0.7 %),
+    # fixed seed (measured z = -0.1); the tolerance is 3 SE plus the FPE's grid error, not the closure's
+    # error estimate (6.6 %), so a regression of the correction fails it.
+    p = OpticalTrapParameters(beta=5.0, tau_r=6.5, L=200.0, x_min=-100.0)
+    fpe_result = optical_trap_mfpt(p, closure="delayed")
+    mc = simulate_first_passage(p, dynamics="delayed", n=4000, dt=0.02, seed=11, x_min=-100.0, backend="numpy")
+    assert abs(fpe_result.mfpt - mc.mfpt) < 3.0 * mc.sem + fpe_result.grid_error_estimate
 
 
 @pytest.mark.slow

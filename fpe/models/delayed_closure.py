@@ -57,7 +57,7 @@ and its lower level (``self-consistent``, w slaved); it is not a bound.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -72,6 +72,7 @@ from fpe.engine.spectrum import stationary_distribution
 from fpe.models.closures import closure_law
 from fpe.models.dynamics import ParticleSDE
 from fpe.models.parameters import OpticalTrapParameters
+from fpe.models.window_correction import window_shape_correction
 
 __all__ = ["MemoryVelocityLaw", "clipped_velocity", "delayed_closure_sde", "memory_velocity_law"]
 
@@ -116,12 +117,21 @@ class MemoryVelocityLaw:
         Orientation average of the conditional standard deviation of w given the orientation (sigma),
         to compare with that of the delayed model's window displacement.
     memory_grid_error : float
-        |1 - v(n_memory/2)/v(n_memory)|, the relative change of the mean velocity when the memory
-        cells are halved (an estimate of the memory-grid error of the MFPT, relative).
+        |1 - v(n_memory/2)/v(n_memory)|, the relative change of the one-state memory's mean
+        velocity when the memory cells are halved (an estimate of the memory-grid error of the
+        MFPT, relative).
+    memory_velocity : ndarray, shape (k,)
+        The one-state memory's h at ``nodes`` alone (sigma/delta), before the window correction.
+    window_correction : ndarray, shape (k,)
+        The first-order window-shape correction at ``nodes`` (sigma/delta,
+        :func:`fpe.models.window_correction.window_shape_correction`; zeros when it is off):
+        ``velocity = memory_velocity + window_correction``.
+    memory_mean_velocity : float
+        Stationary mean of ``memory_velocity`` (sigma/delta).
     shape : tuple of int
         (angle cells, memory cells) of the stationary solve.
     seconds : float
-        Wall time of the two stationary solves (n_memory and n_memory/2 cells).
+        Wall time of the two stationary solves (n_memory and n_memory/2 cells) and the correction.
     """
 
     params: OpticalTrapParameters
@@ -135,6 +145,14 @@ class MemoryVelocityLaw:
     memory_grid_error: float
     shape: tuple[int, int]
     seconds: float
+    memory_velocity: FloatArray
+    window_correction: FloatArray
+    memory_mean_velocity: float
+
+    def memory_only(self) -> MemoryVelocityLaw:
+        """The same law without the window correction: the one-state memory alone (the level below)."""
+        return replace(self, velocity=self.memory_velocity, mean_velocity=self.memory_mean_velocity,
+                       window_correction=np.zeros_like(self.window_correction))
 
     def x_velocity(self, e_x: ArrayLike) -> FloatArray:
         """h(e_x) by linear interpolation in phi = arccos(e_x) (2d) or in u = e_x (3d) (sigma/delta)."""
@@ -144,7 +162,7 @@ class MemoryVelocityLaw:
 
     def to_dict(self) -> dict[str, object]:
         """JSON-ready summary."""
-        return {"mean_velocity": self.mean_velocity,
+        return {"mean_velocity": self.mean_velocity, "memory_mean_velocity": self.memory_mean_velocity,
                 "self_consistent_mean_velocity": self.self_consistent_mean_velocity,
                 "memory_range": list(self.memory_range), "edge_mass": self.edge_mass,
                 "memory_spread": self.memory_spread, "memory_grid_error": self.memory_grid_error,
@@ -179,8 +197,13 @@ def _check(params: OpticalTrapParameters) -> None:
 
 
 def memory_velocity_law(params: OpticalTrapParameters, *, n_angle: int = DEFAULT_ANGLE_CELLS,
-                        n_memory: int = DEFAULT_MEMORY_CELLS) -> MemoryVelocityLaw:
+                        n_memory: int = DEFAULT_MEMORY_CELLS, window_correction: bool = True) -> MemoryVelocityLaw:
     """Solve the stationary (orientation, w) memory process and return h(e_x) = E[F | e_x].
+
+    With ``window_correction`` (default) the first-order window-shape correction of
+    :mod:`fpe.models.window_correction` is added at the table's nodes: the law is then
+    the one-state memory solved exactly plus what the box window changes at first
+    order in D_R delta.
 
     Parameters
     ----------
@@ -190,6 +213,8 @@ def memory_velocity_law(params: OpticalTrapParameters, *, n_angle: int = DEFAULT
         Angular cells (phi periodic in 2d, even; u in 3d).
     n_memory : int
         Cells on the memory interval [-v0 delta, delta g(1)].
+    window_correction : bool
+        Add the first-order window-shape correction (False: the one-state memory alone).
 
     Raises
     ------
@@ -213,11 +238,17 @@ def memory_velocity_law(params: OpticalTrapParameters, *, n_angle: int = DEFAULT
     else:
         u = -1.0 + (np.arange(n_angle) + 0.5) * 2.0 / n_angle
         sc_mean = float(sc.x_velocity(u).mean())
-    return MemoryVelocityLaw(params=params, nodes=nodes, velocity=table, mean_velocity=mean,
+    # The nodes are the centres of a uniform half (2d) or whole (3d) orientation axis, so the mean of
+    # the correction over them is its stationary mean.
+    correction = (window_shape_correction(params, np.cos(nodes) if params.rotation == "2d" else nodes)
+                  if window_correction else np.zeros_like(table))
+    return MemoryVelocityLaw(params=params, nodes=nodes, velocity=table + correction,
+                             mean_velocity=mean + float(correction.mean()),
                              self_consistent_mean_velocity=sc_mean, memory_range=(w_lo, w_hi), edge_mass=edge,
                              memory_spread=spread,
                              memory_grid_error=abs(1.0 - coarse_mean / mean) if mean != 0 else float("nan"),
-                             shape=(n_angle, n_memory), seconds=time.perf_counter() - start)
+                             shape=(n_angle, n_memory), seconds=time.perf_counter() - start,
+                             memory_velocity=table, window_correction=correction, memory_mean_velocity=mean)
 
 
 def _memory_axis(p: OpticalTrapParameters, w_lo: float, w_hi: float, n: int) -> Axis:

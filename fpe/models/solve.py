@@ -110,8 +110,8 @@ class ModelMFPT(ResultBase):
         |T(n) - T(n/2)|/3 from one extra solve with half the angular cells on the
         finest grid (second-order angular error), or NaN where not measured.
     closure_error_estimate : float
-        Closure ``"delayed"``: |T_delayed - T_self-consistent| on the same grids, the spread
-        between the memory closure and the level below it (memory slaved).  Photon nudging with
+        Closure ``"delayed"``: |T_delayed - T_memory| on the same grids, the size of the last
+        level of its hierarchy (the window-shape correction added to the one-state memory).  Photon nudging with
         ``orientation="estimated"``: |T_estimated - T_true|, the spread between the lag-averaged
         closure and the model without heading lag.  NaN otherwise.
     domain_error_estimate : float
@@ -242,19 +242,23 @@ def optical_trap_mfpt(
         formula = float("nan")
     # The memory closure's velocity law is one stationary solve, shared by all x-grids.
     law = memory_velocity_law(params) if closure == "delayed" else None
-    result = refined_mfpt(
-        lambda factor: optical_trap_generator(params, closure=closure, coords=coords,
-                                              resolution=res.coarsened(factor), velocity_law=law),
-        _start_spec(params, coords, phi0), factors=[4, 2, 1] if extrapolate else [1], moments=moments,
-        method=method, paper_formula=formula, closure=closure, coords=coords,
-        resolution=resolution if isinstance(resolution, str) else "custom", started=start)
+
+    def solved(velocity_law: Any, moments_: int) -> ModelMFPT:
+        return refined_mfpt(
+            lambda factor: optical_trap_generator(params, closure=closure, coords=coords,
+                                                  resolution=res.coarsened(factor), velocity_law=velocity_law),
+            _start_spec(params, coords, phi0), factors=[4, 2, 1] if extrapolate else [1], moments=moments_,
+            method=method, paper_formula=formula, closure=closure, coords=coords,
+            resolution=resolution if isinstance(resolution, str) else "custom", started=start)
+
+    result = solved(law, moments)
     if law is None:
         return replace(result, validity=validity_note(params, closure))
-    lower = optical_trap_mfpt(params, closure="self-consistent", coords=coords, resolution=resolution,
-                              extrapolate=extrapolate, phi0=phi0, moments=1, method=method)
+    # The level below (the one-state memory without the window correction) on the same grids.
+    lower = solved(law.memory_only(), 1)
     # The memory-grid error (relative change of the mean velocity at half the memory cells) adds to the grid error.
     if lower.status != 0:
-        result = replace(result, status=1, message=f"{result.message}; the self-consistent solve behind the "
+        result = replace(result, status=1, message=f"{result.message}; the one-state memory solve behind the "
                          f"closure error estimate failed: {lower.message}".removeprefix("converged; "))
     return replace(result, closure_error_estimate=abs(result.mfpt - lower.mfpt),
                    grid_error_estimate=result.grid_error_estimate + abs(result.mfpt) * law.memory_grid_error,
