@@ -22,10 +22,11 @@ that measured law is the best any orientation-only closure can do (the projectio
 mean position from the start, x(t) - v t for t >> delta, is the start-up offset.
 
 Columns: delayed MC mean arrival time +- SE at dt, dt/2 and 2 dt, and extrapolated to
-dt -> 0 from dt and 2 dt; relative error of the self-consistent and of the delayed closure
-(against the MC at dt, and for the delayed closure against the extrapolation); the delayed
-closure's error estimate (relative); wall time of the delayed-closure call (seconds,
-includes its memory solves, three x-grids and the self-consistent solves of its error
+dt -> 0 from dt and 2 dt; relative error of the self-consistent closure, of the one-state
+memory alone and of the delayed closure (memory plus window correction), against the MC at
+dt, and for the delayed closure against the extrapolation; the delayed closure's error
+estimate (relative); wall time of the delayed-closure call (seconds, includes its memory
+solves, the window correction, three x-grids and the memory-only solves of its error
 estimate).
 """
 
@@ -89,6 +90,19 @@ def run_mc(out: Path, n: int, dt: float) -> dict:
     return done
 
 
+def _memory_only_mfpt(params) -> float:
+    """The level below the delayed closure (one memory state, no window correction), by the same solver path."""
+    import fpe.models.solve as solve
+    from fpe.models.delayed_closure import memory_velocity_law
+
+    original = solve.memory_velocity_law
+    solve.memory_velocity_law = lambda p: memory_velocity_law(p, window_correction=False)
+    try:
+        return solve.optical_trap_mfpt(params, closure="delayed").mfpt
+    finally:
+        solve.memory_velocity_law = original
+
+
 def run_fpe(out: Path) -> dict:
     """Self-consistent and delayed closures at every grid point, with the whole-call time."""
     from fpe.models.solve import optical_trap_mfpt
@@ -102,9 +116,10 @@ def run_fpe(out: Path) -> dict:
                 continue
             p = _params(beta, tau_r)
             sc = optical_trap_mfpt(p, closure="self-consistent")
+            memory = _memory_only_mfpt(p)
             start = time.perf_counter()
             de = optical_trap_mfpt(p, closure="delayed")
-            done[key] = {"self-consistent": sc.mfpt, "delayed": de.mfpt,
+            done[key] = {"self-consistent": sc.mfpt, "memory": memory, "delayed": de.mfpt,
                          "closure_error_estimate": de.closure_error_estimate,
                          "grid_error_estimate": de.grid_error_estimate, "seconds": time.perf_counter() - start}
             print(f"FPE beta={beta:g} tau_R={tau_r:g}: sc {sc.mfpt:.2f}, delayed {de.mfpt:.2f} "
@@ -121,8 +136,8 @@ def table(mc: dict, fpe: dict, dt: float) -> str:
     scheme has weak order 1), with its standard error.
     """
     lines = [f"| δ/τ_R | βσ | delayed MC, dt = {dt:g} | dt/2 | 2 dt | extrapolated dt → 0 | self-consistent | "
-             "delayed | delayed vs extrapolated | error estimate | s |",
-             "|---|---|---|---|---|---|---|---|---|---|---|"]
+             "one memory state | delayed | delayed vs extrapolated | error estimate | s |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
 
     def run(beta: float, tau_r: float, step: float) -> dict | None:
         return mc.get(f"{beta:g},{tau_r:g},{step:g}")
@@ -137,7 +152,7 @@ def table(mc: dict, fpe: dict, dt: float) -> str:
                 continue
             half, coarse = run(beta, tau_r, dt / 2), run(beta, tau_r, 2 * dt)
             t = m["mfpt"]
-            rel = {c: 100.0 * (f[c] / t - 1.0) for c in ("self-consistent", "delayed")}
+            rel = {c: 100.0 * (f[c] / t - 1.0) for c in ("self-consistent", "memory", "delayed")}
             extrapolated, versus = "", ""
             pair = (half, m) if half else ((m, coarse) if coarse else None)
             if pair:
@@ -147,7 +162,8 @@ def table(mc: dict, fpe: dict, dt: float) -> str:
                 versus = f"{100.0 * (f['delayed'] / t0 - 1.0):+.1f} ± {100.0 * se0 / t0:.1f} %"
             est = 100.0 * f["closure_error_estimate"] / f["delayed"]
             lines.append(f"| 1/{tau_r:g} | {beta:g} | {cell(m)} | {cell(half)} | {cell(coarse)} | "
-                         f"{extrapolated} | {rel['self-consistent']:+.1f} % | {rel['delayed']:+.1f} % | {versus} | "
+                         f"{extrapolated} | {rel['self-consistent']:+.1f} % | {rel['memory']:+.1f} % | "
+                         f"{rel['delayed']:+.1f} % | {versus} | "
                          f"±{est:.1f} % | {f['seconds']:.1f} |")
     return "\n".join(lines)
 

@@ -157,8 +157,9 @@ _MODEL_CHOICE = Setting(
 # Solver, Monte Carlo, sweep and output keys (the physical keys come from the parameter dataclasses).
 _OPTION_SETTINGS: tuple[Setting, ...] = (
     Setting("closure", str, "Markov closure of the delayed model: self-consistent (eq. sc), linear (eq. fl), "
-            "coarse-grained, or delayed (one memory state for the window displacement, D_T = 0, with a closure "
-            "error estimate); in validate: restrict the table to this closure (unset: every closure)",
+            "coarse-grained, or delayed (one memory state for the window displacement plus the first-order "
+            "window-shape correction, D_T = 0, with a closure error estimate); in validate: restrict the table "
+            "to this closure (unset: every closure)",
             allowed="self-consistent, linear, coarse-grained, delayed", default="self-consistent",
             commands=FPE, models=("optical-trap",),
             choices=("self-consistent", "linear", "coarse-grained", "delayed")),

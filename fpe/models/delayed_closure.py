@@ -1,5 +1,8 @@
 r"""The ``delayed`` closure: one memory state for the window displacement, projected on the orientation.
 
+The memory's exponential kernel is then corrected to the paper's box window at first order in
+D_R (:mod:`fpe.models.window_correction`, ``window_correction=True``, the default).
+
 The delayed equation ``bl`` / ``bio1`` with the paper's clipping rule and D_T = 0 is
 
 .. math::  \dot x = F(e_x, \Delta),\qquad F(e, \Delta) = \max(0, 1 + \beta\Delta)\,(v_0 e - \eta_0\Delta),
@@ -46,12 +49,14 @@ memory grid covers this interval plus a 5 % margin, with a quarter of its cells
 in the band just above the clipping kink w = -1/beta where backward-pointing
 particles sit.
 
-What it neglects (measured on the validation page): the window is a box, not
-an exponential (the one-state memory underestimates the spread of Delta at
+What the memory alone neglects (measured on the validation page): the window is a box,
+not an exponential (the one-state memory underestimates the spread of Delta at
 fixed orientation, most at large beta where the delayed velocity rings with
-period delta), and the velocity fluctuations around h(e) at fixed orientation.
-The error estimate offered by the solvers is the spread between this closure
-and its lower level (``self-consistent``, w slaved); it is not a bound.
+period delta).  The window correction adds the box's effect at first order in D_R;
+what remains neglected is its higher orders and the velocity fluctuations around
+h(e) at fixed orientation beyond their effect on the mean (the projection on the
+orientation).  The error estimate offered by the solvers is the size of the
+correction, |T - T_memory|; it is not a bound.
 """
 
 from __future__ import annotations

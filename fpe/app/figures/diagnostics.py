@@ -156,7 +156,8 @@ def make_validity_map(ctx: Context) -> FigureResult:
             f"{c} " + ", ".join(f"{100 * v:+.0f}" for v in data["rel_error"][c][i65]) + " %" for c in MAP_CLOSURES) \
             + f" for βσ = {', '.join(x_labels)}."
     caption = (f"Validity map: relative error τ_FPE/τ_MC - 1 (numbers in %) of the mean arrival time of each Markov "
-               f"closure (self-consistent; delayed, one memory state for the window displacement; linear = paper "
+               f"closure (self-consistent; delayed, one memory state for the window displacement plus the "
+               f"window-shape correction; linear = paper "
                f"eq. fl; coarse-grained = paper eq. flf/arrive) against "
                f"delayed Monte Carlo of eq. bl, over the feedback number βδv0 and the delay ratio δ/τ_R "
                f"(δ = 1, v0 = 1, η0 = 0.1, D_T = 0, L = {s['L']:g}σ; MC and FPE share the reflecting wall at "
