@@ -15,6 +15,9 @@ independent seed (dt convergence), and a run with ``--dt 0.02`` into the same fo
 ``<out>/checkpoints`` so an interrupted run resumes; ``--stage mc`` runs only the
 Monte Carlo, ``--stage fpe`` only the (fast) Fokker--Planck columns and the table.
 
+Independent ensembles (``--seed``, ``--dt``, one folder each, ``--stage mc``) are pooled by
+``--stage fpe --pool FOLDER ...`` into one table (inverse-variance mean, chi2 of the runs).
+
 ``--stage diagnose`` measures where the closures' error comes from, at DIAGNOSE_POINTS: a
 stationary delayed ensemble (no target, burn-in 30 delta) gives the mean velocity and the
 conditional mean velocity E[xdot | phi] (64 bins); the (x, phi) Fokker--Planck problem with
@@ -72,13 +75,13 @@ def load_mc(out: Path) -> dict:
     return merged
 
 
-def run_mc(out: Path, n: int, dt: float) -> dict:
+def run_mc(out: Path, n: int, dt: float, seed: int = SEED) -> dict:
     """Delayed MC at every grid point (dt) and at the DT_CHECK points (dt/2)."""
     path = out / f"mc_dt{dt:g}.json"
     done = load_mc(out)  # results of earlier runs at any step size count as done
     # Shortest arrival times (largest delta/tau_R) first: the informative rows finish early.
-    jobs = [(b, t, dt, SEED) for t in sorted(TAU_RS) for b in BETAS]
-    jobs[10:10] = [(b, t, dt / 2, SEED + 1) for b, t in DT_CHECK]
+    jobs = [(b, t, dt, seed) for t in sorted(TAU_RS) for b in BETAS]
+    jobs[10:10] = [(b, t, dt / 2, seed + 1) for b, t in DT_CHECK]
     for beta, tau_r, dt, seed in jobs:
         key = f"{beta:g},{tau_r:g},{dt:g}"
         if key in done and done[key]["n"] == n:
@@ -165,6 +168,39 @@ def table(mc: dict, fpe: dict, dt: float) -> str:
                          f"{extrapolated} | {rel['self-consistent']:+.1f} % | {rel['memory']:+.1f} % | "
                          f"{rel['delayed']:+.1f} % | {versus} | "
                          f"±{est:.1f} % | {f['seconds']:.1f} |")
+    return "\n".join(lines)
+
+
+def pooled_table(folders: list[Path], fpe: dict) -> str:
+    """Markdown table of the closures against the inverse-variance pool of every folder's reference column.
+
+    Each folder holds one ``--stage mc`` run (its own ``--seed`` and ``--dt``); the pool's standard
+    error is (sum 1/SE^2)^-1/2, and chi2 (folders - 1 degrees of freedom) says whether the runs agree.
+    """
+    runs = []
+    for folder in folders:
+        mc = load_mc(folder)
+        steps = {float(k.split(",")[2]) for k in mc}
+        runs.append((folder, mc, max(steps, key=lambda h: sum(k.endswith(f",{h:g}") for k in mc))))
+    header = " | ".join(f"MC dt = {h:g} ({folder.name})" for folder, _, h in runs)
+    lines = [f"| δ/τ_R | βσ | {header} | pooled | self-consistent | one memory state | delayed | z | χ² | "
+             "error estimate |", "|---|---|" + "---|" * (len(runs) + 8)]
+    for tau_r in TAU_RS:
+        for beta in BETAS:
+            f = fpe.get(f"{beta:g},{tau_r:g}")
+            values = [mc.get(f"{beta:g},{tau_r:g},{h:g}") for _, mc, h in runs]
+            if f is None or any(v is None for v in values):
+                continue
+            weights = [1.0 / v["sem"] ** 2 for v in values]
+            mean = sum(w * v["mfpt"] for w, v in zip(weights, values, strict=True)) / sum(weights)
+            se = sum(weights) ** -0.5
+            chi2 = sum(((v["mfpt"] - mean) / v["sem"]) ** 2 for v in values)
+            rel = {c: 100.0 * (f[c] / mean - 1.0) for c in ("self-consistent", "memory", "delayed")}
+            cells = " | ".join(f"{v['mfpt']:.1f} ± {v['sem']:.1f}" for v in values)
+            lines.append(f"| 1/{tau_r:g} | {beta:g} | {cells} | {mean:.1f} ± {se:.1f} | "
+                         f"{rel['self-consistent']:+.1f} % | {rel['memory']:+.1f} % | **{rel['delayed']:+.1f} %** | "
+                         f"{(f['delayed'] - mean) / se:+.1f} | {chi2:.1f} | "
+                         f"±{100.0 * f['closure_error_estimate'] / f['delayed']:.1f} % |")
     return "\n".join(lines)
 
 
@@ -288,11 +324,14 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--stage", choices=("all", "mc", "fpe", "diagnose"), default="all")
     ap.add_argument("--n", type=int, default=N, help="MC particles per point")
     ap.add_argument("--dt", type=float, default=DT, help="MC time step (delta) of the reference column")
+    ap.add_argument("--seed", type=int, default=SEED, help="MC seed of the reference column (dt/2: seed + 1)")
+    ap.add_argument("--pool", nargs="+", type=Path, default=None,
+                    help="with --stage fpe: also tabulate the closures against the pool of these folders' MC")
     args = ap.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     if args.stage in ("all", "mc"):
-        run_mc(out, args.n, args.dt)
+        run_mc(out, args.n, args.dt, args.seed)
     mc = load_mc(out)
     if args.stage == "diagnose":
         print(diagnose(out, mc, args.dt))
@@ -303,6 +342,10 @@ def main(argv: list[str] | None = None) -> None:
         (out / "delayed_closure_map.md").write_text(text + "\n")
         (out / "delayed_closure_map.json").write_text(json.dumps({"mc": mc, "fpe": fpe}, indent=1))
         print(text)
+        if args.pool:
+            pooled = pooled_table(args.pool, fpe)
+            (out / "delayed_closure_pooled.md").write_text(pooled + "\n")
+            print(pooled)
 
 
 if __name__ == "__main__":
