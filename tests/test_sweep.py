@@ -237,11 +237,20 @@ def test_second_sweep_into_a_folder_in_use_is_refused(tmp_path, capsys):
     out = tmp_path / "o"
     argv = ["sweep", "--config", cfg, "--out", out, "--scheduler", "serial", "--quiet"]
     assert run(argv, capsys)[0] == 0
-    with open(out / "points" / sweep_grid.LOCK, "a+b") as holder:  # another process's sweep, as the kernel sees it
-        fcntl.flock(holder.fileno(), fcntl.LOCK_EX)
+    before = sorted(p.name for p in (out / "points").iterdir())
+    holder = os.open(out, os.O_RDONLY)  # another process's sweep, as the kernel sees it
+    try:
+        fcntl.flock(holder, fcntl.LOCK_EX)
         code, _, err = run(argv, capsys)
-        fcntl.flock(holder.fileno(), fcntl.LOCK_UN)
-    assert code == 2 and "--out" in err and "another fpe sweep" in err
+        assert code == 2 and "--out" in err and "another fpe sweep" in err
+        # --force is refused too, before it clears anything of the running sweep's.
+        other = write(tmp_path / "other.toml", MC_CONFIG.replace("x_min = [-50, -100]", "x_min = -70"))
+        code, _, err = run(["sweep", "--config", other, "--out", out, "--scheduler", "serial", "--quiet", "--force"],
+                           capsys)
+        assert code == 2 and "another fpe sweep" in err
+        assert sorted(p.name for p in (out / "points").iterdir()) == before
+    finally:
+        os.close(holder)
     assert run(argv, capsys)[0] == 0  # released: the same sweep resumes
 
 

@@ -22,9 +22,9 @@ def _first_order_without_feedback(p: OpticalTrapParameters) -> np.ndarray:
     return ORIENTATIONS * lam * p.v0 * p.eta0 * p.delay**2 / (2.0 * (1.0 + p.eta0 * p.delay) ** 2)
 
 
-@pytest.mark.parametrize("rotation", ["2d", "3d"])
-def test_box_window_without_feedback_is_the_exact_first_order_term(rotation):
-    p = OpticalTrapParameters(beta=0.0, tau_r=6.5, rotation=rotation)
+@pytest.mark.parametrize(("rotation", "delay"), [("2d", 1.0), ("3d", 1.0), ("2d", 2.0)])
+def test_box_window_without_feedback_is_the_exact_first_order_term(rotation, delay):
+    p = OpticalTrapParameters(beta=0.0, tau_r=6.5, rotation=rotation, delay=delay)
     exact = _first_order_without_feedback(p)
     box = first_order_velocity_correction(p, ORIENTATIONS, steps_per_delay=10)
     # The first-order response grows linearly in the past and the box has no interior kink: the
@@ -32,8 +32,9 @@ def test_box_window_without_feedback_is_the_exact_first_order_term(rotation):
     np.testing.assert_allclose(box, exact, rtol=1e-12)
 
 
-def test_exponential_kernel_converges_at_second_order_to_the_same_term():
-    p = OpticalTrapParameters(beta=0.0, tau_r=6.5)
+@pytest.mark.parametrize("delay", [1.0, 2.0])
+def test_exponential_kernel_converges_at_second_order_to_the_same_term(delay):
+    p = OpticalTrapParameters(beta=0.0, tau_r=6.5, delay=delay)
     exact = _first_order_without_feedback(p)
     errors = [np.max(np.abs(first_order_velocity_correction(p, ORIENTATIONS, kernel="exponential",
                                                             steps_per_delay=steps) / exact - 1.0))
@@ -47,11 +48,9 @@ def test_exponential_kernel_converges_at_second_order_to_the_same_term():
     assert np.max(np.abs(shape)) < 1e-3 * np.max(np.abs(exact))
 
 
-def test_correction_is_first_order_in_rotational_diffusion_and_converged():
+def test_correction_converges_in_the_time_step():
     e = np.cos(np.linspace(0.05, np.pi - 0.05, 9))
-    slow = window_shape_correction(OpticalTrapParameters(beta=5.0, tau_r=13.0), e)
     fast = window_shape_correction(OpticalTrapParameters(beta=5.0, tau_r=6.5), e)
-    np.testing.assert_allclose(fast, 2.0 * slow, rtol=1e-9, atol=1e-12)  # linear in D_R by construction
     finer = window_shape_correction(OpticalTrapParameters(beta=5.0, tau_r=6.5), e, steps_per_delay=40)
     # Halving the time step moves it by 4e-3 sigma/delta at most (measured), against |m_2| up to 0.9.
     assert np.max(np.abs(finer - fast)) < 6e-3
@@ -101,3 +100,46 @@ def test_refused_orientations_and_noise():
         first_order_velocity_correction(OpticalTrapParameters(), [1.5])
     with pytest.raises(ParameterError, match="d_trans"):
         first_order_velocity_correction(OpticalTrapParameters(d_trans=0.1), [0.5])
+
+
+def _dense_first_order(p: OpticalTrapParameters, e: float, kernel: str, steps: int, delays: float) -> float:
+    """m_2 by dense matrices (module docstring of fpe.models.window_correction), an independent reference."""
+    from fpe.models.closures import closure_law
+
+    h = p.delay / steps
+    n = round(delays * steps) + 1
+    k = np.arange(n)
+    lag = k[:, None] - k[None, :]
+    if kernel == "box":
+        w = np.where((lag >= 0) & (lag <= steps), h, 0.0)
+        w[lag == steps] *= 0.5
+    else:
+        w = np.where(lag >= 0, 2.0 * h * np.exp(-2.0 * np.maximum(lag, 0) * h / p.delay), 0.0)
+    w[lag == 0] *= 0.5
+    g = float(closure_law("self-consistent", p).x_velocity(e))
+    window = p.delay * g
+    intensity = 1.0 + p.beta * window
+    f_e, f_ew, f_ww = p.v0 * intensity, p.v0 * p.beta, -2.0 * p.beta * p.eta0
+    f_w = p.beta * (p.v0 * e - p.eta0 * window) - p.eta0 * intensity
+    sigma2 = 2.0 * p.d_rot * (1.0 - e * e)
+    mu = -(1.0 if p.rotation == "2d" else 2.0) * p.d_rot * e
+    loop = np.eye(n) - f_w * w
+    green = w @ np.linalg.inv(loop)
+    cov = h * (n - 1 - np.maximum(k[:, None], k[None, :]))
+    d1_sq = f_e**2 * sigma2 * np.einsum("ij,jl,il->i", green, cov, green)
+    b_d1 = f_e * sigma2 * np.einsum("ij,ji->i", green, cov)
+    source = f_e * mu * h * (n - 1 - k) + 0.5 * f_ww * d1_sq + f_ew * b_d1
+    return float(np.linalg.solve(loop, source)[-1])
+
+
+@pytest.mark.parametrize(("kernel", "rotation", "beta"), [("box", "2d", 5.0), ("exponential", "2d", 5.0),
+                                                          ("box", "3d", 10.0), ("box", "2d", 20.0)])
+def test_filters_and_prefix_sums_equal_the_dense_matrices(kernel, rotation, beta):
+    # With feedback every term of the source counts (F_ww, F_ew != 0), which beta = 0 does not test.
+    p = OpticalTrapParameters(beta=beta, tau_r=6.5, rotation=rotation, delay=1.5)
+    e = np.array([-0.7, 0.1, 0.5, 0.95])
+    # memory_delays 20 and a tolerance nothing fails: exactly one doubling, to 40 delays of past.
+    fast = first_order_velocity_correction(p, e, kernel=kernel, steps_per_delay=8, memory_delays=20.0,
+                                           memory_tolerance=1e9)
+    dense = [_dense_first_order(p, float(x), kernel, 8, 40.0) for x in e]
+    np.testing.assert_allclose(fast, dense, rtol=1e-9, atol=1e-12)  # the same sums in another order

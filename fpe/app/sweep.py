@@ -48,7 +48,6 @@ from fpe.app.output import check_output_dir, open_output_dir
 from fpe.app.sweep_grid import (
     BLAS_ENV,
     KINDS,
-    LOCK,
     MANIFEST,
     POINT_DIR,
     RESULT_KEYS,
@@ -321,9 +320,10 @@ def _exclusive(directory: Path) -> Iterator[None]:
     """Hold an exclusive lock on the sweep folder ``directory`` for the duration of the block.
 
     Two sweeps writing one folder would compute the same points twice and race on the table; the
-    second is refused instead.  The lock is an ``flock`` on ``<out>/points/.lock``, which the kernel
-    releases when its holder dies (SIGKILL included), so a killed sweep never leaves a stale lock.
-    Platforms without :mod:`fcntl` run unlocked.
+    second is refused instead, ``--force`` or not (it is taken before the folder is examined or
+    cleared).  The lock is an ``flock`` on the folder itself: no lock file to leave behind or to be
+    removed by ``--force``, and the kernel releases it when its holder dies (SIGKILL included), so a
+    killed sweep never leaves a stale lock.  Platforms without :mod:`fcntl` run unlocked.
     """
     from fpe.engine.errors import ParameterError
 
@@ -332,16 +332,16 @@ def _exclusive(directory: Path) -> Iterator[None]:
     except ImportError:  # not POSIX
         yield
         return
-    with open(directory / POINT_DIR / LOCK, "a+b") as handle:
+    descriptor = os.open(directory, os.O_RDONLY)
+    try:
         try:
-            fcntl.flock(handle.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+            fcntl.flock(descriptor, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
             raise ParameterError("--out", str(directory), "a sweep folder no other fpe sweep is writing",
                                  "another fpe sweep holds it: wait for it to finish, or choose another --out") from None
-        try:
-            yield
-        finally:
-            fcntl.flock(handle.fileno(), fcntl.LOCK_UN)
+        yield
+    finally:
+        os.close(descriptor)  # releases the lock
 
 
 def _remove_orphaned_temporaries(directory: Path) -> None:
@@ -379,8 +379,9 @@ def run_sweep(spec: SweepSpec, *, command_settings: Mapping[str, Any] | None = N
         tasks.append({"index": index, "point_id": point_id({**settings, "seed": seed}), "settings": settings,
                       "seed": seed, "root_seed": spec.root_seed})
     fingerprint = _fingerprint(tasks)
-    resumed = _prepare(directory, fingerprint, spec.force)
+    directory.mkdir(parents=True, exist_ok=True)
     with _exclusive(directory):
+        resumed = _prepare(directory, fingerprint, spec.force)
         _remove_orphaned_temporaries(directory)
         return _run_locked(spec, directory, tasks, fingerprint, resumed, command_settings, on_record, start)
 

@@ -40,8 +40,6 @@ RESULT_KEYS = {
            "clipped_fraction", "mfpt_method", "config_hash"),
 }
 POINT_DIR = "points"
-#: Lock file inside :data:`POINT_DIR` held by the one sweep writing the folder.
-LOCK = ".lock"
 MANIFEST = "sweep.json"
 TABLE = "sweep.csv"
 

@@ -29,11 +29,15 @@ def workers_ignore_sigint() -> Iterator[None]:
     ``fork`` and ``exec``, so a spawned worker still importing cannot receive a
     Ctrl-C and print a traceback (its initializer :func:`ignore_sigint` then ignores
     SIGINT for good).  The driver itself holds a Ctrl-C back rather than losing it:
-    one aimed at the blocked main thread stays pending until the block ends, one
-    the kernel hands to another thread is recorded at once, and either raises ``KeyboardInterrupt`` (through the
-    handler that was in place) as soon as the block ends.  Where there are no signal
-    masks, SIGINT is ignored during the block instead, which spawned workers inherit
-    through ``exec``.  Outside the main thread the block does nothing.
+    one aimed at the blocked main thread stays pending until the block ends, one the
+    kernel hands to another thread is recorded at once, and either is raised through
+    the handler that was in place (KeyboardInterrupt if that was the default) as soon
+    as the block ends normally.  If the block raises, that exception wins and a held
+    Ctrl-C is dropped.  Threads started inside the block (a pool's manager thread)
+    keep SIGINT blocked, which is harmless: the kernel delivers it to another thread.
+    Where there are no signal masks, SIGINT is ignored during the block instead,
+    which spawned workers inherit through ``exec``.  Outside the main thread the
+    block does nothing.
     """
     if threading.current_thread() is not threading.main_thread():
         yield
@@ -46,15 +50,19 @@ def workers_ignore_sigint() -> Iterator[None]:
             signal.signal(signal.SIGINT, previous)
         return
     held: list[int] = []
-    mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    # The recorder first: signal.signal and pthread_sigmask run pending Python handlers, and once
+    # the recorder is in place none of them can raise, so SIGINT is never left blocked.  (A Ctrl-C
+    # pending before the first call raises here, with nothing changed yet.)
     previous = signal.signal(signal.SIGINT, lambda signum, frame: held.append(signum))
+    mask = None
     try:
+        mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
         yield
     finally:
-        # The mask first, while the recorder is still installed: a SIGINT pending on the main thread
-        # is recorded (no KeyboardInterrupt can escape between the two calls and leave SIGINT blocked).
-        signal.pthread_sigmask(signal.SIG_SETMASK, mask)
-        signal.signal(signal.SIGINT, previous)
+        if mask is not None:
+            signal.pthread_sigmask(signal.SIG_SETMASK, mask)  # a SIGINT pending on this thread is recorded
+        # None: the handler was not installed from Python; the default is the nearest one Python can set.
+        signal.signal(signal.SIGINT, previous if previous is not None else signal.SIG_DFL)
     if held and callable(previous):
         previous(signal.SIGINT, None)
     elif held and previous == signal.SIG_DFL:

@@ -208,7 +208,7 @@ def memory_velocity_law(params: OpticalTrapParameters, *, n_angle: int = DEFAULT
     With ``window_correction`` (default) the first-order window-shape correction of
     :mod:`fpe.models.window_correction` is added at the table's nodes: the law is then
     the one-state memory solved exactly plus what the box window changes at first
-    order in D_R delta.
+    order in D_R.
 
     Parameters
     ----------

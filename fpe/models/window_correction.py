@@ -31,18 +31,20 @@ steps per delay (trapezoid weights); deviations before that start are dropped.
 The expansion parameter is D_R tau_mem, not D_R delta: with the box window the loop
 rings with period ~delta and, at large beta delta v0 (the feedback gain f_w = dF/dDelta
 of forward orientations is about -8 at beta = 10, -18 at beta = 20), is weakly damped:
-at beta = 20 the correction needs 320 delays of past to converge, and it is largest
-(|m_2| up to 2.5 sigma/delta, tau_R = 6.5) at the orientations where the damping is weakest.
+at beta = 20 the correction needs 320 delays of past to converge, and the shape correction
+m_2(box) - m_2(exponential) is largest (up to 2.5 sigma/delta at tau_R = 6.5) at the
+orientations where the damping is weakest.
 
 :func:`window_shape_correction` returns m_2(box) - m_2(exponential): the first-order
 effect of the window's *shape*.  Added to the exactly solved one-state memory it gives
-a velocity law that is first-order exact in D_R delta for the box window, while the
+a velocity law that is exact to first order in D_R for the box window, while the
 parts of the expansion common to both kernels (the slow linear loop of sideways
 orientations, where the expansion itself is poor) cancel.
 
 Convergence (tau_R = 6.5, 2d, mean over 32 orientations): 20 -> 40 steps per delay change
-the mean window-shape correction by 6e-5 (beta = 2.5) to 6e-4 sigma/delta (beta = 10), i.e.
-<= 0.03 % of the mean velocity.
+the mean window-shape correction by 6e-5 (beta = 2.5) to 6e-4 sigma/delta (beta = 10; 4e-4 at
+beta = 20, where single orientations move by up to 0.015 sigma/delta), i.e. <= 0.03 % of the
+mean velocity.
 """
 
 from __future__ import annotations
@@ -75,15 +77,16 @@ def _kernel_series(kernel: str, h: float, delay: float) -> tuple[FloatArray, Flo
 
     W is the lower-triangular Toeplitz matrix of the trapezoid rule, (W v)_k ~ int K(s) v(t_k - s) ds
     with step h; a lower-triangular Toeplitz matrix is a power series in z truncated at n terms.
-    Box: h (1/2 + z + ... + z^(m-1) + z^m / 2), m = delta / h.  Exponential:
-    c (1/2 + q z + q^2 z^2 + ...) = (c / 2)(1 + q z) / (1 - q z), c = 2 h / delta, q = e^(-2 h / delta).
+    Box: h (1/2 + z + ... + z^(m-1) + z^m / 2), m = delta / h.  Exponential, h K(j h) with
+    K(s) = 2 e^(-2 s / delta) (weight delta): c (1/2 + q z + q^2 z^2 + ...) = (c / 2)(1 + q z) / (1 - q z),
+    c = 2 h, q = e^(-2 h / delta).
     """
     if kernel == "box":
         m = round(delay / h)
         weights = np.full(m + 1, h)
         weights[[0, m]] *= 0.5
         return weights, np.ones(1)
-    c, q = 2.0 * h / delay, float(np.exp(-2.0 * h / delay))
+    c, q = 2.0 * h, float(np.exp(-2.0 * h / delay))
     return 0.5 * c * np.array([1.0, q]), np.array([1.0, -q])
 
 
@@ -196,16 +199,17 @@ def first_order_velocity_correction(params: OpticalTrapParameters, e_x: ArrayLik
 
     delays, current = float(memory_delays), on(memory_delays)
     while True:
-        longer = on(2.0 * delays)
+        longer_delays = min(2.0 * delays, MAX_MEMORY_DELAYS)
+        longer = on(longer_delays)
         change = float(np.max(np.abs(longer - current), initial=0.0))
         if change <= memory_tolerance:
             return longer.reshape(e.shape)
-        if 2.0 * delays >= MAX_MEMORY_DELAYS:
+        if longer_delays >= MAX_MEMORY_DELAYS:
             raise ConvergenceError(
                 f"the window correction did not converge in the length of the past: m_2 still changes by "
-                f"{change:.2e} sigma/delta (tolerance {memory_tolerance:.1e}) at {2 * delays:g} delays; the "
+                f"{change:.2e} sigma/delta (tolerance {memory_tolerance:.1e}) at {longer_delays:g} delays; the "
                 "linearised delay loop is too weakly damped at these parameters")
-        delays, current = 2.0 * delays, longer
+        delays, current = longer_delays, longer
 
 
 def window_shape_correction(params: OpticalTrapParameters, e_x: ArrayLike, **options: float) -> FloatArray:
