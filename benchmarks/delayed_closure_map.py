@@ -184,7 +184,7 @@ def pooled_table(folders: list[Path], fpe: dict) -> str:
         runs.append((folder, mc, max(steps, key=lambda h: sum(k.endswith(f",{h:g}") for k in mc))))
     header = " | ".join(f"MC dt = {h:g} ({folder.name})" for folder, _, h in runs)
     lines = [f"| δ/τ_R | βσ | {header} | pooled | self-consistent | one memory state | delayed | z | χ² | "
-             "error estimate |", "|---|---|" + "---|" * (len(runs) + 8)]
+             "error estimate |", "|---|---|" + "---|" * (len(runs) + 7)]
     for tau_r in TAU_RS:
         for beta in BETAS:
             f = fpe.get(f"{beta:g},{tau_r:g}")
