@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 import signal
 import threading
 
@@ -28,7 +27,9 @@ def test_ctrl_c_while_workers_start_is_raised_after_the_block_not_lost():
     reached_end_of_block = False
     with pytest.raises(KeyboardInterrupt):
         with workers_ignore_sigint():
-            os.kill(os.getpid(), signal.SIGINT)
+            # Aimed at the main thread: os.kill could be handed to any other thread of the test process
+            # (tqdm's monitor, say), whose handler may run only after the block.
+            signal.pthread_kill(threading.main_thread().ident, signal.SIGINT)
             reached_end_of_block = True  # held back: the start-up is not interrupted half-way
     assert reached_end_of_block
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler

@@ -30,14 +30,15 @@ def workers_ignore_sigint() -> Iterator[None]:
     Ctrl-C and print a traceback (its initializer :func:`ignore_sigint` then ignores
     SIGINT for good).  The driver itself holds a Ctrl-C back rather than losing it:
     one aimed at the blocked main thread stays pending until the block ends, one the
-    kernel hands to another thread is recorded at once, and either is raised through
-    the handler that was in place (KeyboardInterrupt if that was the default) as soon
-    as the block ends normally.  If the block raises, that exception wins and a held
-    Ctrl-C is dropped.  Threads started inside the block (a pool's manager thread)
-    keep SIGINT blocked, which is harmless: the kernel delivers it to another thread.
-    Where there are no signal masks, SIGINT is ignored during the block instead,
-    which spawned workers inherit through ``exec``.  Outside the main thread the
-    block does nothing.
+    kernel hands to another thread is recorded as soon as that thread has run the C
+    handler, and either is raised through the handler that was in place
+    (KeyboardInterrupt if that was the default) as soon as the block ends normally.
+    (If the other thread runs it only after the block, the restored handler gets it.)
+    If the block raises, that exception wins and a held Ctrl-C is dropped.  Threads
+    started inside the block (a pool's manager thread) keep SIGINT blocked, which is
+    harmless: the kernel delivers it to another thread.  Where there are no signal
+    masks, SIGINT is ignored during the block instead, which spawned workers inherit
+    through ``exec``.  Outside the main thread the block does nothing.
     """
     if threading.current_thread() is not threading.main_thread():
         yield
