@@ -359,11 +359,6 @@ def refuse_large_preset(cells: int, shape: tuple[int, ...], resolution: str, cel
 FORWARD_PRESET_CELL_LIMIT_3D = 50_000
 
 
-def refuse_slow_forward_preset(gen: Generator, resolution: Any) -> None:
-    """ParameterError if a named preset's 3-axis grid is too large for a forward run of about a minute."""
-    refuse_large_forward_preset(gen.size, gen.grid.shape, resolution)
-
-
 def refuse_large_forward_preset(cells: int, shape: tuple[int, ...], resolution: Any) -> None:
     """Refuse a forward (arrival-time) run on a named 3-axis preset above ``FORWARD_PRESET_CELL_LIMIT_3D``.
 
@@ -491,7 +486,7 @@ def optical_trap_arrival(
     gen = optical_trap_generator(params, closure=closure, coords=coords, resolution=trap_resolution(resolution, coords),
                                  velocity_law=law)
     if forward != "split":
-        refuse_slow_forward_preset(gen, resolution)
+        refuse_large_forward_preset(gen.size, gen.grid.shape, resolution)
     if forward == "split":
 
         dist = split_arrival_time_distribution(gen, _start_spec(params, coords, phi0), **options)
