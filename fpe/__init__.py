@@ -21,6 +21,7 @@ _PUBLIC = {
     "Grid": "fpe.engine.grid",
     "uniform_axis": "fpe.engine.grid",
     "stretched_axis": "fpe.engine.grid",
+    "nodal_axis": "fpe.engine.grid",
     "Reflecting": "fpe.engine.boundary",
     "Absorbing": "fpe.engine.boundary",
     "Periodic": "fpe.engine.boundary",

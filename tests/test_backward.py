@@ -226,3 +226,4 @@ def test_no_complement_when_probability_leaks_outside_the_sinks():
     it = fpe.mean_first_passage_time(gen, {"x": 0.1}, moments=1, method="gmres", rtol=1e-11)
     assert it.diagnostics["splitting_complement"] is None
     assert it.status == 1 and "sum to" in it.message  # the leak is reported, not hidden in the last sink
+

@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 import fpe
-from fpe.engine.grid import Axis, Grid, stretched_axis, uniform_axis
+from fpe.engine.errors import GridError
+from fpe.engine.grid import Axis, Grid, nodal_axis, stretched_axis, uniform_axis
 
 
 def test_uniform_axis_geometry():
@@ -146,3 +147,44 @@ def test_stretched_axis_ratio_within_an_ulp_of_one():
     # sqrt(1 + 2^-52) rounds to 1, so the tanh map's k would be 0 (0/0)
     axis = stretched_axis("x", 0.0, 1.0, 5, ratio=float(np.nextafter(1.0, 2.0)))
     np.testing.assert_allclose(axis.widths, 0.2, rtol=1e-12)  # uniform to round-off
+
+
+def test_nodal_axis_centres_its_cells_on_the_nodes():
+    """Edges halfway between neighbouring nodes (across the period too); the centres are the nodes."""
+    nodes = np.array([0.0, 0.3, 0.5, 1.4, 4.0])
+    axis = nodal_axis("phi", nodes, period=2 * np.pi)
+    np.testing.assert_array_equal(axis.centers, nodes)
+    np.testing.assert_allclose(axis.edges[1:], 0.5 * (nodes + np.append(nodes[1:], 2 * np.pi)))
+    assert axis.periodic and axis.length == pytest.approx(2 * np.pi)
+    assert axis.widths.sum() == pytest.approx(2 * np.pi)
+    assert axis.describe()["nodes"] == list(nodes)
+    assert uniform_axis("x", 0, 1, 4).describe()["nodes"] == "midpoints"
+
+
+def test_nodal_diffusion_moves_the_nodes_with_the_exact_first_two_moments():
+    """Two-point rates D / (w_i gap): zero mean and 2 D variance per unit time on any node spacing."""
+    nodes = np.array([0.0, 0.3, 0.5, 1.4, 4.0])
+    grid = Grid((nodal_axis("phi", nodes, period=2 * np.pi),))
+    model = fpe.DriftDiffusionModel(("phi",), lambda phi: (0 * phi,), lambda phi: {(0, 0): 0.7 + 0 * phi})
+    q = fpe.assemble_generator(grid, model).matrix.toarray()
+    period = 2 * np.pi
+    for j in range(nodes.size):
+        jump = (nodes - nodes[j] + period / 2) % period - period / 2  # signed distance to each node
+        rates = np.where(np.arange(nodes.size) == j, 0.0, q[:, j])
+        assert rates @ jump == pytest.approx(0.0, abs=1e-12)
+        assert rates @ jump**2 == pytest.approx(2 * 0.7)
+
+
+@pytest.mark.parametrize("nodes, match", [
+    ([0.0, 1.0], "at least 3"), ([0.0, 2.0, 1.0], "strictly increasing"), ([0.0, 1.0, 7.0], "one period"),
+])
+def test_nodal_axis_refuses_bad_nodes(nodes, match):
+    with pytest.raises(GridError, match=match):
+        nodal_axis("phi", nodes, period=2 * np.pi)
+
+
+def test_axis_nodes_must_lie_inside_their_cells():
+    with pytest.raises(GridError, match="inside each cell"):
+        Axis("q", [0.0, 1.0, 2.0], nodes=[0.5, 2.5])
+    with pytest.raises(GridError, match="inside each cell"):
+        Axis("q", [0.0, 1.0, 2.0], nodes=[0.5])

@@ -36,6 +36,7 @@ def _trap(d_trans: float = 0.0):
 CASES = {
     "nudging-faces-DT0": lambda: _nudging(),
     "nudging-lattice-DT0": lambda: _nudging(transport="lattice"),
+    "nudging-rays-DT0": lambda: _nudging(n_angle=16, transport="rays"),
     "nudging-faces-DT0.005": lambda: _nudging(d_trans=0.005),
     "trap-DT0": lambda: _trap(),
     "trap-DT0.01": lambda: _trap(d_trans=0.01),
@@ -246,11 +247,12 @@ def test_preconditioner_memory_against_the_matrix():
     Retained at D_T = 0 (5 entries a row, 64 bytes a cell): the angle-major cell
     layout and permutation (~20 bytes), the float32 sweep triangle and diagonal
     (~28), five float32 line bands (20), the sweep order (4) and the float32 modes
-    (8): 1.29 of the matrix, measured, and no reordered copy of the matrix; the
-    solver that held an angle-major copy retained 2.24.  The set-up's transients
-    (relabelled entry rows and columns, masks, one prolongation block at a time)
-    peaked at 3.55 of the matrix, against 4.37 with the copy.  tracemalloc counts
-    numpy's allocations exactly, so the bounds sit halfway between the two.
+    (16 for cos/sin of phi and 2 phi): 1.41 of the matrix, measured (1.29 with the
+    first modes only), and no reordered copy of the matrix; the solver that held
+    an angle-major copy retained 2.24.  The set-up's transients (relabelled entry
+    rows and columns, masks, one prolongation block at a time) peaked at 3.62 of
+    the matrix, against 4.37 with the copy.  tracemalloc counts numpy's
+    allocations exactly, so the bounds sit between the two.
     """
     gen = _nudging(n=48, n_angle=16)
     a = gen.matrix
@@ -278,8 +280,9 @@ def test_any_caller_cell_order(backend, transpose):
     perm = np.random.default_rng(3).permutation(gen.size)
     matrix = gen.matrix[perm][:, perm].tocsr()
     shuffled = KineticLayout(angle=layout.angle[perm], space=layout.space[perm], aggregate=layout.aggregate[perm],
-                             phase=layout.phase[perm], n_angle=layout.n_angle, n_aggregates=layout.n_aggregates,
-                             aggregation=layout.aggregation, angle_axis=layout.angle_axis)
+                             phase=layout.phase[perm], n_angle=layout.n_angle, angular_modes=layout.angular_modes,
+                             n_aggregates=layout.n_aggregates, aggregation=layout.aggregation,
+                             angle_axis=layout.angle_axis)
     solver = KineticSolver(matrix, shuffled, rtol=1e-11, backend=backend)
     assert solver._block is None
     b = -np.ones(gen.size)
@@ -309,3 +312,42 @@ def test_angular_lines_that_are_not_tridiagonal(backend, transpose):
     x = solver.solve(b, transpose=transpose)
     exact = DirectSolver(matrix).solve(b, transpose=transpose)
     assert np.max(np.abs(x - exact)) <= 1e-8 * np.max(np.abs(exact))  # as above
+
+
+@pytest.mark.parametrize("modes", [1, 2, 3])
+def test_coarse_angular_orders_all_solve_to_the_direct_answer(modes):
+    """The coarse space's Fourier order K changes the iterations, not the answer."""
+    gen = _nudging(d_trans=0.005)
+    exact = DirectSolver(gen.matrix).solve(-np.ones(gen.size), transpose=True)
+    solver = KineticSolver(gen.matrix, kinetic_layout(gen, angular_modes=modes), rtol=1e-11)
+    x = solver.solve(-np.ones(gen.size), transpose=True)
+    assert solver.layout.angular_modes == modes
+    # rtol 1e-11 on the residual, condition < 1e3 relative to the solution scale (as above).
+    assert np.max(np.abs(x - exact)) <= 1e-8 * np.max(np.abs(exact))
+
+
+def test_coarse_angular_order_above_half_the_angles_is_refused():
+    gen = _nudging()  # 12 angle cells
+    with pytest.raises(ParameterError, match="angular_modes"):
+        kinetic_layout(gen, angular_modes=7)
+    with pytest.raises(ParameterError, match="angular_modes"):
+        kinetic_layout(gen, angular_modes=0)
+
+
+@pytest.mark.parametrize("transpose", [False, True])
+def test_threaded_sweeps_and_lines_give_the_serial_answer_bit_for_bit(transpose):
+    """The angle slices and the lines are independent: any thread count gives the same iterates."""
+    gen = _nudging(n=40, n_angle=16, d_trans=0.005)
+    b = np.random.default_rng(5).standard_normal(gen.size)
+    results = {}
+    for threads in (1, 2, 3):
+        solver = KineticSolver(gen.matrix, kinetic_layout(gen), threads=threads)
+        results[threads] = (solver.solve(b, transpose=transpose), solver.iterations)
+        if solver.kernels is not None and threads > 1:
+            pre = solver._preconditioners[transpose]
+            assert len(pre.sweep_chunks) > 1 and len(pre.line_chunks) > 1
+    for threads in (2, 3):
+        assert np.array_equal(results[threads][0], results[1][0])
+        assert results[threads][1] == results[1][1]
+    with pytest.raises(ParameterError, match="threads"):
+        KineticSolver(gen.matrix, kinetic_layout(gen), threads=0)

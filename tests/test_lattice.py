@@ -183,3 +183,120 @@ def test_photon_nudging_refuses_lattice_on_rho_chi():
     with pytest.raises(ParameterError, match="plane_transport"):  # D_T > 0: the lattice is for D = 0
         photon_nudging_generator(PhotonNudgingParameters(d_trans=0.01), coords="x,y,phi",
                                  resolution="coarse", plane_transport="lattice")
+
+
+@pytest.mark.parametrize("reach, count", [(1, 8), (2, 16), (3, 32), (4, 48), (5, 80)])
+def test_lattice_offsets_are_the_primitive_vectors_by_angle(reach, count):
+    """All (p, q) with max(|p|, |q|) <= R and gcd 1, counter-clockwise from +x; reach 1 is LATTICE_OFFSETS."""
+    import math
+
+    from fpe.engine.lattice import LATTICE_OFFSETS, lattice_direction_axis, lattice_offsets
+
+    offsets = lattice_offsets(reach)
+    assert offsets.shape == (count, 2)
+    assert all(math.gcd(int(p), int(q)) == 1 and max(abs(p), abs(q)) <= reach for p, q in offsets)
+    angles = np.arctan2(offsets[:, 1], offsets[:, 0]) % (2 * np.pi)
+    assert angles[0] == 0.0 and np.all(np.diff(angles) > 0)
+    axis = lattice_direction_axis("phi", reach)
+    np.testing.assert_array_equal(axis.centers, angles)
+    assert axis.periodic and axis.length == pytest.approx(2 * np.pi)
+    if reach == 1:
+        np.testing.assert_array_equal(offsets, LATTICE_OFFSETS)
+
+
+@pytest.mark.parametrize("reach", [0, 6, 2.5, True, "3"])
+def test_lattice_reach_outside_one_to_five_is_refused(reach):
+    with pytest.raises(ParameterError, match="lattice_reach"):
+        fpe.assemble_generator(_grid(), _plane_model(), _square(), plane_transport="lattice", lattice_reach=reach)
+
+
+def _ray_grid(reach, n=24):
+    from fpe.engine.lattice import lattice_direction_axis
+
+    return Grid((uniform_axis("x", -3, 3, n), uniform_axis("y", -3, 3, n), lattice_direction_axis("phi", reach)))
+
+
+def _varying_speed_model(d_rot=0.05):
+    """Speed 0.3 ... 1.1 varying with position and heading, always along e(phi)."""
+    def drift(x, y, phi):
+        speed = 0.7 + 0.4 * np.sin(1.3 * x + 0.4 * y + phi)
+        return speed * np.cos(phi), speed * np.sin(phi), 0 * phi
+
+    return fpe.DriftDiffusionModel(("x", "y", "phi"), drift, lambda x, y, phi: {(2, 2): d_rot + 0 * phi})
+
+
+@pytest.mark.parametrize("reach", [2, 3, 4, 5])
+def test_rays_are_one_exact_jump_per_cell_and_a_conservative_m_matrix(reach):
+    """Headings on the reach-R directions: each cell jumps along its own velocity only, drift exact.
+
+    Off-diagonal entries per column: one plane jump (or a sink) and the two angular neighbours.
+    """
+    gen = fpe.assemble_generator(_ray_grid(reach), _varying_speed_model(), _square(),
+                                 absorbing_regions={"disk": _disk}, plane_transport="lattice", lattice_reach=reach)
+    assert gen.scheme == f"sg+lattice{reach}"
+    assert gen.is_m_matrix
+    assert gen.column_sum_residual() < COLUMN_TOL
+    q = gen.matrix.tocsc()
+    assert np.diff(q.indptr).max() <= 4
+    x, y, phi = (np.broadcast_to(c, gen.grid.shape).ravel()[gen.active] for c in gen.grid.center_coordinates())
+    speed = 0.7 + 0.4 * np.sin(1.3 * x + 0.4 * y + phi)
+    # cells whose longest jump stays inside the square and away from the disk
+    h = 6 / 24
+    far = (np.abs(x) < 3 - (reach + 1) * h) & (np.abs(y) < 3 - (reach + 1) * h)
+    far &= np.hypot(x - 0.3, y) > 0.7 + (reach + 1) * 1.5 * h
+    q_t = gen.matrix.T.tocsr()
+    np.testing.assert_allclose((q_t @ x)[far], (speed * np.cos(phi))[far], atol=1e-12)
+    np.testing.assert_allclose((q_t @ y)[far], (speed * np.sin(phi))[far], atol=1e-12)
+
+
+@pytest.mark.parametrize("heading", [0, 3, 5, 13, 22])
+def test_ray_hitting_time_of_a_half_plane_is_exact(heading):
+    """One frozen heading on a reach-3 direction, into n.x > c: T = (c - n.x)/(n.V) with the cut jump."""
+    from fpe.engine.lattice import lattice_offsets
+
+    p, q = lattice_offsets(3)[heading]
+    v = 0.6 * np.array([p, q]) / np.hypot(p, q)
+    normal = np.array([np.cos(0.4), np.sin(0.4)])
+    if normal @ v <= 0.1:
+        normal = v / np.linalg.norm(v)
+    c = 1.1
+
+    def drift(x, y, phi):
+        return v[0] + 0 * x * y, v[1] + 0 * x * y, 0 * phi
+
+    model = fpe.DriftDiffusionModel(("x", "y", "phi"), drift, lambda x, y, phi: {(2, 2): 0 * phi})
+    grid = Grid((uniform_axis("x", -6, 6, 48), uniform_axis("y", -6, 6, 48), uniform_axis("phi", 0.0, 1.0, 1)))
+
+    def beyond(x, y, phi):
+        return normal[0] * x + normal[1] * y > c + 0 * phi
+
+    gen = fpe.assemble_generator(grid, model, _square(), absorbing_regions={"line": beyond},
+                                 plane_transport="lattice", lattice_reach=3)
+    assert np.diff(gen.matrix.tocsc().indptr).max() <= 2  # one jump and the diagonal: v is on an offset
+    t = fpe.mean_first_passage_time(gen, {"x": 0.0, "y": 0.0}, moments=1).field.ravel()[gen.active]
+    x, y = (np.broadcast_to(g, grid.shape).ravel()[gen.active] for g in grid.center_coordinates()[:2])
+    exact = (c - normal[0] * x - normal[1] * y) / (normal @ v)
+    # a straight path from these cells meets the line before any face of the square
+    near = (np.abs(x) < 1.5) & (np.abs(y) < 1.5) & (exact * 0.6 < 2.5)
+    assert near.sum() > 20
+    np.testing.assert_allclose(t[near], exact[near], rtol=1e-9, atol=1e-9)
+
+
+def test_long_jumps_refuse_walls_and_the_reach_needs_the_lattice():
+    """Reach > 1 has no sliding rule: reflecting plane faces and inactive cells are refused; faces take no reach."""
+    with pytest.raises(ParameterError, match="lattice_reach"):
+        fpe.assemble_generator(_ray_grid(3), _varying_speed_model(), {"x": fpe.Absorbing("edge")},
+                               plane_transport="lattice", lattice_reach=3)  # y reflects
+
+    def wall(x, y, phi):
+        return (x > 1.0) & (np.abs(y) < 0.5) & (phi == phi)
+
+    with pytest.raises(ParameterError, match="lattice_reach"):
+        fpe.assemble_generator(_ray_grid(3), _varying_speed_model(), _square(), inactive=wall,
+                               plane_transport="lattice", lattice_reach=3)
+    with pytest.raises(ParameterError, match="lattice_reach"):
+        fpe.assemble_generator(_ray_grid(3), _varying_speed_model(), _square(), lattice_reach=3)
+    # reach 1 still slides at the same wall
+    gen = fpe.assemble_generator(_ray_grid(1), _varying_speed_model(), _square(), inactive=wall,
+                                 plane_transport="lattice")
+    assert gen.column_sum_residual() < COLUMN_TOL

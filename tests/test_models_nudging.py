@@ -247,16 +247,45 @@ def test_angular_error_estimate_predicts_the_error_of_the_angular_step():
     assert np.isnan(photon_nudging_mfpt(_absorbing(), resolution=coarse, extrapolate=False).angular_error_estimate)
 
 
-def test_x_y_phi_auto_transport_is_the_lattice_at_d_t_zero_and_faces_with_noise():
-    """The auto rule follows the measured errors (docs/models.md): lattice at D_T = 0, faces otherwise."""
+def test_x_y_phi_auto_transport_follows_the_measured_errors():
+    """The auto rule (docs/models.md): rays at D_T = 0 in an absorbing circle, lattice with walls, faces with noise."""
     small = NudgingResolution(16, 8, 24)
-    for d_trans, expected in ((0.0, "lattice"), (0.005, "faces")):
-        params = _absorbing(d_trans=d_trans)
-        auto = photon_nudging_generator(params, coords="x,y,phi", resolution=small)
-        explicit = photon_nudging_generator(params, coords="x,y,phi", resolution=small, plane_transport=expected)
-        assert (auto.matrix != explicit.matrix).nnz == 0
+    cases = ((_absorbing(), small, "rays"), (_absorbing(d_trans=0.005), small, "faces"),
+             (_absorbing(), NudgingResolution(16, 12, 24), "lattice"),  # 12 headings are no lattice directions
+             (PhotonNudgingParameters(alpha0_deg=30, L=5, outer_radius=8), small, "lattice"))  # reflecting circle
+    for params, res, expected in cases:
+        auto = photon_nudging_generator(params, coords="x,y,phi", resolution=res)
+        explicit = photon_nudging_generator(params, coords="x,y,phi", resolution=res, plane_transport=expected)
+        assert (auto.matrix != explicit.matrix).nnz == 0, expected
+        assert np.array_equal(auto.grid.axes[2].centers, explicit.grid.axes[2].centers)
     # the (rho, chi) reduction keeps its face fluxes whatever D_T
     assert photon_nudging_generator(_absorbing(), resolution=NudgingResolution(32, 16, 16)).size == 32 * 16
+
+
+def test_rays_put_every_heading_on_one_lattice_direction():
+    """plane_transport='rays': 32 headings on the reach-3 directions, each cell one jump (no bracketing pair)."""
+    from fpe.engine.lattice import lattice_offsets
+
+    gen = photon_nudging_generator(_absorbing(), coords="x,y,phi", resolution=NudgingResolution(16, 32, 32),
+                                   plane_transport="rays")
+    assert gen.scheme.endswith("+lattice3")
+    offsets = lattice_offsets(3)
+    np.testing.assert_allclose(gen.grid.axes[2].centers, np.arctan2(offsets[:, 1], offsets[:, 0]) % (2 * np.pi))
+    # each column: one plane jump (or a sink) plus two angular neighbours and the diagonal
+    counts = np.diff(gen.matrix.tocsc().indptr)
+    assert counts.max() <= 4
+
+
+@pytest.mark.parametrize("change, match", [
+    (dict(res=NudgingResolution(16, 24, 32)), "n_angle"),
+    (dict(params=_absorbing(d_trans=0.005)), "D_T = 0"),
+    (dict(params=PhotonNudgingParameters(alpha0_deg=30, L=5, outer_radius=8)), "absorbing outer circle"),
+])
+def test_rays_refuse_what_their_long_jumps_cannot_carry(change, match):
+    """Rays need 8/16/32/48/80 headings, D_T = 0 and no walls (a reflecting circle is a staircase wall)."""
+    params, res = change.get("params", _absorbing()), change.get("res", NudgingResolution(16, 32, 32))
+    with pytest.raises(ParameterError, match=match):
+        photon_nudging_generator(params, coords="x,y,phi", resolution=res, plane_transport="rays")
 
 
 def _no_assembly(monkeypatch):
@@ -270,13 +299,25 @@ def _no_assembly(monkeypatch):
 
 def test_x_y_phi_fine_preset_is_refused_before_assembly(monkeypatch):
     """A named (x, y, phi) preset above the cell limit is refused at once (no minutes-long assembly)."""
-    from fpe.models.photon_nudging import XYPHI_NUDGING_CELL_LIMIT, XYPHI_NUDGING_RESOLUTIONS
+    from fpe.models.photon_nudging import XYPHI_NUDGING_CELL_LIMIT, XYPHI_NUDGING_RESOLUTIONS, XYPHI_RAY_RESOLUTIONS
 
-    fine, default = XYPHI_NUDGING_RESOLUTIONS["fine"], XYPHI_NUDGING_RESOLUTIONS["default"]
-    assert fine.n_xy**2 * fine.n_angle > XYPHI_NUDGING_CELL_LIMIT >= default.n_xy**2 * default.n_angle
+    for table in (XYPHI_NUDGING_RESOLUTIONS, XYPHI_RAY_RESOLUTIONS):
+        fine, default = table["fine"], table["default"]
+        assert fine.n_xy**2 * fine.n_angle > XYPHI_NUDGING_CELL_LIMIT >= default.n_xy**2 * default.n_angle
     _no_assembly(monkeypatch)
-    with pytest.raises(ParameterError, match="resolution"):
-        photon_nudging_mfpt(_absorbing(), coords="x,y,phi", resolution="fine")
+    for params in (_absorbing(), _absorbing(d_trans=0.005)):  # rays, faces
+        with pytest.raises(ParameterError, match="resolution"):
+            photon_nudging_mfpt(params, coords="x,y,phi", resolution="fine")
+
+
+def test_x_y_phi_presets_follow_the_plane_transport():
+    """Rays (D_T = 0, absorbing circle) get their own, larger presets; faces and the lattice the others."""
+    from fpe.models.photon_nudging import XYPHI_NUDGING_RESOLUTIONS, XYPHI_RAY_RESOLUTIONS
+
+    rays = photon_nudging_generator(_absorbing(), coords="x,y,phi", resolution="coarse")
+    assert rays.scheme.endswith("+lattice3") and rays.grid.shape[0] == XYPHI_RAY_RESOLUTIONS["coarse"].n_xy
+    lattice = photon_nudging_generator(_absorbing(), coords="x,y,phi", resolution="coarse", plane_transport="lattice")
+    assert lattice.grid.shape[0] == XYPHI_NUDGING_RESOLUTIONS["coarse"].n_xy < rays.grid.shape[0]
 
 
 def test_x_y_phi_mfpt_reports_the_half_grid_difference_as_its_error():
@@ -288,12 +329,14 @@ def test_x_y_phi_mfpt_reports_the_half_grid_difference_as_its_error():
     assert r.grid_error_estimate > 0.0
 
 
-def test_x_y_phi_presets_with_obstacles_are_three_quarters_of_the_plane_cells():
+def test_x_y_phi_presets_with_obstacles_have_fewer_plane_cells():
     """Obstacles make each cell dearer (sliding lattice + D_T faces), so their presets are smaller."""
     from fpe.engine.geometry import Disk, Geometry
     from fpe.models.photon_nudging import XYPHI_NUDGING_RESOLUTIONS, XYPHI_OBSTACLE_RESOLUTIONS
 
-    assert XYPHI_OBSTACLE_RESOLUTIONS["default"].n_xy == 192 == 3 * XYPHI_NUDGING_RESOLUTIONS["default"].n_xy // 4
+    assert all(XYPHI_OBSTACLE_RESOLUTIONS[name].n_xy <= XYPHI_NUDGING_RESOLUTIONS[name].n_xy
+               for name in XYPHI_NUDGING_RESOLUTIONS)
+    assert XYPHI_OBSTACLE_RESOLUTIONS["default"].n_xy == 192
     params = PhotonNudgingParameters(alpha0_deg=45, L=10, d_trans=0.005, outer_radius=25, outer_boundary="absorbing")
     gen = photon_nudging_generator(params, coords="x,y,phi", resolution="coarse", geometry=Geometry((Disk(5, 0, 2),)))
     assert gen.grid.shape == (96, 96, 32)

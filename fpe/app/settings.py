@@ -174,11 +174,12 @@ _OPTION_SETTINGS: tuple[Setting, ...] = (
     Setting("extrapolate", bool, "three-grid Richardson extrapolation in dx (--no-extrapolate: finest grid only)",
             allowed="true, false", default=True, commands=("mfpt", "sweep"), models=("optical-trap", "photon-nudging"),
             group="solver", flag="--no-extrapolate"),
-    Setting("plane_transport", str, "photon nudging on x,y,phi: (x, y) transport by face fluxes or by lattice "
-            "jumps with little crosswind diffusion (D_T = 0 only); auto: lattice with obstacles or D_T = 0, faces "
-            "otherwise",
-            allowed="auto, faces, lattice", default="auto", commands=("mfpt", "sweep"),
-            choices=("auto", "faces", "lattice"), models=("optical-trap", "photon-nudging"), group="solver"),
+    Setting("plane_transport", str, "photon nudging on x,y,phi: (x, y) transport by face fluxes, by lattice "
+            "jumps with little crosswind diffusion (D_T = 0 only), or by rays (headings on the 32 lattice "
+            "directions, none; D_T = 0, absorbing outer circle, no obstacles); auto: rays where they apply, "
+            "lattice with obstacles or D_T = 0, faces otherwise",
+            allowed="auto, faces, lattice, rays", default="auto", commands=("mfpt", "sweep"),
+            choices=("auto", "faces", "lattice", "rays"), models=("optical-trap", "photon-nudging"), group="solver"),
     Setting("survival_tol", float, "stop the forward propagation when S(t) < this", allowed="(0, 1)",
             default=1e-6, commands=("arrival", "sweep"), models=("optical-trap", "photon-nudging"), group="solver"),
     Setting("forward", str, "optical trap: adaptive BDF2 on the generator, or the semi-Lagrangian split solver "

@@ -44,7 +44,7 @@ from fpe.engine.checks import require_choice
 from fpe.engine.drift_diffusion import DriftDiffusionModel
 from fpe.engine.errors import BoundaryError, GridError, ParameterError
 from fpe.engine.grid import Grid
-from fpe.engine.lattice import add_lattice_jumps, check_lattice_plane
+from fpe.engine.lattice import add_lattice_jumps, check_lattice_plane, lattice_offsets
 from fpe.engine.operators import (
     AssemblyContext,
     TripletStore,
@@ -225,6 +225,7 @@ def assemble_generator(
     scheme: str = "sg",
     region_boundary: str = "staircase",
     plane_transport: str = "faces",
+    lattice_reach: int = 1,
 ) -> Generator:
     """Assemble the finite-volume generator Q and its sink rates.
 
@@ -271,6 +272,13 @@ def assemble_generator(
         velocity, which removes most of the crosswind numerical diffusion
         (see :mod:`fpe.engine.lattice`); the other axes keep their face fluxes.
         The generator's ``scheme`` then reads e.g. ``"sg+lattice"``.
+    lattice_reach : int
+        Offsets of the lattice jumps up to this length per axis
+        (:func:`fpe.engine.lattice.lattice_offsets`; 1: the eight nearest
+        neighbours).  With headings on the offsets' directions
+        (:func:`fpe.engine.lattice.lattice_direction_axis`) each cell jumps along
+        its own velocity, without crosswind diffusion; > 1 needs absorbing plane
+        faces and no inactive cells.  The ``scheme`` reads e.g. ``"sg+lattice3"``.
 
     Returns
     -------
@@ -290,8 +298,12 @@ def assemble_generator(
     active = np.flatnonzero(ctx.active_cells)
     if active.size == 0:
         raise BoundaryError("inactive", "mask", "a mask that leaves some cells active")
+    lattice_offsets(lattice_reach)  # validates the reach before any work
+    if lattice_reach != 1 and not lattice:
+        raise ParameterError("lattice_reach", lattice_reach, "1 unless plane_transport='lattice'",
+                             "the reach belongs to the lattice jumps")
     if lattice:
-        check_lattice_plane(grid, ctx.boundaries, ctx.d_center)
+        check_lattice_plane(grid, ctx.boundaries, ctx.d_center, lattice_reach)
     store = TripletStore(grid.size)
     cross = False
     for k in range(grid.ndim):
@@ -305,11 +317,12 @@ def assemble_generator(
     if lattice:
         callables = {label: region for label, region in (absorbing_regions or {}).items() if callable(region)}
         add_lattice_jumps(store, grid, model, ctx.boundaries, active=active, region_masks=masks,
-                          region_callables=callables)
+                          region_callables=callables, reach=lattice_reach)
     matrix, sinks = store.restrict(active, masks, outside)
     return Generator(
         matrix=matrix, sinks=sinks, grid=grid, active=active, model=model, boundaries=ctx.boundaries,
-        scheme=f"{scheme}+lattice" if lattice else scheme, has_cross_diffusion=cross,
+        scheme=(f"{scheme}+lattice" + (str(lattice_reach) if lattice_reach > 1 else "")) if lattice else scheme,
+        has_cross_diffusion=cross,
         assembly_seconds=time.perf_counter() - start,
     )
 

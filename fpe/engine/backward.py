@@ -82,7 +82,7 @@ def generator_solver(generator: Generator, method: str, rtol: float, **options: 
     """The linear solver of :func:`fpe.engine.linalg.make_solver` for ``generator.matrix`` (``"auto"`` resolved)."""
     method = solver_method(generator, require_choice("method", method, SOLVER_METHODS))
     if method == "kinetic":
-        layout_options = {k: options.pop(k) for k in ("coarse_cells",) if k in options}
+        layout_options = {k: options.pop(k) for k in ("coarse_cells", "angular_modes") if k in options}
         options["layout"] = kinetic_layout(generator, **layout_options)
     return make_solver(generator.matrix, method=method, rtol=rtol, **options)
 
@@ -223,7 +223,7 @@ def mean_first_passage_time(
     **solver_options
         Passed to the solver: :class:`~fpe.engine.linalg.IterativeSolver` (drop_tol, fill_factor,
         maxiter, restart), :class:`~fpe.engine.kinetic_solver.KineticSolver` (restart, maxiter,
-        backend) and :func:`~fpe.engine.kinetic_solver.kinetic_layout` (coarse_cells).
+        backend) and :func:`~fpe.engine.kinetic_solver.kinetic_layout` (coarse_cells, angular_modes).
 
     Returns
     -------

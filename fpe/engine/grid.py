@@ -23,7 +23,7 @@ from numpy.typing import NDArray
 from fpe.engine.checks import require_choice, require_positive, require_positive_int, require_real
 from fpe.engine.errors import GridError, ParameterError
 
-__all__ = ["MEASURES", "Axis", "Grid", "stretched_axis", "uniform_axis"]
+__all__ = ["MEASURES", "Axis", "Grid", "nodal_axis", "stretched_axis", "uniform_axis"]
 
 FloatArray = NDArray[np.float64]
 Measure = Callable[[FloatArray], FloatArray]
@@ -61,12 +61,20 @@ class Axis:
     measure : str or callable
         ``"uniform"`` (m = 1), ``"radial"`` (m = q, requires q >= 0) or a
         vectorised callable m(q) >= 0.
+    nodes : array_like, shape (n,), optional
+        The point of each cell where the model is evaluated and between which
+        gradients are taken (default: the midpoints).  Each must lie strictly
+        inside its cell.  A cell-vertex layout, e.g. headings at given angles
+        with edges halfway between them (:func:`nodal_axis`): the two-point
+        diffusion rates D / (w_i (q_{i+1} - q_i)) then move the node values with
+        the exact first two moments, zero mean and 2 D variance per unit time.
     """
 
     name: str
     edges: FloatArray
     periodic: bool = False
     measure: str | Measure = "uniform"
+    nodes: FloatArray | None = None
     _measure_fn: Measure = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -100,6 +108,16 @@ class Axis:
         edges.setflags(write=False)
         object.__setattr__(self, "edges", edges)
         object.__setattr__(self, "_measure_fn", fn)
+        if self.nodes is not None:
+            try:
+                nodes = np.array(self.nodes, dtype=float)
+            except (TypeError, ValueError):
+                raise GridError(f"{self.name}.nodes", self.nodes, "a 1-D array of floats") from None
+            if nodes.shape != (edges.size - 1,) or not np.all((nodes > edges[:-1]) & (nodes < edges[1:])):
+                raise GridError(f"{self.name}.nodes", self.nodes, "one point strictly inside each cell",
+                                f"{edges.size - 1} cells between the edges {edges[0]:g} ... {edges[-1]:g}")
+            nodes.setflags(write=False)
+            object.__setattr__(self, "nodes", nodes)
 
     @staticmethod
     def _quadrature_points(edges: FloatArray) -> FloatArray:
@@ -133,7 +151,9 @@ class Axis:
 
     @property
     def centers(self) -> FloatArray:
-        """Cell centres (midpoints), shape (n,)."""
+        """Cell centres, shape (n,): the ``nodes`` if given, else the midpoints."""
+        if self.nodes is not None:
+            return self.nodes
         return 0.5 * (self.edges[:-1] + self.edges[1:])
 
     @property
@@ -159,6 +179,7 @@ class Axis:
             "name": self.name, "n": self.n, "lower": self.lower, "upper": self.upper,
             "periodic": self.periodic, "measure": measure,
             "min_width": float(widths.min()), "max_width": float(widths.max()),
+            "nodes": "midpoints" if self.nodes is None else [float(q) for q in self.nodes],
         }
 
 
@@ -173,6 +194,25 @@ def uniform_axis(
     if upper <= lower:
         raise GridError(f"{name}.upper", upper, f"> lower = {lower}")
     return Axis(name, np.linspace(lower, upper, n + 1), periodic=periodic, measure=measure)
+
+
+def nodal_axis(name: str, nodes: Any, *, period: float, measure: str | Measure = "uniform") -> Axis:
+    """A periodic axis whose cells are centred on given ``nodes``: edges halfway between neighbours.
+
+    Parameters
+    ----------
+    nodes : array_like, shape (n,)
+        Strictly increasing points within one period (n >= 3), e.g. headings in radians.
+    period : float
+        The period (2 pi for an angle); the last node must lie below ``nodes[0] + period``.
+    """
+    period = require_positive(f"{name}.period", period, error=GridError)
+    q = np.asarray(nodes, dtype=float)
+    if q.ndim != 1 or q.size < 3 or np.any(np.diff(q) <= 0.0) or q[-1] - q[0] >= period:
+        raise GridError(f"{name}.nodes", nodes, f"at least 3 strictly increasing points within one period {period:g}")
+    upper = 0.5 * (q + np.append(q[1:], q[0] + period))
+    edges = np.concatenate([[upper[-1] - period], upper])
+    return Axis(name, edges, periodic=True, measure=measure, nodes=q)
 
 
 def stretched_axis(

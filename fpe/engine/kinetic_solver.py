@@ -17,7 +17,7 @@ iterated: GMRES, preconditioned by one multiplicative cycle
 2. solve every angular line exactly,
 3. sweep again,
 4. a Galerkin coarse correction on the first angular Fourier modes
-   (1, cos phi, sin phi) of spatial aggregates.
+   (1, cos k phi, sin k phi, k <= K; K = 2 by default) of spatial aggregates.
 
 Step 4 is the synthetic acceleration of transport codes (Adams & Larsen 2002):
 the slow error of steps 1-3 is smooth in space and in angle, the diffusion
@@ -25,9 +25,11 @@ limit.  The angle average alone (a P0 coarse space) misses that limit -- its
 Galerkin operator keeps only the numerical diffusion of the upwinding -- and
 did not reduce the iteration count (measured: 163 -> 124 iterations on
 photon nudging, 100^2 x 32 cells), while the first moments (P1) did
-(163 -> 32).  Everything is extracted from the assembled CSR matrix, so it
-applies to every model, to absorbing sinks, periodic angles and reflecting
-faces, to Q, Q^T and the implicit-step matrices c I - h Q alike.
+(163 -> 32), and adding the second ones (cos 2 phi, sin 2 phi, on half as many
+aggregates) cut it again, e.g. 43 -> 27 on 256^2 x 32 cells at D_T = 0.
+Everything is extracted from the assembled CSR matrix, so it applies to
+every model, to absorbing sinks, periodic angles and reflecting faces, to
+Q, Q^T and the implicit-step matrices c I - h Q alike.
 
 The Krylov method is right-preconditioned restarted GMRES (classical
 Gram--Schmidt by matrix products, reorthogonalised when needed), so its
@@ -48,7 +50,10 @@ from __future__ import annotations
 
 import copy
 import functools
+import itertools
+import os
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any
 
@@ -90,6 +95,8 @@ class KineticLayout:
         Angle of each cell's centre in radians on a 2 pi period (for the float32 Fourier modes).
     n_angle : int
         Cells along the angle axis.
+    angular_modes : int
+        Highest angular Fourier order K of the coarse space (1, cos k phi, sin k phi, k <= K).
     n_aggregates : int
         Number of coarse aggregates.
     aggregation : int
@@ -103,12 +110,13 @@ class KineticLayout:
     aggregate: IntArray
     phase: NDArray[np.float32]
     n_angle: int
+    angular_modes: int
     n_aggregates: int
     aggregation: int
     angle_axis: str
 
 
-def kinetic_layout(generator: Any, *, coarse_cells: int = 8000) -> KineticLayout:
+def kinetic_layout(generator: Any, *, coarse_cells: int = 4000, angular_modes: int = 2) -> KineticLayout:
     """The :class:`KineticLayout` of a generator on a 3-axis grid with one periodic (angle) axis.
 
     Parameters
@@ -118,9 +126,17 @@ def kinetic_layout(generator: Any, *, coarse_cells: int = 8000) -> KineticLayout
         cell, the angle being the (last) periodic one.
     coarse_cells : int
         Target number of spatial aggregates of the coarse correction (the
-        aggregation factor is the smallest that keeps the count at or below it).
+        aggregation factor, at least 2, is the smallest that keeps the count at or below it).
+    angular_modes : int
+        Highest Fourier order K of the coarse space per aggregate: 1, cos k phi and
+        sin k phi for k = 1..K, i.e. 2 K + 1 unknowns per aggregate, at most n_angle // 2.
+        The defaults (K = 2 on 4000 aggregates, 1.6e4 coarse unknowns) were measured
+        against K = 1 on 8000 (1.7e4): on photon nudging at 256^2 x 32 cells 27-28
+        instead of 43 iterations at D_T = 0 and 34 instead of 58 at D_T = 0.005; on the
+        optical trap (x, y, phi) at the default preset 75 instead of 99.
     """
     coarse_cells = require_positive_int("coarse_cells", coarse_cells)
+    modes = require_positive_int("angular_modes", angular_modes)
     grid = generator.grid
     axes = [k for k, axis in enumerate(grid.axes) if axis.n > 1]
     periodic = [k for k in axes if grid.axes[k].periodic]
@@ -129,6 +145,9 @@ def kinetic_layout(generator: Any, *, coarse_cells: int = 8000) -> KineticLayout
                              f"this grid has axes {grid.names} with shape {grid.shape}; use method='direct' "
                              "or 'amg'")
     k_angle = periodic[-1]
+    if 2 * modes > grid.axes[k_angle].n:
+        raise ParameterError("angular_modes", modes, f"at most n_angle // 2 = {grid.axes[k_angle].n // 2}",
+                             "higher Fourier orders are not resolved by the angle cells")
     plane = [k for k in axes if k != k_angle]
     index = np.unravel_index(generator.active, grid.shape)
     angle_axis = grid.axes[k_angle]
@@ -137,7 +156,10 @@ def kinetic_layout(generator: Any, *, coarse_cells: int = 8000) -> KineticLayout
     n_j = grid.shape[plane[1]]
     space = i * n_j + j
     n_plane = int(np.unique(space).size)
-    aggregation = max(1, int(np.ceil(np.sqrt(n_plane / coarse_cells))))
+    # At least 2 x 2 plane cells an aggregate: with one cell each the 2 K + 1 modes make the coarse
+    # operator a sizeable fraction of the matrix (measured at 48^2 x 16 cells, K = 2: the set-up
+    # peak 6.98 matrices instead of 3.62 with 2 x 2, for 13 instead of 16 iterations).
+    aggregation = max(2, int(np.ceil(np.sqrt(n_plane / coarse_cells))))
     while True:
         key = (i // aggregation) * (n_j // aggregation + 1) + j // aggregation
         labels, aggregate = np.unique(key, return_inverse=True)
@@ -148,7 +170,7 @@ def kinetic_layout(generator: Any, *, coarse_cells: int = 8000) -> KineticLayout
     small = np.int32 if grid.size < np.iinfo(np.int32).max else np.int64  # 4 bytes a cell less per array
     return KineticLayout(angle=angle.astype(small), space=space.astype(small), aggregate=aggregate.astype(small),
                          phase=phase,
-                         n_angle=angle_axis.n,
+                         n_angle=angle_axis.n, angular_modes=modes,
                          n_aggregates=int(labels.size), aggregation=aggregation, angle_axis=angle_axis.name)
 
 
@@ -335,21 +357,26 @@ def _band_product_kernel(lower: Any, upper: Any, x: Any, out: Any) -> None:
             out[k, s] = -(lower[k, s] * x[below, s] + upper[k, s] * x[above, s])
 
 
-def _restrict_kernel(labels: Any, cos: Any, sin: Any, r: Any, m: int, out: Any) -> None:
-    """out = the (1, cos, sin) sums of r over each aggregate label, in three blocks of m."""
+def _restrict_kernel(labels: Any, modes: Any, r: Any, m: int, out: Any) -> None:
+    """out = the sums of r and of modes[k] r over each aggregate label, in 1 + len(modes) blocks of m."""
     out[:] = 0.0
+    n_modes = modes.shape[0]
     for i in range(r.size):
         q = labels[i]
         out[q] += r[i]
-        out[m + q] += cos[i] * r[i]
-        out[2 * m + q] += sin[i] * r[i]
+        for k in range(n_modes):
+            out[(k + 1) * m + q] += modes[k, i] * r[i]
 
 
-def _prolong_kernel(labels: Any, cos: Any, sin: Any, c: Any, m: int, x: Any) -> None:
+def _prolong_kernel(labels: Any, modes: Any, c: Any, m: int, x: Any) -> None:
     """x += the cell values of the aggregate moments c (the transpose of :func:`_restrict_kernel`)."""
+    n_modes = modes.shape[0]
     for i in range(x.size):
         q = labels[i]
-        x[i] += c[q] + cos[i] * c[m + q] + sin[i] * c[2 * m + q]
+        total = c[q]
+        for k in range(n_modes):
+            total += modes[k, i] * c[(k + 1) * m + q]
+        x[i] += total
 
 
 def _cyclic_factor(lower: FloatArray, diagonal: FloatArray,
@@ -454,6 +481,30 @@ def _compiled_kernels() -> tuple[Any, ...] | None:
             jit(_second_sweep_kernel), jit(_band_product_kernel), jit(_transpose_kernel))
 
 
+def angular_modes(phase: NDArray[np.float32], order: int) -> NDArray[np.float32]:
+    """cos k phi and sin k phi, k = 1..order, of every cell: shape (2 order, n), preconditioner precision."""
+    phase64 = phase.astype(float)
+    modes = np.empty((2 * order, phase.size), dtype=_PRECONDITIONER_DTYPE)
+    for k in range(1, order + 1):
+        modes[2 * k - 2] = np.cos(k * phase64)
+        modes[2 * k - 1] = np.sin(k * phase64)
+    return modes
+
+
+@functools.cache
+def _thread_pool(threads: int) -> ThreadPoolExecutor:
+    """The process's pool for the preconditioner's parallel parts (created on first use, kept)."""
+    return ThreadPoolExecutor(max_workers=threads - 1, thread_name_prefix="fpe-sweep")
+
+
+def available_threads() -> int:
+    """CPUs this process may run on (its affinity mask), the default of :class:`KineticSolver`'s ``threads``."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
 class _Preconditioner:
     """One multiplicative cycle sweep -> angular lines -> sweep -> coarse P1 correction, for one matrix.
 
@@ -470,9 +521,10 @@ class _Preconditioner:
     """
 
     def __init__(self, matrix: sp.spmatrix, layout: KineticLayout, order: IntArray, permutation: IntArray, *,
-                 kernels: tuple[Any, ...] | None, block: tuple[int, int] | None) -> None:
+                 kernels: tuple[Any, ...] | None, block: tuple[int, int] | None, threads: int = 1) -> None:
         self.matrix = matrix
         self.kernels = kernels
+        self.threads = threads
         self.permutation = permutation
         self.block = block
         inverse = _inverse(permutation)
@@ -511,6 +563,42 @@ class _Preconditioner:
         del bands
         self._build_coarse(layout, inverse)
         del inverse
+        self._build_chunks(layout)
+
+    def _build_chunks(self, layout: KineticLayout) -> None:
+        """Split the sweeps at angle-slice boundaries and the lines into ``threads`` parts of similar work.
+
+        The slices of a sweep are independent (its couplings stay in a slice) and so are the
+        angular lines: the compiled kernels release the GIL, so the parts run in parallel
+        threads and the result is the same, bit for bit, as one pass.
+        """
+        self.sweep_chunks: list[tuple[int, int]] = [(0, self.order.size)]
+        self.line_chunks: list[tuple[int, int]] = []
+        if self.kernels is None or self.threads < 2:
+            return
+        slice_of = layout.angle[self.order]
+        boundaries = np.flatnonzero(slice_of[1:] != slice_of[:-1]) + 1
+        work = self.sweep[0].indptr.astype(np.int64) + np.arange(self.order.size + 1)  # entries + diagonal
+        targets = work[-1] * np.arange(1, self.threads) / self.threads
+        cuts = np.unique(boundaries[np.clip(np.searchsorted(work[boundaries], targets), 0, boundaries.size - 1)]) \
+            if boundaries.size else np.empty(0, dtype=np.int64)
+        edges = [0, *(int(c) for c in cuts), self.order.size]
+        self.sweep_chunks = [(a, b) for a, b in itertools.pairwise(edges) if b > a]
+        if self.line_factors is not None:
+            lines = self.line_factors[0].shape[1]
+            edges = np.linspace(0, lines, min(self.threads, lines) + 1).astype(int)
+            self.line_chunks = [(int(a), int(b)) for a, b in itertools.pairwise(edges) if b > a]
+
+    def _in_parallel(self, calls: list[Any]) -> None:
+        """Run the zero-argument ``calls`` on the solver's thread pool (the first in this thread)."""
+        if len(calls) == 1:
+            calls[0]()
+            return
+        pool = _thread_pool(self.threads)
+        futures = [pool.submit(call) for call in calls[1:]]
+        calls[0]()
+        for future in futures:
+            future.result()
 
     def _build_coarse(self, layout: KineticLayout, inverse: IntArray) -> None:
         """The Galerkin operator P^T A P on (1, cos phi, sin phi) of every aggregate, factorised.
@@ -526,21 +614,20 @@ class _Preconditioner:
         self.n_aggregates = m
         # The modes in the preconditioner's precision; P^T A P below is built from the same values, so
         # the coarse operator stays the Galerkin operator of the transfers that are applied.
-        phase = layout.phase.astype(float)
-        self.modes = (np.cos(phase).astype(_PRECONDITIONER_DTYPE), np.sin(phase).astype(_PRECONDITIONER_DTYPE))
-        del phase
+        self.modes = angular_modes(layout.phase, layout.angular_modes)
         labels = self.aggregate[inverse]
+        count = 1 + self.modes.shape[0]
 
         def prolongation(q: int) -> sp.csr_matrix:
             values = np.ones(labels.size) if q == 0 else self.modes[q - 1][inverse].astype(float)
             return sp.csr_matrix((values, labels, np.arange(labels.size + 1, dtype=labels.dtype)),
                                  shape=(labels.size, m))
 
-        rows = [prolongation(q).T.tocsr() for q in range(3)]
-        blocks: list[list[Any]] = [[None] * 3 for _ in range(3)]
-        for q_col in range(3):
+        rows = [prolongation(q).T.tocsr() for q in range(count)]
+        blocks: list[list[Any]] = [[None] * count for _ in range(count)]
+        for q_col in range(count):
             product = (self.matrix @ prolongation(q_col)).tocsr()
-            for q_row in range(3):
+            for q_row in range(count):
                 blocks[q_row][q_col] = rows[q_row] @ product
             del product
         del rows
@@ -663,8 +750,9 @@ class _Preconditioner:
             out.fill(0.0)
             _accumulate(self.rest, d, out)
         lower, diagonal = self.sweep
-        self.kernels[4](lower.indptr, lower.indices, lower.data, diagonal, self.order, d, out,
-                        self.rest is not None, out)
+        kernel, has_rest = self.kernels[4], self.rest is not None
+        self._in_parallel([functools.partial(kernel, lower.indptr[a:b + 1], lower.indices, lower.data, diagonal[a:b],
+                                             self.order[a:b], d, out, has_rest, out) for a, b in self.sweep_chunks])
         return out
 
     def product(self, x: FloatArray, out: FloatArray) -> FloatArray:
@@ -683,28 +771,26 @@ class _Preconditioner:
         return out
 
     def restrict(self, r: FloatArray, scratch: FloatArray) -> FloatArray:
-        """The (1, cos, sin) moments of ``r`` on every aggregate, shape (3 n_aggregates,)."""
+        """The (1, cos k phi, sin k phi) moments of ``r`` on every aggregate, shape ((1 + 2 K) n_aggregates,)."""
         m, labels = self.n_aggregates, self.aggregate
-        cos, sin = self.modes
         if self.kernels is not None:
-            out = np.empty(3 * m)
-            self.kernels[2](labels, cos, sin, r, m, out)
+            out = np.empty((1 + self.modes.shape[0]) * m)
+            self.kernels[2](labels, self.modes, r, m, out)
             return out
-        moments = [np.bincount(labels, r, m), np.bincount(labels, np.multiply(r, cos, out=scratch), m),
-                   np.bincount(labels, np.multiply(r, sin, out=scratch), m)]
+        moments = [np.bincount(labels, r, m)]
+        moments += [np.bincount(labels, np.multiply(r, mode, out=scratch), m) for mode in self.modes]
         return np.concatenate(moments)
 
     def prolong(self, c: FloatArray, x: FloatArray, scratch: FloatArray) -> FloatArray:
         """x += the cell values of the aggregate moments ``c`` (the transpose of :meth:`restrict`)."""
         m, labels = self.n_aggregates, self.aggregate
-        cos, sin = self.modes
         if self.kernels is not None:
-            self.kernels[3](labels, cos, sin, c, m, x)
+            self.kernels[3](labels, self.modes, c, m, x)
             return x
-        for block, mode in ((c[:m], None), (c[m:2 * m], cos), (c[2 * m:], sin)):
-            np.take(block, labels, out=scratch)
-            if mode is not None:
-                scratch *= mode
+        for q in range(1 + self.modes.shape[0]):
+            np.take(c[q * m:(q + 1) * m], labels, out=scratch)
+            if q:
+                scratch *= self.modes[q - 1]
             x += scratch
         return x
 
@@ -714,7 +800,9 @@ class _Preconditioner:
             out[:] = self.sweep.solve(r[self.order])[self.inverse]
             return out
         lower, diagonal = self.sweep
-        self.kernels[0](lower.indptr, lower.indices, lower.data, diagonal, self.order, r, out)
+        kernel = self.kernels[0]
+        self._in_parallel([functools.partial(kernel, lower.indptr[a:b + 1], lower.indices, lower.data, diagonal[a:b],
+                                             self.order[a:b], r, out) for a, b in self.sweep_chunks])
         return out
 
     def angular_lines(self, r: FloatArray, out: FloatArray) -> FloatArray:
@@ -726,8 +814,12 @@ class _Preconditioner:
         shape = self.line_factors[0].shape
         if self.kernels is None:
             out[:] = _cyclic_solve(*self.line_factors, r.reshape(shape)).reshape(-1)
-        else:
+        elif len(self.line_chunks) < 2:
             self.kernels[1](*self.line_factors, r.reshape(shape), out.reshape(shape))
+        else:
+            rhs, result, kernel = r.reshape(shape), out.reshape(shape), self.kernels[1]
+            self._in_parallel([functools.partial(kernel, *(f[..., a:b] for f in self.line_factors), rhs[:, a:b],
+                                                 result[:, a:b]) for a, b in self.line_chunks])
         return out
 
 
@@ -857,12 +949,18 @@ class KineticSolver:
     backend : {"auto", "numba", "scipy"}
         Sweep and line kernels: compiled loops (numba, if installed: "auto"),
         or a SuperLU triangular solve and numpy-vectorised lines.
+    threads : int, optional
+        Threads for the compiled sweeps and lines (default: the CPUs of the process's
+        affinity mask).  The angle slices of a sweep and the angular lines are
+        independent, so the parts run side by side and the result does not depend on
+        the count, bit for bit; the matrix products and GMRES itself stay serial.
     """
 
     kind = "iterative"
 
     def __init__(self, matrix: sp.spmatrix, layout: KineticLayout, *, rtol: float = 1e-10, restart: int = 5,
-                 maxiter: int = 40, order: IntArray | None = None, backend: str = "auto") -> None:
+                 maxiter: int = 40, order: IntArray | None = None, backend: str = "auto",
+                 threads: int | None = None) -> None:
         matrix = sp.csr_matrix(matrix)
         if matrix.shape[0] != layout.angle.size:
             raise ParameterError("layout", f"{layout.angle.size} cells", f"{matrix.shape[0]} cells (the matrix)")
@@ -871,6 +969,7 @@ class KineticSolver:
         self.rtol = float(rtol)
         self.restart = require_positive_int("restart", restart)
         self.maxiter = require_positive_int("maxiter", maxiter)
+        self.threads = available_threads() if threads is None else require_positive_int("threads", threads)
         require_choice("backend", backend, BACKENDS)
         self.kernels = None if backend == "scipy" else _compiled_kernels()
         if backend == "numba" and self.kernels is None:
@@ -888,7 +987,8 @@ class KineticSolver:
         self.permutation = np.lexsort((layout.space, layout.angle)).astype(small)
         p = self.permutation
         self.layout = KineticLayout(angle=layout.angle[p], space=layout.space[p], aggregate=layout.aggregate[p],
-                                    phase=layout.phase[p], n_angle=layout.n_angle, n_aggregates=layout.n_aggregates,
+                                    phase=layout.phase[p], n_angle=layout.n_angle,
+                                    angular_modes=layout.angular_modes, n_aggregates=layout.n_aggregates,
                                     aggregation=layout.aggregation, angle_axis=layout.angle_axis)
         # Complete angle lines in the caller's order, angle fastest (the C order of an (x, y, phi)
         # grid): the reordering is the transpose of an (n / n_angle, n_angle) array.
@@ -943,7 +1043,8 @@ class KineticSolver:
             order = self.sweep_order[::-1].copy() if transpose else self.sweep_order
             a = self.matrix.T if transpose else self.matrix  # the transpose as a CSC view, not a copy
             self._preconditioners[transpose] = _Preconditioner(a, self.layout, order, self.permutation,
-                                                               kernels=self.kernels, block=self._block)
+                                                               kernels=self.kernels, block=self._block,
+                                                               threads=self.threads)
             self.factor_seconds += time.perf_counter() - start
         return self._preconditioners[transpose]
 
@@ -993,5 +1094,6 @@ class KineticSolver:
         return {"solver": "iterative (GMRES + transport sweeps, angular lines, P1 coarse correction)",
                 "factor_seconds": self.factor_seconds, "solves": self.solves, "iterations": self.iterations,
                 "max_relative_residual": self.max_residual, "restart": self.restart, "backend": self.backend,
+                "threads": self.threads if self.kernels is not None else 1,
                 "coarse_size": pre.coarse_size if pre else 0, "aggregation": self.layout.aggregation,
                 "sweep_upper_fraction": pre.upper_fraction if pre else float("nan")}

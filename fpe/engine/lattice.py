@@ -29,6 +29,15 @@ region's cell are absorbed at the full rate.  Callable regions always get the
 crossing rule, whatever ``region_boundary`` says; a region thinner than a tenth
 of a jump can slip between the samples.
 
+``reach`` R > 1 (the offsets (p, q) with max(|p|, |q|) <= R and gcd(p, q) = 1:
+8, 16, 32, 48, 80 directions for R = 1 ... 5, :func:`lattice_offsets`) is for
+headings *on* those directions (a heading axis built by :func:`lattice_direction_axis`):
+each cell then jumps along its own velocity, a single offset, with no
+crosswind diffusion at all; the jump time is the only error (streamwise
+diffusion h |E| |V| / 2 along the instantaneous heading).  Long jumps skip the
+cells between their ends, so reach > 1 refuses walls: reflecting faces and
+inactive cells (:class:`~fpe.engine.errors.ParameterError`).
+
 A jump into an inactive cell, through a reflecting face, or diagonally through
 the corner between two inactive cells is blocked.  A blocked diagonal slides
 along the wall instead: it becomes its two axis components at the same rate
@@ -40,6 +49,7 @@ staircase.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Mapping
 from typing import Any
 
@@ -49,9 +59,10 @@ from numpy.typing import NDArray
 from fpe.engine.advection import entry_fraction
 from fpe.engine.boundary import Absorbing, Periodic
 from fpe.engine.errors import ParameterError
+from fpe.engine.grid import Axis, nodal_axis
 from fpe.engine.operators import TripletStore
 
-__all__ = ["LATTICE_OFFSETS", "add_lattice_jumps", "check_lattice_plane"]
+__all__ = ["LATTICE_OFFSETS", "add_lattice_jumps", "check_lattice_plane", "lattice_direction_axis", "lattice_offsets"]
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -60,6 +71,45 @@ IntArray = NDArray[np.int64]
 LATTICE_OFFSETS = np.array([(1, 0), (1, 1), (0, 1), (-1, 1), (-1, 0), (-1, -1), (0, -1), (1, -1)])
 
 _SAMPLES = np.linspace(0.1, 1.0, 10)  # points tested along a jump for entering a region
+
+#: Largest accepted reach (80 directions): longer jumps cut the curves too coarsely to be useful.
+MAX_REACH = 5
+
+# A bracketing rate below this fraction of the pair's sum is rounding of a velocity on one offset.
+_ON_OFFSET = 1e-12
+
+
+def lattice_offsets(reach: int = 1) -> IntArray:
+    """The lattice offsets (p, q), max(|p|, |q|) <= reach, gcd = 1, counter-clockwise from +axis 0.
+
+    Shape (m, 2) with m = 8, 16, 32, 48, 80 for reach 1 ... 5; reach 1 is :data:`LATTICE_OFFSETS`.
+
+    Raises
+    ------
+    ParameterError
+        If ``reach`` is not an integer in [1, MAX_REACH].
+    """
+    if isinstance(reach, bool) or not isinstance(reach, (int, np.integer)) or not 1 <= reach <= MAX_REACH:
+        raise ParameterError("lattice_reach", reach, f"an integer in [1, {MAX_REACH}]",
+                             "1: the eight nearest neighbours; 3: 32 directions "
+                             "(headings on lattice_direction_axis(3))")
+    pairs = [(p, q) for p in range(-reach, reach + 1) for q in range(-reach, reach + 1)
+             if (p, q) != (0, 0) and math.gcd(p, q) == 1]
+    pairs.sort(key=lambda t: math.atan2(t[1], t[0]) % (2 * math.pi))
+    return np.array(pairs, dtype=np.int64)
+
+
+def lattice_direction_axis(name: str, reach: int) -> Axis:
+    """A periodic heading axis on [0, 2 pi) whose nodes are the directions of :func:`lattice_offsets`.
+
+    On square plane cells every heading then moves along one lattice offset
+    (exactly, up to rounding): with ``lattice_reach=reach`` the plane transport has
+    no crosswind diffusion.  The nodes are not equally spaced (reach 3: gaps of
+    18.4, 8.1, 7.1 and 11.3 degrees, mirrored per octant); the cells reach halfway
+    to the neighbours, so a uniform heading weighs each node by its cell.
+    """
+    offsets = lattice_offsets(reach)
+    return nodal_axis(name, np.arctan2(offsets[:, 1], offsets[:, 0]) % (2 * np.pi), period=2 * np.pi)
 
 
 def _extended_centres(centres: FloatArray, index: IntArray) -> FloatArray:
@@ -82,37 +132,45 @@ def _flat_neighbour(shape: tuple[int, ...], index: tuple[IntArray, ...], cells: 
 
 
 def _bracketing_rates(u: FloatArray, w: FloatArray, index: tuple[IntArray, IntArray],
-                      steps: list[dict[int, FloatArray]]) -> tuple[IntArray, IntArray, FloatArray, FloatArray]:
+                      steps: list[dict[int, FloatArray]],
+                      offsets: IntArray) -> tuple[IntArray, IntArray, FloatArray, FloatArray]:
     """The two offsets bracketing (u, w) per cell and their rates a, b >= 0 with a E1 + b E2 = (u, w).
 
     ``index`` holds each cell's indices along axes 0 and 1; ``steps[k][s]`` is the displacement
-    along axis k of the shift s in {-1, 0, 1} from each index of that axis, so the jump of offset
+    along axis k of the shift s in {-R, ..., R} from each index of that axis, so the jump of offset
     (p, q) from a cell is (steps[0][p][i], steps[1][q][j]).  The offsets' directions are evaluated
-    on the (n0, n1) plane and gathered per cell.
+    on the (n0, n1) plane and gathered per cell.  A velocity on one offset (to rounding) gets that
+    offset alone: the other rate, below 1e-12 of the pair's, is set to 0.
     """
-    n_dir = len(LATTICE_OFFSETS)
+    n_dir, reach = len(offsets), int(np.abs(offsets).max())
     i, j = index
     theta = np.arctan2(w, u) % (2 * np.pi)
     count = np.zeros(u.size, dtype=np.int64)
-    for p, q in LATTICE_OFFSETS:
+    for p, q in offsets:
         direction = np.arctan2(steps[1][q][None, :], steps[0][p][:, None]) % (2 * np.pi)
         count += direction[i, j] <= theta  # the angles increase with the offset order
     first = (count - 1) % n_dir
     second = (first + 1) % n_dir
-    along_0 = np.stack([steps[0][shift] for shift in (-1, 0, 1)])  # row shift + 1
-    along_1 = np.stack([steps[1][shift] for shift in (-1, 0, 1)])
-    e1x, e1y = along_0[LATTICE_OFFSETS[first, 0] + 1, i], along_1[LATTICE_OFFSETS[first, 1] + 1, j]
-    e2x, e2y = along_0[LATTICE_OFFSETS[second, 0] + 1, i], along_1[LATTICE_OFFSETS[second, 1] + 1, j]
+    shifts = range(-reach, reach + 1)
+    along_0 = np.stack([steps[0][shift] for shift in shifts])  # row shift + reach
+    along_1 = np.stack([steps[1][shift] for shift in shifts])
+    e1x, e1y = along_0[offsets[first, 0] + reach, i], along_1[offsets[first, 1] + reach, j]
+    e2x, e2y = along_0[offsets[second, 0] + reach, i], along_1[offsets[second, 1] + reach, j]
     det = e1x * e2y - e1y * e2x
     a = np.maximum((u * e2y - w * e2x) / det, 0.0)
     b = np.maximum((e1x * w - e1y * u) / det, 0.0)
+    total = a + b
+    a = np.where(a <= _ON_OFFSET * total, 0.0, a)
+    b = np.where(b <= _ON_OFFSET * total, 0.0, b)
     return first, second, a, b
 
 
-def check_lattice_plane(grid: Any, boundaries: tuple[Any, ...], diffusion: Mapping[tuple[int, int], Any]) -> None:
+def check_lattice_plane(grid: Any, boundaries: tuple[Any, ...], diffusion: Mapping[tuple[int, int], Any],
+                        reach: int = 1) -> None:
     """Refuse a plane the jumps cannot carry: axes 0 and 1 need >= 2 uniform cells, no period and D = 0.
 
-    ``diffusion`` holds the model's entries D_kl at the cell centres.
+    ``diffusion`` holds the model's entries D_kl at the cell centres; ``reach`` > 1 also
+    needs absorbing (not reflecting) faces on the plane's axes.
 
     Raises
     ------
@@ -128,6 +186,9 @@ def check_lattice_plane(grid: Any, boundaries: tuple[Any, ...], diffusion: Mappi
         if any(isinstance(c, Periodic) for c in boundaries[k]):
             raise ParameterError("plane_transport", "lattice", "non-periodic axes 0 and 1",
                                  "the lattice jumps need walls or absorbing faces on the plane's axes")
+        if reach > 1 and not all(isinstance(c, Absorbing) for c in boundaries[k]):
+            raise ParameterError("lattice_reach", reach, "1 when a face of the plane reflects",
+                                 f"long jumps have no sliding rule at a wall; {axis.name!r} has a reflecting face")
     for key in ((0, 0), (0, 1), (1, 1)):
         if key in diffusion and np.any(diffusion[key] != 0.0):
             raise ParameterError("plane_transport", "lattice", "D = 0 on the plane (axes 0 and 1)",
@@ -142,8 +203,10 @@ class _LatticeJumps:
     """
 
     def __init__(self, grid: Any, model: Any, boundaries: tuple[Any, ...], active: IntArray,
-                 region_masks: Mapping[str, NDArray], region_callables: Mapping[str, Callable[..., Any]]) -> None:
+                 region_masks: Mapping[str, NDArray], region_callables: Mapping[str, Callable[..., Any]],
+                 reach: int = 1) -> None:
         shape = grid.shape
+        self.offsets = lattice_offsets(reach)
         centres = grid.center_coordinates()
         self.grid, self.shape, self.boundaries, self.active = grid, shape, boundaries, active
         self.coords = [np.broadcast_to(c, shape).ravel()[active] for c in centres]
@@ -153,8 +216,8 @@ class _LatticeJumps:
         # Jump displacements depend on a cell's index along one axis only: tabulated per axis and
         # shift (n values each) and gathered, rather than evaluated on every cell for every offset.
         self._steps = [{shift: _extended_centres(axis.centers, np.arange(axis.n) + shift) - axis.centers
-                        for shift in (-1, 0, 1)} for axis in grid.axes[:2]]
-        self.first, self.second, self.a, self.b = _bracketing_rates(u, w, self.index[:2], self._steps)
+                        for shift in range(-reach, reach + 1)} for axis in grid.axes[:2]]
+        self.first, self.second, self.a, self.b = _bracketing_rates(u, w, self.index[:2], self._steps, self.offsets)
         self.position = -np.ones(grid.size, dtype=np.int64)
         self.position[active] = np.arange(active.size)
         self.labels = list(region_masks)
@@ -165,7 +228,7 @@ class _LatticeJumps:
 
     def offset(self, d: int, cells: Any = slice(None)) -> tuple[FloatArray, FloatArray]:
         """Displacement (E_x, E_y) of the jump with offset d from ``cells`` (centres continued beyond the grid)."""
-        p, q = LATTICE_OFFSETS[d]
+        p, q = self.offsets[d]
         return self._steps[0][p][self.index[0][cells]], self._steps[1][q][self.index[1][cells]]
 
     def rate(self, d: int) -> FloatArray:
@@ -175,7 +238,7 @@ class _LatticeJumps:
     def _face_exit(self, cells: IntArray, d: int, point: list[FloatArray], dx: FloatArray,
                    dy: FloatArray) -> tuple[FloatArray, IntArray, list[Any]]:
         """Fraction of each jump before it leaves the grid through a face (inf if it does not), and that face."""
-        p, q = LATTICE_OFFSETS[d]
+        p, q = self.offsets[d]
         axes = self.grid.axes
         lam_face = np.full(cells.size, np.inf)
         face_sink = np.full(cells.size, -1)
@@ -230,8 +293,8 @@ class _LatticeJumps:
         Returns the destinations (the first side cell where both are absorbing), the
         updated ``masked`` and the jumps blocked by the corner of a wall.
         """
-        p, q = LATTICE_OFFSETS[d]
-        if p == 0 or q == 0:
+        p, q = self.offsets[d]
+        if abs(p) != 1 or abs(q) != 1:  # only a unit diagonal passes between two side cells
             return dest, masked, np.zeros(cells.size, dtype=bool)
         side_a = _flat_neighbour(self.shape, self.index, cells, p, 0)
         side_b = _flat_neighbour(self.shape, self.index, cells, 0, q)
@@ -244,7 +307,7 @@ class _LatticeJumps:
 
     def emit(self, store: TripletStore, d: int, cells: IntArray, rate: FloatArray) -> NDArray[np.bool_]:
         """Add the jumps of offset d from ``cells`` at ``rate`` to the store; returns which were blocked."""
-        p, q = LATTICE_OFFSETS[d]
+        p, q = self.offsets[d]
         point = [c[cells] for c in self.coords]
         dx, dy = self.offset(d, cells)
         lam_face, face_sink, face_labels = self._face_exit(cells, d, point, dx, dy)
@@ -279,7 +342,7 @@ class _LatticeJumps:
 
 def add_lattice_jumps(
     store: TripletStore, grid: Any, model: Any, boundaries: tuple[Any, ...], *, active: IntArray,
-    region_masks: Mapping[str, NDArray], region_callables: Mapping[str, Callable[..., Any]],
+    region_masks: Mapping[str, NDArray], region_callables: Mapping[str, Callable[..., Any]], reach: int = 1,
 ) -> None:
     """Add the plane-transport jumps of the active cells, and their sink rates, to the store.
 
@@ -298,17 +361,33 @@ def add_lattice_jumps(
     region_masks, region_callables : mapping
         Absorbing regions by sink label: every region's cell mask, and the callables of those given as functions.
         Cells that are neither active nor in a region are inactive: jumps into them are blocked.
+    reach : int
+        Longest offset component (:func:`lattice_offsets`); 1 is the eight nearest neighbours.
 
     Each column of the added jumps sums to minus its added sink rates.  Diagonal
     jumps go first: a blocked diagonal (a wall, a reflecting face) slides
     along the wall instead, as its two axis components at the same rate (their
     sum is the diagonal's drift); a component that is blocked too is the
     wall's normal reaction and is dropped.
+
+    Raises
+    ------
+    ParameterError
+        ``reach`` > 1 with a jump into an inactive cell: long jumps have no sliding rule.
     """
-    jumps = _LatticeJumps(grid, model, boundaries, active, region_masks, region_callables)
-    extra: dict[int, list[tuple[IntArray, FloatArray]]] = {d: [] for d in range(len(LATTICE_OFFSETS))}
-    axis_of = {(int(p), int(q)): d for d, (p, q) in enumerate(LATTICE_OFFSETS)}
-    for d, (p, q) in enumerate(LATTICE_OFFSETS):
+    jumps = _LatticeJumps(grid, model, boundaries, active, region_masks, region_callables, reach)
+    offsets = jumps.offsets
+    if reach > 1:
+        for d in range(len(offsets)):
+            rate = jumps.rate(d)
+            cells = np.flatnonzero(rate > 0.0)
+            if cells.size and jumps.emit(store, d, cells, rate[cells]).any():
+                raise ParameterError("lattice_reach", reach, "1 on a plane with walls (inactive cells)",
+                                     "long jumps skip cells and have no sliding rule; use lattice_reach=1")
+        return
+    extra: dict[int, list[tuple[IntArray, FloatArray]]] = {d: [] for d in range(len(offsets))}
+    axis_of = {(int(p), int(q)): d for d, (p, q) in enumerate(offsets)}
+    for d, (p, q) in enumerate(offsets):
         if p == 0 or q == 0:
             continue
         rate = jumps.rate(d)
@@ -318,7 +397,7 @@ def add_lattice_jumps(
         blocked = jumps.emit(store, d, cells, rate[cells])
         for component in ((int(p), 0), (0, int(q))):
             extra[axis_of[component]].append((cells[blocked], rate[cells][blocked]))
-    for d, (p, q) in enumerate(LATTICE_OFFSETS):
+    for d, (p, q) in enumerate(offsets):
         if p != 0 and q != 0:
             continue
         rate = jumps.rate(d)

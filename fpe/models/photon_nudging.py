@@ -45,6 +45,7 @@ from fpe.engine.errors import BoundaryError, ConvergenceError, ParameterError
 from fpe.engine.forward import arrival_time_distribution
 from fpe.engine.geometry import Geometry
 from fpe.engine.grid import Axis, Grid, stretched_axis, uniform_axis
+from fpe.engine.lattice import lattice_direction_axis
 from fpe.engine.results import ArrivalTimeDistribution
 from fpe.models.dynamics import photon_nudging_sde
 from fpe.models.parameters import PhotonNudgingParameters
@@ -61,6 +62,7 @@ __all__ = [
     "XYPHI_NUDGING_CELL_LIMIT",
     "XYPHI_NUDGING_RESOLUTIONS",
     "XYPHI_OBSTACLE_RESOLUTIONS",
+    "XYPHI_RAY_RESOLUTIONS",
     "NudgingResolution",
     "photon_nudging_arrival",
     "photon_nudging_generator",
@@ -106,38 +108,55 @@ NUDGING_RESOLUTIONS = {
 }
 
 
-#: Presets on (x, y, phi): 32 angles (64 moved the MFPT by -0.1 to -0.2 %, docs/models.md); the
-#: finest grid and one with n/2 cells per plane axis are solved (:func:`photon_nudging_mfpt`).  Measured
-#: at alpha0 = 30 deg, L = 20, absorbing R_out = 25 against (rho, chi): "default" (256^2, 1.6e6
-#: active cells) -1.49 % at D_T = 0 (lattice), -0.84 % at D_T = 0.005 (faces); "fine" (3.7e6
-#: cells) is above :data:`XYPHI_NUDGING_CELL_LIMIT` and refused (minutes).
+#: Presets on (x, y, phi) with face fluxes or the bracketing lattice: 32 angles (64 moved the MFPT by
+#: -0.1 to -0.2 %, docs/models.md); the finest grid and one with n/2 cells per plane axis are solved
+#: (:func:`photon_nudging_mfpt`).  Measured at alpha0 = 30 deg, L = 20, absorbing R_out = 25 against
+#: (rho, chi): "default" (256^2, 1.6e6 active cells) -0.84 % at D_T = 0.005 (faces), -1.49 % at D_T = 0
+#: (lattice, where the rays below do not apply); "fine" (4.7e6 grid cells) is above
+#: :data:`XYPHI_NUDGING_CELL_LIMIT` and refused (minutes).
 XYPHI_NUDGING_RESOLUTIONS = {
     "coarse": NudgingResolution(n_rho=16, n_angle=32, n_xy=128),
     "default": NudgingResolution(n_rho=16, n_angle=32, n_xy=256),
     "fine": NudgingResolution(n_rho=16, n_angle=32, n_xy=384),
 }
 
-#: Presets on (x, y, phi) with reflecting obstacles: 3/4 of the plane cells, because the sliding
+#: Presets on (x, y, phi) with the rays (D_T = 0, absorbing outer circle, no obstacles): one jump and
+#: two angular neighbours a cell, so more cells in the same time.  Measured as above: "default" (320^2,
+#: 2.6e6 active cells) -0.84 % at D_T = 0; "fine" (6.4e6 grid cells) is refused.
+XYPHI_RAY_RESOLUTIONS = {
+    "coarse": NudgingResolution(n_rho=16, n_angle=32, n_xy=160),
+    "default": NudgingResolution(n_rho=16, n_angle=32, n_xy=320),
+    "fine": NudgingResolution(n_rho=16, n_angle=32, n_xy=448),
+}
+
+#: Presets on (x, y, phi) with reflecting obstacles: fewer plane cells, because the sliding
 #: lattice plus D_T faces has 8 entries a row and needs ~1.5x the iterations (256^2 with a disk:
 #: 65 + 50 GMRES iterations, 48 s CPU for the solves against 30 s without); "fine" is refused.
-XYPHI_OBSTACLE_RESOLUTIONS = {name: NudgingResolution(res.n_rho, res.n_angle, 3 * res.n_xy // 4)
-                              for name, res in XYPHI_NUDGING_RESOLUTIONS.items()}
+XYPHI_OBSTACLE_RESOLUTIONS = {
+    "coarse": NudgingResolution(n_rho=16, n_angle=32, n_xy=96),
+    "default": NudgingResolution(n_rho=16, n_angle=32, n_xy=192),
+    "fine": NudgingResolution(n_rho=16, n_angle=32, n_xy=352),
+}
 
 #: Largest finest (x, y, phi) grid (n_xy^2 n_angle cells, checked before assembly) a named nudging
 #: preset may solve: three kinetic adjoint solves on it (two moments, one splitting field) and two
-#: on the n/2 grid; "default" (2.1e6 cells, 1.6e6 active) took 46-48 s whole process at load ~2
-#: on the 2-core reference machine (docs/models.md), "fine" (4.7e6) would take minutes.
-XYPHI_NUDGING_CELL_LIMIT = 2_500_000
+#: on the n/2 grid; the rays' "default" (3.3e6 grid cells, 2.6e6 active) took 42 s whole process on
+#: the 2-core reference machine (docs/models.md), the faces' "fine" (4.7e6) would take minutes.
+XYPHI_NUDGING_CELL_LIMIT = 3_500_000
 
 
-def _resolve(resolution: str | NudgingResolution, coords: str = "rho,chi",
-             geometry: Geometry | None = None) -> NudgingResolution:
+def _resolve(resolution: str | NudgingResolution, coords: str = "rho,chi", geometry: Geometry | None = None,
+             params: PhotonNudgingParameters | None = None, plane_transport: str = "auto") -> NudgingResolution:
+    """The grid of a preset name: its table follows the coordinates, obstacles and the plane transport."""
     if isinstance(resolution, NudgingResolution):
         return resolution
     presets = NUDGING_RESOLUTIONS
     if coords == "x,y,phi":
         obstacles = geometry is not None and bool(geometry.obstacles)
-        presets = XYPHI_OBSTACLE_RESOLUTIONS if obstacles else XYPHI_NUDGING_RESOLUTIONS
+        if plane_transport == "auto" and params is not None:
+            plane_transport = _auto_plane_transport(params, coords, obstacles, 32)  # every preset has 32 angles
+        presets = (XYPHI_OBSTACLE_RESOLUTIONS if obstacles else
+                   XYPHI_RAY_RESOLUTIONS if plane_transport == "rays" else XYPHI_NUDGING_RESOLUTIONS)
     return presets[require_choice("resolution", resolution, tuple(presets))]
 
 
@@ -346,20 +365,20 @@ def photon_nudging_generator(params: PhotonNudgingParameters, *, coords: str = "
     :func:`_lattice_with_walls`) and extra absorbing target disks, each with
     its own sink label and the exact crossing point like the capture disk.
     """
-    res = _resolve(resolution, coords, geometry)
+    res = _resolve(resolution, coords, geometry, params, plane_transport)
     model = photon_nudging_model(params, coords=coords, orientation=orientation)
     r_c, r_out, L = params.capture_radius, params.effective_outer_radius, params.L
-    require_choice("plane_transport", plane_transport, ("auto", "faces", "lattice"))
+    require_choice("plane_transport", plane_transport, PLANE_TRANSPORTS)
     geometry = _checked_geometry(params, coords, geometry)
     check_orientation(params, orientation, geometry)
+    obstacles = geometry is not None and bool(geometry.obstacles)
     if plane_transport == "auto":
-        # Measured against (rho, chi) at D_T = 0 the lattice's error is 2-3x smaller at equal n
-        # (docs/models.md); with D_T > 0 it needs obstacles (D_T then goes on drift-free faces).
-        obstacles = geometry is not None and bool(geometry.obstacles)
-        plane_transport = "lattice" if coords == "x,y,phi" and (obstacles or params.d_trans == 0) else "faces"
+        plane_transport = _auto_plane_transport(params, coords, obstacles, res.n_angle)
     if coords == "rho,chi" and plane_transport != "faces":
         raise ParameterError("plane_transport", plane_transport, "'faces' on (rho, chi)",
                              "the lattice jumps are for the (x, y) plane: coords='x,y,phi'")
+    if plane_transport == "rays":
+        _check_rays(params, res, obstacles)
     if coords == "rho,chi":
         # Cells shrink 16-fold towards the capture radius, where the 1/rho
         # turning of the target direction is fastest; measured: the rho-error
@@ -382,9 +401,10 @@ def photon_nudging_generator(params: PhotonNudgingParameters, *, coords: str = "
     ratio = 1.0 if region_boundary == "crossing" else max(1.0, min(20.0, r_out / (4 * r_c)))
     if is_open_plane(params):
         model = _with_outer_radius(model, r_out, domain="bounded circle 2L + 10 R_c (x, y, phi)")
+    heading = (lattice_direction_axis("phi", RAY_REACH[res.n_angle]) if plane_transport == "rays"
+               else uniform_axis("phi", 0.0, 2 * np.pi, res.n_angle, periodic=True))
     grid = Grid((_clustered_axis("x", L - r_out, L + r_out, L, res.n_xy, ratio),
-                 _clustered_axis("y", -r_out, r_out, 0.0, res.n_xy, ratio),
-                 uniform_axis("phi", 0.0, 2 * np.pi, res.n_angle, periodic=True)))
+                 _clustered_axis("y", -r_out, r_out, 0.0, res.n_xy, ratio), heading))
 
     def disk(x: Any, y: Any, phi: Any) -> Any:
         return (x - L) ** 2 + y**2 <= r_c**2 + 0 * phi
@@ -414,12 +434,50 @@ def photon_nudging_generator(params: PhotonNudgingParameters, *, coords: str = "
             return outside(x, y, phi) | (solid(x, y, phi) if solid is not None else False)
 
     def assemble(model_: DriftDiffusionModel, transport: str) -> Generator:
+        reach = RAY_REACH[res.n_angle] if transport == "rays" else 1
         return assemble_generator(grid, model_, square, absorbing_regions=regions, inactive=inactive, scheme=scheme,
-                                  region_boundary=region_boundary, plane_transport=transport)
+                                  region_boundary=region_boundary, plane_transport="faces" if transport == "faces"
+                                  else "lattice", lattice_reach=reach)
 
     if plane_transport == "lattice" and solid is not None:
         return _lattice_with_walls(params, model, grid, geometry, assemble)
     return assemble(model, plane_transport)
+
+
+#: Accepted ``plane_transport`` values of :func:`photon_nudging_generator`.
+PLANE_TRANSPORTS = ("auto", "faces", "lattice", "rays")
+
+#: Heading cells on (x, y, phi) with ``plane_transport="rays"`` -> lattice reach whose directions they are.
+RAY_REACH = {8: 1, 16: 2, 32: 3, 48: 4, 80: 5}
+
+
+def _auto_plane_transport(params: PhotonNudgingParameters, coords: str, obstacles: bool, n_angle: int) -> str:
+    """The plane transport ``"auto"`` picks, from the measurements against (rho, chi) in docs/models.md.
+
+    D_T = 0 in an absorbing outer circle, with a heading count of :data:`RAY_REACH`: the rays
+    (headings on lattice directions, no crosswind diffusion; at 32 headings -1.38 % at n = 256
+    and -0.84 % at 320, against -1.49 % and -1.29 % for the bracketing lattice, and monotone in
+    n).  D_T = 0 otherwise (obstacles, a reflecting circle, other heading counts): the
+    bracketing lattice, which slides along walls.  D_T > 0 without obstacles: the face fluxes.
+    """
+    if coords != "x,y,phi":
+        return "faces"
+    if params.d_trans == 0 and not obstacles and params.outer_boundary == "absorbing" and n_angle in RAY_REACH:
+        return "rays"
+    return "lattice" if obstacles or params.d_trans == 0 else "faces"
+
+
+def _check_rays(params: PhotonNudgingParameters, res: NudgingResolution, obstacles: bool) -> None:
+    """Refuse ``plane_transport="rays"`` where its long jumps cannot go: walls, D_T > 0, other angle counts."""
+    if res.n_angle not in RAY_REACH:
+        raise ParameterError("n_angle", res.n_angle, f"one of {sorted(RAY_REACH)} with plane_transport='rays'",
+                             "the headings are the directions of the lattice offsets up to a reach (32: reach 3)")
+    if obstacles or params.outer_boundary != "absorbing":
+        raise ParameterError("plane_transport", "rays", "an absorbing outer circle and no reflecting obstacles",
+                             "long jumps have no sliding rule at a wall; use plane_transport='lattice'")
+    if params.d_trans != 0:
+        raise ParameterError("plane_transport", "rays", "D_T = 0",
+                             "with translational noise use plane_transport='faces'")
 
 
 def check_orientation(params: PhotonNudgingParameters, orientation: str, geometry: Geometry | None = None) -> None:
@@ -558,7 +616,7 @@ def photon_nudging_mfpt(params: PhotonNudgingParameters, *, coords: str = "rho,c
     """
     start = time.perf_counter()
     check_orientation(params, orientation, geometry)
-    res = _resolve(resolution, coords, geometry)
+    res = _resolve(resolution, coords, geometry, params, plane_transport)
     if coords == "x,y,phi":
         refuse_large_preset(math.prod(res.xyphi_shape), res.xyphi_shape,
                             resolution if isinstance(resolution, str) else "custom", XYPHI_NUDGING_CELL_LIMIT,
@@ -647,7 +705,7 @@ def photon_nudging_arrival(params: PhotonNudgingParameters, *, coords: str = "rh
     if coords == "x,y,phi":
         # Refused on the grid's cell count before the (seconds-long) assembly; (rho, chi) has two axes
         # and is never refused.
-        shape = _resolve(resolution, coords, geometry).xyphi_shape
+        shape = _resolve(resolution, coords, geometry, params).xyphi_shape
         refuse_large_forward_preset(math.prod(shape), shape, resolution)
     gen = photon_nudging_generator(params, coords=coords, resolution=resolution, geometry=geometry,
                                    orientation=orientation)
