@@ -357,25 +357,29 @@ def _band_product_kernel(lower: Any, upper: Any, x: Any, out: Any) -> None:
             out[k, s] = -(lower[k, s] * x[below, s] + upper[k, s] * x[above, s])
 
 
-def _restrict_kernel(labels: Any, modes: Any, r: Any, m: int, out: Any) -> None:
-    """out = the sums of r and of modes[k] r over each aggregate label, in 1 + len(modes) blocks of m."""
+def _restrict_kernel(labels: Any, modes: Any, r: Any, out: Any) -> None:
+    """out[q] = the sums of r and of modes[:, k] r over the cells of aggregate q; out has shape (m, 1 + K2).
+
+    Cell-major: each cell's modes are one row, each aggregate's moments one row (one cache line).
+    """
     out[:] = 0.0
-    n_modes = modes.shape[0]
+    n_modes = modes.shape[1]
     for i in range(r.size):
         q = labels[i]
-        out[q] += r[i]
+        value = r[i]
+        out[q, 0] += value
         for k in range(n_modes):
-            out[(k + 1) * m + q] += modes[k, i] * r[i]
+            out[q, k + 1] += modes[i, k] * value
 
 
-def _prolong_kernel(labels: Any, modes: Any, c: Any, m: int, x: Any) -> None:
-    """x += the cell values of the aggregate moments c (the transpose of :func:`_restrict_kernel`)."""
-    n_modes = modes.shape[0]
+def _prolong_kernel(labels: Any, modes: Any, c: Any, x: Any) -> None:
+    """x += the cell values of the aggregate moments c, shape (m, 1 + K2) (the transpose of the restriction)."""
+    n_modes = modes.shape[1]
     for i in range(x.size):
         q = labels[i]
-        total = c[q]
+        total = c[q, 0]
         for k in range(n_modes):
-            total += modes[k, i] * c[(k + 1) * m + q]
+            total += modes[i, k] * c[q, k + 1]
         x[i] += total
 
 
@@ -482,12 +486,12 @@ def _compiled_kernels() -> tuple[Any, ...] | None:
 
 
 def angular_modes(phase: NDArray[np.float32], order: int) -> NDArray[np.float32]:
-    """cos k phi and sin k phi, k = 1..order, of every cell: shape (2 order, n), preconditioner precision."""
+    """cos k phi and sin k phi, k = 1..order, of every cell: shape (n, 2 order), preconditioner precision."""
     phase64 = phase.astype(float)
-    modes = np.empty((2 * order, phase.size), dtype=_PRECONDITIONER_DTYPE)
+    modes = np.empty((phase.size, 2 * order), dtype=_PRECONDITIONER_DTYPE)
     for k in range(1, order + 1):
-        modes[2 * k - 2] = np.cos(k * phase64)
-        modes[2 * k - 1] = np.sin(k * phase64)
+        modes[:, 2 * k - 2] = np.cos(k * phase64)
+        modes[:, 2 * k - 1] = np.sin(k * phase64)
     return modes
 
 
@@ -616,10 +620,10 @@ class _Preconditioner:
         # the coarse operator stays the Galerkin operator of the transfers that are applied.
         self.modes = angular_modes(layout.phase, layout.angular_modes)
         labels = self.aggregate[inverse]
-        count = 1 + self.modes.shape[0]
+        count = 1 + self.modes.shape[1]
 
         def prolongation(q: int) -> sp.csr_matrix:
-            values = np.ones(labels.size) if q == 0 else self.modes[q - 1][inverse].astype(float)
+            values = np.ones(labels.size) if q == 0 else self.modes[inverse, q - 1].astype(float)
             return sp.csr_matrix((values, labels, np.arange(labels.size + 1, dtype=labels.dtype)),
                                  shape=(labels.size, m))
 
@@ -774,23 +778,23 @@ class _Preconditioner:
         """The (1, cos k phi, sin k phi) moments of ``r`` on every aggregate, shape ((1 + 2 K) n_aggregates,)."""
         m, labels = self.n_aggregates, self.aggregate
         if self.kernels is not None:
-            out = np.empty((1 + self.modes.shape[0]) * m)
-            self.kernels[2](labels, self.modes, r, m, out)
-            return out
+            out = np.empty((m, 1 + self.modes.shape[1]))
+            self.kernels[2](labels, self.modes, r, out)
+            return out.T.ravel()  # mode-major, the coarse operator's order
         moments = [np.bincount(labels, r, m)]
-        moments += [np.bincount(labels, np.multiply(r, mode, out=scratch), m) for mode in self.modes]
+        moments += [np.bincount(labels, np.multiply(r, mode, out=scratch), m) for mode in self.modes.T]
         return np.concatenate(moments)
 
     def prolong(self, c: FloatArray, x: FloatArray, scratch: FloatArray) -> FloatArray:
         """x += the cell values of the aggregate moments ``c`` (the transpose of :meth:`restrict`)."""
         m, labels = self.n_aggregates, self.aggregate
         if self.kernels is not None:
-            self.kernels[3](labels, self.modes, c, m, x)
+            self.kernels[3](labels, self.modes, np.ascontiguousarray(c.reshape(-1, m).T), x)
             return x
-        for q in range(1 + self.modes.shape[0]):
+        for q in range(1 + self.modes.shape[1]):
             np.take(c[q * m:(q + 1) * m], labels, out=scratch)
             if q:
-                scratch *= self.modes[q - 1]
+                scratch *= self.modes[:, q - 1]
             x += scratch
         return x
 
