@@ -183,8 +183,13 @@ def test_nodal_axis_refuses_bad_nodes(nodes, match):
         nodal_axis("phi", nodes, period=2 * np.pi)
 
 
-def test_axis_nodes_must_lie_inside_their_cells():
+def test_axis_nodes_must_lie_inside_their_cells_of_a_periodic_axis():
+    edges = [0.0, 1.0, 2.0, 3.0]
     with pytest.raises(GridError, match="inside each cell"):
-        Axis("q", [0.0, 1.0, 2.0], nodes=[0.5, 2.5])
+        Axis("q", edges, periodic=True, nodes=[0.5, 1.5, 3.5])
     with pytest.raises(GridError, match="inside each cell"):
-        Axis("q", [0.0, 1.0, 2.0], nodes=[0.5])
+        Axis("q", edges, periodic=True, nodes=[0.5])
+    with pytest.raises(GridError, match="periodic axis only"):  # a wall measures from the midpoints
+        Axis("q", edges, nodes=[0.5, 1.5, 2.5])
+    with pytest.raises(GridError, match="finite"):
+        nodal_axis("phi", [0.0, np.nan, 2.0], period=2 * np.pi)

@@ -326,12 +326,59 @@ def test_coarse_angular_orders_all_solve_to_the_direct_answer(modes):
     assert np.max(np.abs(x - exact)) <= 1e-8 * np.max(np.abs(exact))
 
 
-def test_coarse_angular_order_above_half_the_angles_is_refused():
+def test_coarse_angular_order_needs_2k_plus_1_angle_cells():
+    """2 K + 1 modes on fewer angle cells are not independent (a singular coarse operator): refused."""
     gen = _nudging()  # 12 angle cells
-    with pytest.raises(ParameterError, match="angular_modes"):
-        kinetic_layout(gen, angular_modes=7)
-    with pytest.raises(ParameterError, match="angular_modes"):
-        kinetic_layout(gen, angular_modes=0)
+    assert kinetic_layout(gen, angular_modes=5).angular_modes == 5
+    for modes in (6, 0):
+        with pytest.raises(ParameterError, match="angular_modes"):
+            kinetic_layout(gen, angular_modes=modes)
+
+
+@pytest.mark.parametrize("n_angle", [3, 4, 5, 6])
+def test_few_angle_cells_get_a_coarse_order_they_resolve(n_angle):
+    """The default order is min(2, (n_angle - 1) // 2): few headings still solve (K = 2 on 4 was singular)."""
+    gen = _nudging(n_angle=n_angle, d_trans=0.005)
+    layout = kinetic_layout(gen)
+    assert layout.angular_modes == min(2, (n_angle - 1) // 2)
+    exact = DirectSolver(gen.matrix).solve(-np.ones(gen.size), transpose=True)
+    x = KineticSolver(gen.matrix, layout, rtol=1e-11).solve(-np.ones(gen.size), transpose=True)
+    assert np.max(np.abs(x - exact)) <= 1e-8 * np.max(np.abs(exact))
+
+
+def test_a_sweep_order_that_interleaves_the_slices_runs_in_one_part():
+    """A given order whose angle slices are not contiguous is swept by one thread (parts would race)."""
+    from fpe.engine.kinetic_solver import downwind_order
+
+    gen = _nudging(n=40, n_angle=16, d_trans=0.005)
+    serial = KineticSolver(gen.matrix, kinetic_layout(gen), threads=1)
+    block = serial.matrix[serial.permutation][:, serial.permutation]
+    order = downwind_order(block)  # no groups: slices interleave
+    solver = KineticSolver(gen.matrix, kinetic_layout(gen), order=order, threads=2)
+    b = np.random.default_rng(2).standard_normal(gen.size)
+    x = solver.solve(b)
+    if solver.kernels is not None:
+        assert len(solver._preconditioners[False].sweep_chunks) == 1
+    reference = KineticSolver(gen.matrix, kinetic_layout(gen), order=order, threads=1).solve(b)
+    assert np.array_equal(x, reference)
+
+
+def test_solver_threads_default_follows_the_environment(monkeypatch):
+    from fpe.engine.kinetic_solver import THREADS_ENV, available_threads
+
+    monkeypatch.setenv(THREADS_ENV, "1")
+    assert available_threads() == 1
+    assert KineticSolver(_nudging().matrix, kinetic_layout(_nudging())).threads == 1
+    monkeypatch.setenv(THREADS_ENV, "zero")
+    with pytest.raises(ParameterError, match=THREADS_ENV):
+        available_threads()
+    from fpe.app import sweep
+    from fpe.app.sweep_grid import BLAS_ENV
+
+    for name in (*BLAS_ENV, THREADS_ENV):  # restored by monkeypatch after the test
+        monkeypatch.setenv(name, "4")
+    sweep._pin_blas_threads()
+    assert available_threads() == 1  # sweep and dask workers: one process per CPU already
 
 
 @pytest.mark.parametrize("transpose", [False, True])

@@ -249,15 +249,18 @@ def test_angular_error_estimate_predicts_the_error_of_the_angular_step():
 
 def test_x_y_phi_auto_transport_follows_the_measured_errors():
     """The auto rule (docs/models.md): rays at D_T = 0 in an absorbing circle, lattice with walls, faces with noise."""
-    small = NudgingResolution(16, 8, 24)
+    small = NudgingResolution(16, 32, 24)
     cases = ((_absorbing(), small, "rays"), (_absorbing(d_trans=0.005), small, "faces"),
              (_absorbing(), NudgingResolution(16, 12, 24), "lattice"),  # 12 headings are no lattice directions
+             (_absorbing(), NudgingResolution(16, 16, 24), "lattice"),  # rays on 16 only when asked for
              (PhotonNudgingParameters(alpha0_deg=30, L=5, outer_radius=8), small, "lattice"))  # reflecting circle
     for params, res, expected in cases:
         auto = photon_nudging_generator(params, coords="x,y,phi", resolution=res)
         explicit = photon_nudging_generator(params, coords="x,y,phi", resolution=res, plane_transport=expected)
         assert (auto.matrix != explicit.matrix).nnz == 0, expected
         assert np.array_equal(auto.grid.axes[2].centers, explicit.grid.axes[2].centers)
+    staircase = photon_nudging_generator(_absorbing(), coords="x,y,phi", resolution=small, region_boundary="staircase")
+    assert staircase.scheme == "sg+lattice"  # clustered cells: no rays
     # the (rho, chi) reduction keeps its face fluxes whatever D_T
     assert photon_nudging_generator(_absorbing(), resolution=NudgingResolution(32, 16, 16)).size == 32 * 16
 
@@ -280,12 +283,14 @@ def test_rays_put_every_heading_on_one_lattice_direction():
     (dict(res=NudgingResolution(16, 24, 32)), "n_angle"),
     (dict(params=_absorbing(d_trans=0.005)), "D_T = 0"),
     (dict(params=PhotonNudgingParameters(alpha0_deg=30, L=5, outer_radius=8)), "absorbing outer circle"),
+    (dict(region_boundary="staircase"), "region_boundary"),
 ])
 def test_rays_refuse_what_their_long_jumps_cannot_carry(change, match):
     """Rays need 8/16/32/48/80 headings, D_T = 0 and no walls (a reflecting circle is a staircase wall)."""
     params, res = change.get("params", _absorbing()), change.get("res", NudgingResolution(16, 32, 32))
     with pytest.raises(ParameterError, match=match):
-        photon_nudging_generator(params, coords="x,y,phi", resolution=res, plane_transport="rays")
+        photon_nudging_generator(params, coords="x,y,phi", resolution=res, plane_transport="rays",
+                                 region_boundary=change.get("region_boundary", "crossing"))
 
 
 def _no_assembly(monkeypatch):
@@ -351,3 +356,29 @@ def test_x_y_phi_arrival_preset_is_refused_before_assembly(monkeypatch):
     _no_assembly(monkeypatch)
     with pytest.raises(ParameterError, match="forward"):
         photon_nudging_arrival(_absorbing(), coords="x,y,phi")
+
+
+def test_rays_approach_the_reduction_monotonically_from_below():
+    """Rays at D_T = 0 (absorbing circle at 25): n = 64 / 128 give 227.65 / 238.08 below (rho, chi) 249.17.
+
+    Measured over n = 64 ... 512 (docs/models.md) the approach is monotone from below; a regression
+    of the scheme (a wrong jump, a lost sink) breaks the ordering or the values (0.1 % tolerance:
+    the grids are fixed, only the solver's 1e-10 residual and rounding differ between machines).
+    """
+    values = [photon_nudging_mfpt(_absorbing(), coords="x,y,phi", resolution=NudgingResolution(16, 32, n),
+                                  extrapolate=False, moments=1).mfpt for n in (64, 128)]
+    assert values[0] < values[1] < 249.17
+    assert values == pytest.approx([227.65, 238.08], rel=1e-3)
+
+
+@pytest.mark.slow
+def test_rays_default_preset_is_within_one_percent_of_the_reduction():
+    """The default (x, y, phi) preset at D_T = 0 (rays, 320^2 x 32): -0.84 % from (rho, chi) 249.17 (+-0.1).
+
+    Asserted: within 1 % (the criterion the preset was chosen for) and the capture probability within
+    3.5 % of 0.2620 (measured 2.8 % low, not improving with n; docs/models.md).
+    """
+    r = photon_nudging_mfpt(_absorbing(), coords="x,y,phi")
+    assert r.result.solver == "iterative"
+    assert abs(r.mfpt / 249.17 - 1.0) < 0.01
+    assert abs(r.result.splitting["target"] / 0.2620 - 1.0) < 0.035

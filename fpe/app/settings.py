@@ -176,8 +176,8 @@ _OPTION_SETTINGS: tuple[Setting, ...] = (
             group="solver", flag="--no-extrapolate"),
     Setting("plane_transport", str, "photon nudging on x,y,phi: (x, y) transport by face fluxes, by lattice "
             "jumps with little crosswind diffusion (D_T = 0 only), or by rays (headings on the 32 lattice "
-            "directions, none; D_T = 0, absorbing outer circle, no obstacles); auto: rays where they apply, "
-            "lattice with obstacles or D_T = 0, faces otherwise",
+            "directions, no crosswind diffusion; D_T = 0, absorbing outer circle, no obstacles); auto: rays "
+            "where they apply, lattice with obstacles or D_T = 0, faces otherwise",
             allowed="auto, faces, lattice, rays", default="auto", commands=("mfpt", "sweep"),
             choices=("auto", "faces", "lattice", "rays"), models=("optical-trap", "photon-nudging"), group="solver"),
     Setting("survival_tol", float, "stop the forward propagation when S(t) < this", allowed="(0, 1)",

@@ -71,6 +71,9 @@ def _pin_blas_threads() -> None:
     """One BLAS/OpenMP thread in this process (env for libraries loaded later, threadpoolctl for loaded ones)."""
     for name in BLAS_ENV:
         os.environ[name] = "1"
+    # The kinetic solver's sweep threads (fpe.engine.kinetic_solver.THREADS_ENV, not imported here:
+    # the CLI starts without scipy.sparse): the workers are one process per CPU already.
+    os.environ["FPE_SOLVER_THREADS"] = "1"
     try:
         from threadpoolctl import threadpool_limits
     except ImportError:

@@ -55,7 +55,7 @@ KINETIC_LIMIT = 10_000
 def _has_angle_axis(generator: Generator) -> bool:
     """(plane, plane, periodic angle): two bounded axes then a periodic one, each with more than one cell.
 
-    This is the layout the kinetic solver's coarse modes (1, cos, sin of the last axis) are built
+    This is the layout the kinetic solver's coarse modes (1, cos k phi, sin k phi of the last axis) are built
     for; other 3-axis grids with a periodic axis can still ask for ``method="kinetic"`` explicitly.
     """
     axes = generator.grid.axes

@@ -62,9 +62,9 @@ class Axis:
         ``"uniform"`` (m = 1), ``"radial"`` (m = q, requires q >= 0) or a
         vectorised callable m(q) >= 0.
     nodes : array_like, shape (n,), optional
-        The point of each cell where the model is evaluated and between which
-        gradients are taken (default: the midpoints).  Each must lie strictly
-        inside its cell.  A cell-vertex layout, e.g. headings at given angles
+        Periodic axes only: the point of each cell where the model is evaluated and
+        between which gradients are taken (default: the midpoints).  Each must lie
+        strictly inside its cell.  A cell-vertex layout, e.g. headings at given angles
         with edges halfway between them (:func:`nodal_axis`): the two-point
         diffusion rates D / (w_i (q_{i+1} - q_i)) then move the node values with
         the exact first two moments, zero mean and 2 D variance per unit time.
@@ -109,6 +109,10 @@ class Axis:
         object.__setattr__(self, "edges", edges)
         object.__setattr__(self, "_measure_fn", fn)
         if self.nodes is not None:
+            if not self.periodic:
+                # The wall fluxes and the jumps beyond the grid measure from the midpoints.
+                raise GridError(f"{self.name}.nodes", "given", "nodes on a periodic axis only",
+                                "a bounded axis keeps its cell midpoints")
             try:
                 nodes = np.array(self.nodes, dtype=float)
             except (TypeError, ValueError):
@@ -208,8 +212,10 @@ def nodal_axis(name: str, nodes: Any, *, period: float, measure: str | Measure =
     """
     period = require_positive(f"{name}.period", period, error=GridError)
     q = np.asarray(nodes, dtype=float)
-    if q.ndim != 1 or q.size < 3 or np.any(np.diff(q) <= 0.0) or q[-1] - q[0] >= period:
-        raise GridError(f"{name}.nodes", nodes, f"at least 3 strictly increasing points within one period {period:g}")
+    if q.ndim != 1 or q.size < 3 or not np.all(np.isfinite(q)) or np.any(np.diff(q) <= 0.0) \
+            or q[-1] - q[0] >= period:
+        raise GridError(f"{name}.nodes", nodes,
+                        f"at least 3 finite, strictly increasing points within one period {period:g}")
     upper = 0.5 * (q + np.append(q[1:], q[0] + period))
     edges = np.concatenate([[upper[-1] - period], upper])
     return Axis(name, edges, periodic=True, measure=measure, nodes=q)

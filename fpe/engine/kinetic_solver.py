@@ -92,7 +92,8 @@ class KineticLayout:
     aggregate : ndarray of int, shape (n,)
         Coarse spatial aggregate (blocks of ``aggregation`` x ``aggregation`` plane cells), 0..n_aggregates-1.
     phase : ndarray of float32, shape (n,)
-        Angle of each cell's centre in radians on a 2 pi period (for the float32 Fourier modes).
+        Angle of each cell's centre (node) from the axis' lower edge, in radians on a 2 pi period
+        (for the float32 Fourier modes; a constant shift leaves their span unchanged).
     n_angle : int
         Cells along the angle axis.
     angular_modes : int
@@ -116,7 +117,7 @@ class KineticLayout:
     angle_axis: str
 
 
-def kinetic_layout(generator: Any, *, coarse_cells: int = 4000, angular_modes: int = 2) -> KineticLayout:
+def kinetic_layout(generator: Any, *, coarse_cells: int = 4000, angular_modes: int | None = None) -> KineticLayout:
     """The :class:`KineticLayout` of a generator on a 3-axis grid with one periodic (angle) axis.
 
     Parameters
@@ -127,16 +128,18 @@ def kinetic_layout(generator: Any, *, coarse_cells: int = 4000, angular_modes: i
     coarse_cells : int
         Target number of spatial aggregates of the coarse correction (the
         aggregation factor, at least 2, is the smallest that keeps the count at or below it).
-    angular_modes : int
+    angular_modes : int, optional
         Highest Fourier order K of the coarse space per aggregate: 1, cos k phi and
-        sin k phi for k = 1..K, i.e. 2 K + 1 unknowns per aggregate, at most n_angle // 2.
+        sin k phi for k = 1..K, i.e. 2 K + 1 unknowns per aggregate, with 2 K + 1 <= n_angle
+        (fewer angle cells cannot tell the modes apart: the coarse operator would be
+        singular).  Default: min(2, (n_angle - 1) // 2).
         The defaults (K = 2 on 4000 aggregates, 1.6e4 coarse unknowns) were measured
         against K = 1 on 8000 (1.7e4): on photon nudging at 256^2 x 32 cells 27-28
         instead of 43 iterations at D_T = 0 and 34 instead of 58 at D_T = 0.005; on the
         optical trap (x, y, phi) at the default preset 75 instead of 99.
     """
     coarse_cells = require_positive_int("coarse_cells", coarse_cells)
-    modes = require_positive_int("angular_modes", angular_modes)
+    modes = None if angular_modes is None else require_positive_int("angular_modes", angular_modes)
     grid = generator.grid
     axes = [k for k, axis in enumerate(grid.axes) if axis.n > 1]
     periodic = [k for k in axes if grid.axes[k].periodic]
@@ -145,9 +148,12 @@ def kinetic_layout(generator: Any, *, coarse_cells: int = 4000, angular_modes: i
                              f"this grid has axes {grid.names} with shape {grid.shape}; use method='direct' "
                              "or 'amg'")
     k_angle = periodic[-1]
-    if 2 * modes > grid.axes[k_angle].n:
-        raise ParameterError("angular_modes", modes, f"at most n_angle // 2 = {grid.axes[k_angle].n // 2}",
-                             "higher Fourier orders are not resolved by the angle cells")
+    n_angle = grid.axes[k_angle].n
+    if modes is None:
+        modes = min(2, (n_angle - 1) // 2)
+    elif 2 * modes + 1 > n_angle:
+        raise ParameterError("angular_modes", modes, f"at most (n_angle - 1) // 2 = {(n_angle - 1) // 2}",
+                             f"{n_angle} angle cells cannot tell 2 K + 1 Fourier modes apart")
     plane = [k for k in axes if k != k_angle]
     index = np.unravel_index(generator.active, grid.shape)
     angle_axis = grid.axes[k_angle]
@@ -501,8 +507,22 @@ def _thread_pool(threads: int) -> ThreadPoolExecutor:
     return ThreadPoolExecutor(max_workers=threads - 1, thread_name_prefix="fpe-sweep")
 
 
+# A forked child inherits the pool object but not its threads: it must build its own.
+os.register_at_fork(after_in_child=_thread_pool.cache_clear)
+
+#: Environment variable that sets the default ``threads`` of :class:`KineticSolver` (the sweep and
+#: dask workers of ``fpe sweep`` set it to 1: they already run one process per CPU).
+THREADS_ENV = "FPE_SOLVER_THREADS"
+
+
 def available_threads() -> int:
-    """CPUs this process may run on (its affinity mask), the default of :class:`KineticSolver`'s ``threads``."""
+    """Default ``threads`` of :class:`KineticSolver`: ``$FPE_SOLVER_THREADS`` if set, else the process's CPUs."""
+    value = os.environ.get(THREADS_ENV, "").strip()
+    if value:
+        count = int(value) if value.isdigit() else 0
+        if count < 1:
+            raise ParameterError(THREADS_ENV, value, "a positive integer", f"e.g. {THREADS_ENV}=1, or unset it")
+        return count
     try:
         return len(os.sched_getaffinity(0))
     except AttributeError:  # not on Linux
@@ -510,7 +530,7 @@ def available_threads() -> int:
 
 
 class _Preconditioner:
-    """One multiplicative cycle sweep -> angular lines -> sweep -> coarse P1 correction, for one matrix.
+    """One multiplicative cycle sweep -> angular lines -> sweep -> coarse angular-mode correction, for one matrix.
 
     Applied to vectors in the caller's cell order; the cycle runs in the solver's
     angle-major order (each angle slice contiguous, so one slice's sweep touches
@@ -582,6 +602,8 @@ class _Preconditioner:
             return
         slice_of = layout.angle[self.order]
         boundaries = np.flatnonzero(slice_of[1:] != slice_of[:-1]) + 1
+        if boundaries.size + 1 != np.unique(slice_of).size:
+            return  # a given order that interleaves the slices: parts could sweep one slice at once
         work = self.sweep[0].indptr.astype(np.int64) + np.arange(self.order.size + 1)  # entries + diagonal
         targets = work[-1] * np.arange(1, self.threads) / self.threads
         cuts = np.unique(boundaries[np.clip(np.searchsorted(work[boundaries], targets), 0, boundaries.size - 1)]) \
@@ -605,7 +627,7 @@ class _Preconditioner:
             future.result()
 
     def _build_coarse(self, layout: KineticLayout, inverse: IntArray) -> None:
-        """The Galerkin operator P^T A P on (1, cos phi, sin phi) of every aggregate, factorised.
+        """The Galerkin operator P^T A P on (1, cos k phi, sin k phi, k <= K) of every aggregate, factorised.
 
         The transfers run by np.bincount / gathers on the aggregate labels (no
         stored n x 3m matrix).  P^T A P is built block by block (mode q' of the
@@ -954,10 +976,12 @@ class KineticSolver:
         Sweep and line kernels: compiled loops (numba, if installed: "auto"),
         or a SuperLU triangular solve and numpy-vectorised lines.
     threads : int, optional
-        Threads for the compiled sweeps and lines (default: the CPUs of the process's
-        affinity mask).  The angle slices of a sweep and the angular lines are
-        independent, so the parts run side by side and the result does not depend on
-        the count, bit for bit; the matrix products and GMRES itself stay serial.
+        Threads for the compiled sweeps and lines (default: ``$FPE_SOLVER_THREADS`` if set,
+        else the CPUs of the process's affinity mask; ``fpe sweep`` workers set it to 1).
+        The angle slices of a sweep and the angular lines are independent, so the parts
+        run side by side and the result does not depend on the count, bit for bit; the
+        matrix products and GMRES itself stay serial.  A given ``order`` whose slices
+        interleave is swept in one part.
     """
 
     kind = "iterative"
@@ -1095,7 +1119,7 @@ class KineticSolver:
     def info(self) -> dict[str, Any]:
         """Diagnostics of the preconditioners and the solves."""
         pre = next(iter(self._preconditioners.values()), None)
-        return {"solver": "iterative (GMRES + transport sweeps, angular lines, P1 coarse correction)",
+        return {"solver": "iterative (GMRES + transport sweeps, angular lines, angular-mode coarse correction)",
                 "factor_seconds": self.factor_seconds, "solves": self.solves, "iterations": self.iterations,
                 "max_relative_residual": self.max_residual, "restart": self.restart, "backend": self.backend,
                 "threads": self.threads if self.kernels is not None else 1,

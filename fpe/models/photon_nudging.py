@@ -356,8 +356,12 @@ def photon_nudging_generator(params: PhotonNudgingParameters, *, coords: str = "
     measured against (rho, chi) at D_T = 0 it cuts the error 2-3x at equal n
     and reaches -0.85 % at n = 500 (docs/models.md); D_T = 0 only, except
     with obstacles, where D_T is added by drift-free face fluxes.
-    ``"auto"`` (default) is the lattice on (x, y, phi) when there are obstacles
-    or D_T = 0, else the faces.
+    ``"rays"`` puts the headings on the lattice directions of :data:`RAY_REACH`
+    (32: reach 3) and each cell jumps along its own heading, with no crosswind
+    diffusion: -0.84 % at n = 320 (D_T = 0, an absorbing outer circle, no obstacles,
+    the crossing disk only).  ``"auto"`` (default) is the rays where they apply with
+    32 headings, the lattice on (x, y, phi) when there are obstacles or D_T = 0,
+    else the faces; see :func:`_auto_plane_transport`.
 
     ``geometry`` (:class:`fpe.engine.geometry.Geometry`, (x, y, phi) only) adds
     reflecting obstacles (their cells inactive: a staircase no-flux wall; on
@@ -373,12 +377,12 @@ def photon_nudging_generator(params: PhotonNudgingParameters, *, coords: str = "
     check_orientation(params, orientation, geometry)
     obstacles = geometry is not None and bool(geometry.obstacles)
     if plane_transport == "auto":
-        plane_transport = _auto_plane_transport(params, coords, obstacles, res.n_angle)
+        plane_transport = _auto_plane_transport(params, coords, obstacles, res.n_angle, region_boundary)
     if coords == "rho,chi" and plane_transport != "faces":
         raise ParameterError("plane_transport", plane_transport, "'faces' on (rho, chi)",
                              "the lattice jumps are for the (x, y) plane: coords='x,y,phi'")
     if plane_transport == "rays":
-        _check_rays(params, res, obstacles)
+        _check_rays(params, res, obstacles, region_boundary)
     if coords == "rho,chi":
         # Cells shrink 16-fold towards the capture radius, where the 1/rho
         # turning of the target direction is fastest; measured: the rho-error
@@ -450,25 +454,39 @@ PLANE_TRANSPORTS = ("auto", "faces", "lattice", "rays")
 #: Heading cells on (x, y, phi) with ``plane_transport="rays"`` -> lattice reach whose directions they are.
 RAY_REACH = {8: 1, 16: 2, 32: 3, 48: 4, 80: 5}
 
+#: The heading count at which ``"auto"`` takes the rays: the one measured better than the bracketing
+#: lattice (reach 4, 48 headings, was worse at equal n; docs/models.md).  Other counts can ask for them.
+AUTO_RAY_ANGLES = 32
 
-def _auto_plane_transport(params: PhotonNudgingParameters, coords: str, obstacles: bool, n_angle: int) -> str:
+
+def _auto_plane_transport(params: PhotonNudgingParameters, coords: str, obstacles: bool, n_angle: int,
+                          region_boundary: str = "crossing") -> str:
     """The plane transport ``"auto"`` picks, from the measurements against (rho, chi) in docs/models.md.
 
-    D_T = 0 in an absorbing outer circle, with a heading count of :data:`RAY_REACH`: the rays
-    (headings on lattice directions, no crosswind diffusion; at 32 headings -1.38 % at n = 256
-    and -0.84 % at 320, against -1.49 % and -1.29 % for the bracketing lattice, and monotone in
-    n).  D_T = 0 otherwise (obstacles, a reflecting circle, other heading counts): the
-    bracketing lattice, which slides along walls.  D_T > 0 without obstacles: the face fluxes.
+    D_T = 0 in an absorbing outer circle, with 32 headings: the rays (headings on the reach-3
+    lattice directions, no crosswind diffusion; -1.38 % at n = 256 and -0.84 % at 320, against
+    -1.49 % at 256 and -1.29 % at 300 for the bracketing lattice, and monotone in n).  D_T = 0
+    otherwise (obstacles, a reflecting circle, other heading counts, the staircase disk): the bracketing lattice,
+    which slides along walls.  D_T > 0 without obstacles: the face fluxes.
     """
     if coords != "x,y,phi":
         return "faces"
-    if params.d_trans == 0 and not obstacles and params.outer_boundary == "absorbing" and n_angle in RAY_REACH:
+    if (params.d_trans == 0 and not obstacles and params.outer_boundary == "absorbing"
+            and n_angle == AUTO_RAY_ANGLES and region_boundary == "crossing"):
         return "rays"
     return "lattice" if obstacles or params.d_trans == 0 else "faces"
 
 
-def _check_rays(params: PhotonNudgingParameters, res: NudgingResolution, obstacles: bool) -> None:
-    """Refuse ``plane_transport="rays"`` where its long jumps cannot go: walls, D_T > 0, other angle counts."""
+def _check_rays(params: PhotonNudgingParameters, res: NudgingResolution, obstacles: bool,
+                region_boundary: str) -> None:
+    """Refuse ``plane_transport="rays"`` where it cannot work: walls, D_T > 0, other angle counts, staircase.
+
+    The staircase disk clusters the plane cells at the target, and on cells that are not square the
+    headings are no lattice directions any more.
+    """
+    if region_boundary != "crossing":
+        raise ParameterError("region_boundary", region_boundary, "'crossing' with plane_transport='rays'",
+                             "the rays need square plane cells; the staircase disk clusters them")
     if res.n_angle not in RAY_REACH:
         raise ParameterError("n_angle", res.n_angle, f"one of {sorted(RAY_REACH)} with plane_transport='rays'",
                              "the headings are the directions of the lattice offsets up to a reach (32: reach 3)")
