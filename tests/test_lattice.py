@@ -70,29 +70,31 @@ def test_lattice_hitting_time_of_a_half_plane_is_exact(angle):
     rotation (phi frozen, 1 angle).  Round-off and the 2^-40 bisection only.
     """
     v = 0.7 * np.array([np.cos(angle), np.sin(angle)])
-    normal = v / np.linalg.norm(v)
-    c = 1.37
+    _, t, exact, x, y = _half_plane_times(v, v / np.linalg.norm(v), 1.37, (41, 37), reach=1)
+    # A lattice path deviates from the straight line by at most its length, so from these cells it cannot
+    # reach the square's absorbing faces (|x|, |y| = 6) before the line.
+    near = (np.abs(x) < 1.5) & (np.abs(y) < 1.5) & (exact * 0.7 < 3.0)
+    assert near.sum() > 20
+    np.testing.assert_allclose(t[near], exact[near], rtol=1e-9, atol=1e-9)
 
+
+def _half_plane_times(v, normal, c, shape, reach):
+    """Backward times into n.x > c under the constant velocity v, one frozen heading, and the exact ones."""
     def drift(x, y, phi):
         return v[0] + 0 * x * y, v[1] + 0 * x * y, 0 * phi
 
     model = fpe.DriftDiffusionModel(("x", "y", "phi"), drift, lambda x, y, phi: {(2, 2): 0 * phi})
-    grid = Grid((uniform_axis("x", -6, 6, 41), uniform_axis("y", -6, 6, 37),
+    grid = Grid((uniform_axis("x", -6, 6, shape[0]), uniform_axis("y", -6, 6, shape[1]),
                  uniform_axis("phi", 0.0, 1.0, 1)))  # one frozen heading: no rotation
 
     def beyond(x, y, phi):
         return normal[0] * x + normal[1] * y > c + 0 * phi
 
     gen = fpe.assemble_generator(grid, model, _square(), absorbing_regions={"line": beyond},
-                                 region_boundary="crossing", plane_transport="lattice")
+                                 region_boundary="crossing", plane_transport="lattice", lattice_reach=reach)
     t = fpe.mean_first_passage_time(gen, {"x": 0.0, "y": 0.0}, moments=1).field.ravel()[gen.active]
     x, y = (np.broadcast_to(g, grid.shape).ravel()[gen.active] for g in grid.center_coordinates()[:2])
-    exact = (c - normal[0] * x - normal[1] * y) / (normal @ v)
-    # A lattice path deviates from the straight line by at most its length, so from these cells it cannot
-    # reach the square's absorbing faces (|x|, |y| = 6) before the line.
-    near = (np.abs(x) < 1.5) & (np.abs(y) < 1.5) & (exact * 0.7 < 3.0)
-    assert near.sum() > 20
-    np.testing.assert_allclose(t[near], exact[near], rtol=1e-9, atol=1e-9)
+    return gen, t, (c - normal[0] * x - normal[1] * y) / (normal @ v), x, y
 
 
 def test_lattice_refuses_plane_diffusion_periodic_plane_and_one_axis():
@@ -259,23 +261,8 @@ def test_ray_hitting_time_of_a_half_plane_is_exact(heading):
     normal = np.array([np.cos(0.4), np.sin(0.4)])
     if normal @ v <= 0.1:
         normal = v / np.linalg.norm(v)
-    c = 1.1
-
-    def drift(x, y, phi):
-        return v[0] + 0 * x * y, v[1] + 0 * x * y, 0 * phi
-
-    model = fpe.DriftDiffusionModel(("x", "y", "phi"), drift, lambda x, y, phi: {(2, 2): 0 * phi})
-    grid = Grid((uniform_axis("x", -6, 6, 48), uniform_axis("y", -6, 6, 48), uniform_axis("phi", 0.0, 1.0, 1)))
-
-    def beyond(x, y, phi):
-        return normal[0] * x + normal[1] * y > c + 0 * phi
-
-    gen = fpe.assemble_generator(grid, model, _square(), absorbing_regions={"line": beyond},
-                                 plane_transport="lattice", lattice_reach=3)
+    gen, t, exact, x, y = _half_plane_times(v, normal, 1.1, (48, 48), reach=3)
     assert np.diff(gen.matrix.tocsc().indptr).max() <= 2  # one jump and the diagonal: v is on an offset
-    t = fpe.mean_first_passage_time(gen, {"x": 0.0, "y": 0.0}, moments=1).field.ravel()[gen.active]
-    x, y = (np.broadcast_to(g, grid.shape).ravel()[gen.active] for g in grid.center_coordinates()[:2])
-    exact = (c - normal[0] * x - normal[1] * y) / (normal @ v)
     # a straight path from these cells meets the line before any face of the square
     near = (np.abs(x) < 1.5) & (np.abs(y) < 1.5) & (exact * 0.6 < 2.5)
     assert near.sum() > 20

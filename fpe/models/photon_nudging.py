@@ -108,35 +108,29 @@ NUDGING_RESOLUTIONS = {
 }
 
 
+def _xyphi_presets(coarse: int, default: int, fine: int) -> dict[str, NudgingResolution]:
+    """Named (x, y, phi) grids: n_xy^2 plane cells and 32 angles (n_rho is unused there)."""
+    return {name: NudgingResolution(n_rho=16, n_angle=32, n_xy=n)
+            for name, n in (("coarse", coarse), ("default", default), ("fine", fine))}
+
+
 #: Presets on (x, y, phi) with face fluxes or the bracketing lattice: 32 angles (64 moved the MFPT by
 #: -0.1 to -0.2 %, docs/models.md); the finest grid and one with n/2 cells per plane axis are solved
 #: (:func:`photon_nudging_mfpt`).  Measured at alpha0 = 30 deg, L = 20, absorbing R_out = 25 against
 #: (rho, chi): "default" (256^2, 1.6e6 active cells) -0.84 % at D_T = 0.005 (faces), -1.49 % at D_T = 0
 #: (lattice, where the rays below do not apply); "fine" (4.7e6 grid cells) is above
 #: :data:`XYPHI_NUDGING_CELL_LIMIT` and refused (minutes).
-XYPHI_NUDGING_RESOLUTIONS = {
-    "coarse": NudgingResolution(n_rho=16, n_angle=32, n_xy=128),
-    "default": NudgingResolution(n_rho=16, n_angle=32, n_xy=256),
-    "fine": NudgingResolution(n_rho=16, n_angle=32, n_xy=384),
-}
+XYPHI_NUDGING_RESOLUTIONS = _xyphi_presets(128, 256, 384)
 
 #: Presets on (x, y, phi) with the rays (D_T = 0, absorbing outer circle, no obstacles): one jump and
 #: two angular neighbours a cell, so more cells in the same time.  Measured as above: "default" (320^2,
 #: 2.6e6 active cells) -0.84 % at D_T = 0; "fine" (6.4e6 grid cells) is refused.
-XYPHI_RAY_RESOLUTIONS = {
-    "coarse": NudgingResolution(n_rho=16, n_angle=32, n_xy=160),
-    "default": NudgingResolution(n_rho=16, n_angle=32, n_xy=320),
-    "fine": NudgingResolution(n_rho=16, n_angle=32, n_xy=448),
-}
+XYPHI_RAY_RESOLUTIONS = _xyphi_presets(160, 320, 448)
 
 #: Presets on (x, y, phi) with reflecting obstacles: fewer plane cells, because the sliding
 #: lattice plus D_T faces has 8 entries a row and needs ~1.5x the iterations (256^2 with a disk:
 #: 65 + 50 GMRES iterations, 48 s CPU for the solves against 30 s without); "fine" is refused.
-XYPHI_OBSTACLE_RESOLUTIONS = {
-    "coarse": NudgingResolution(n_rho=16, n_angle=32, n_xy=96),
-    "default": NudgingResolution(n_rho=16, n_angle=32, n_xy=192),
-    "fine": NudgingResolution(n_rho=16, n_angle=32, n_xy=352),
-}
+XYPHI_OBSTACLE_RESOLUTIONS = _xyphi_presets(96, 192, 352)
 
 #: Largest finest (x, y, phi) grid (n_xy^2 n_angle cells, checked before assembly) a named nudging
 #: preset may solve: three kinetic adjoint solves on it (two moments, one splitting field) and two
