@@ -203,7 +203,9 @@ def test_lattice_offsets_are_the_primitive_vectors_by_angle(reach, count):
     np.testing.assert_array_equal(axis.centers, angles)
     assert axis.periodic and axis.length == pytest.approx(2 * np.pi)
     if reach == 1:
-        np.testing.assert_array_equal(offsets, LATTICE_OFFSETS)
+        eight = [(1, 0), (1, 1), (0, 1), (-1, 1), (-1, 0), (-1, -1), (0, -1), (1, -1)]
+        np.testing.assert_array_equal(offsets, eight)
+        np.testing.assert_array_equal(LATTICE_OFFSETS, eight)
 
 
 @pytest.mark.parametrize("reach", [0, 6, 2.5, True, "3"])

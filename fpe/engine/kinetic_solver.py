@@ -148,7 +148,8 @@ def kinetic_layout(generator: Any, *, coarse_cells: int = 4000, angular_modes: i
                              f"this grid has axes {grid.names} with shape {grid.shape}; use method='direct' "
                              "or 'amg'")
     k_angle = periodic[-1]
-    n_angle = grid.axes[k_angle].n
+    angle_axis = grid.axes[k_angle]
+    n_angle = angle_axis.n
     if modes is None:
         modes = min(2, (n_angle - 1) // 2)
     elif 2 * modes + 1 > n_angle:
@@ -156,7 +157,6 @@ def kinetic_layout(generator: Any, *, coarse_cells: int = 4000, angular_modes: i
                              f"{n_angle} angle cells cannot tell 2 K + 1 Fourier modes apart")
     plane = [k for k in axes if k != k_angle]
     index = np.unravel_index(generator.active, grid.shape)
-    angle_axis = grid.axes[k_angle]
     angle = np.asarray(index[k_angle], dtype=np.int64)
     i, j = (np.asarray(index[k], dtype=np.int64) for k in plane)
     n_j = grid.shape[plane[1]]
@@ -176,7 +176,7 @@ def kinetic_layout(generator: Any, *, coarse_cells: int = 4000, angular_modes: i
     small = np.int32 if grid.size < np.iinfo(np.int32).max else np.int64  # 4 bytes a cell less per array
     return KineticLayout(angle=angle.astype(small), space=space.astype(small), aggregate=aggregate.astype(small),
                          phase=phase,
-                         n_angle=angle_axis.n, angular_modes=modes,
+                         n_angle=n_angle, angular_modes=modes,
                          n_aggregates=int(labels.size), aggregation=aggregation, angle_axis=angle_axis.name)
 
 
@@ -491,7 +491,7 @@ def _compiled_kernels() -> tuple[Any, ...] | None:
             jit(_second_sweep_kernel), jit(_band_product_kernel), jit(_transpose_kernel))
 
 
-def angular_modes(phase: NDArray[np.float32], order: int) -> NDArray[np.float32]:
+def _fourier_modes(phase: NDArray[np.float32], order: int) -> NDArray[np.float32]:
     """cos k phi and sin k phi, k = 1..order, of every cell: shape (n, 2 order), preconditioner precision."""
     phase64 = phase.astype(float)
     modes = np.empty((phase.size, 2 * order), dtype=_PRECONDITIONER_DTYPE)
@@ -615,6 +615,12 @@ class _Preconditioner:
             edges = np.linspace(0, lines, min(self.threads, lines) + 1).astype(int)
             self.line_chunks = [(int(a), int(b)) for a, b in itertools.pairwise(edges) if b > a]
 
+    def _sweep_calls(self, kernel: Any, *vectors: Any) -> list[Any]:
+        """One call of a compiled sweep ``kernel`` per part: its rows of the lower triangle, then ``vectors``."""
+        lower, diagonal = self.sweep
+        return [functools.partial(kernel, lower.indptr[a:b + 1], lower.indices, lower.data, diagonal[a:b],
+                                  self.order[a:b], *vectors) for a, b in self.sweep_chunks]
+
     def _in_parallel(self, calls: list[Any]) -> None:
         """Run the zero-argument ``calls`` on the solver's thread pool (the first in this thread)."""
         if len(calls) == 1:
@@ -640,7 +646,7 @@ class _Preconditioner:
         self.n_aggregates = m
         # The modes in the preconditioner's precision; P^T A P below is built from the same values, so
         # the coarse operator stays the Galerkin operator of the transfers that are applied.
-        self.modes = angular_modes(layout.phase, layout.angular_modes)
+        self.modes = _fourier_modes(layout.phase, layout.angular_modes)
         labels = self.aggregate[inverse]
         count = 1 + self.modes.shape[1]
 
@@ -775,10 +781,7 @@ class _Preconditioner:
         if self.rest is not None:
             out.fill(0.0)
             _accumulate(self.rest, d, out)
-        lower, diagonal = self.sweep
-        kernel, has_rest = self.kernels[4], self.rest is not None
-        self._in_parallel([functools.partial(kernel, lower.indptr[a:b + 1], lower.indices, lower.data, diagonal[a:b],
-                                             self.order[a:b], d, out, has_rest, out) for a, b in self.sweep_chunks])
+        self._in_parallel(self._sweep_calls(self.kernels[4], d, out, self.rest is not None, out))
         return out
 
     def product(self, x: FloatArray, out: FloatArray) -> FloatArray:
@@ -825,10 +828,7 @@ class _Preconditioner:
         if self.kernels is None:
             out[:] = self.sweep.solve(r[self.order])[self.inverse]
             return out
-        lower, diagonal = self.sweep
-        kernel = self.kernels[0]
-        self._in_parallel([functools.partial(kernel, lower.indptr[a:b + 1], lower.indices, lower.data, diagonal[a:b],
-                                             self.order[a:b], r, out) for a, b in self.sweep_chunks])
+        self._in_parallel(self._sweep_calls(self.kernels[0], r, out))
         return out
 
     def angular_lines(self, r: FloatArray, out: FloatArray) -> FloatArray:

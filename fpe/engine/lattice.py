@@ -67,8 +67,6 @@ __all__ = ["LATTICE_OFFSETS", "add_lattice_jumps", "check_lattice_plane", "latti
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
-#: The eight nearest-neighbour offsets, counter-clockwise from +axis 0.
-LATTICE_OFFSETS = np.array([(1, 0), (1, 1), (0, 1), (-1, 1), (-1, 0), (-1, -1), (0, -1), (1, -1)])
 
 _SAMPLES = np.linspace(0.1, 1.0, 10)  # points tested along a jump for entering a region
 
@@ -97,6 +95,10 @@ def lattice_offsets(reach: int = 1) -> IntArray:
              if (p, q) != (0, 0) and math.gcd(p, q) == 1]
     pairs.sort(key=lambda t: math.atan2(t[1], t[0]) % (2 * math.pi))
     return np.array(pairs, dtype=np.int64)
+
+
+#: The eight nearest-neighbour offsets, counter-clockwise from +axis 0.
+LATTICE_OFFSETS = lattice_offsets(1)
 
 
 def lattice_direction_axis(name: str, reach: int) -> Axis:

@@ -108,9 +108,13 @@ NUDGING_RESOLUTIONS = {
 }
 
 
+#: Heading cells of every named (x, y, phi) preset.
+_PRESET_ANGLES = 32
+
+
 def _xyphi_presets(coarse: int, default: int, fine: int) -> dict[str, NudgingResolution]:
-    """Named (x, y, phi) grids: n_xy^2 plane cells and 32 angles (n_rho is unused there)."""
-    return {name: NudgingResolution(n_rho=16, n_angle=32, n_xy=n)
+    """Named (x, y, phi) grids: n_xy^2 plane cells and :data:`_PRESET_ANGLES` angles (n_rho is unused there)."""
+    return {name: NudgingResolution(n_rho=16, n_angle=_PRESET_ANGLES, n_xy=n)
             for name, n in (("coarse", coarse), ("default", default), ("fine", fine))}
 
 
@@ -148,7 +152,7 @@ def _resolve(resolution: str | NudgingResolution, coords: str = "rho,chi", geome
     if coords == "x,y,phi":
         obstacles = geometry is not None and bool(geometry.obstacles)
         if plane_transport == "auto" and params is not None:
-            plane_transport = _auto_plane_transport(params, coords, obstacles, 32)  # every preset has 32 angles
+            plane_transport = _auto_plane_transport(params, coords, obstacles, _PRESET_ANGLES)
         presets = (XYPHI_OBSTACLE_RESOLUTIONS if obstacles else
                    XYPHI_RAY_RESOLUTIONS if plane_transport == "rays" else XYPHI_NUDGING_RESOLUTIONS)
     return presets[require_choice("resolution", resolution, tuple(presets))]
